@@ -167,16 +167,34 @@ class RobotError(MscriptError):
     """A robot, profile or URDF that cannot be loaded or does not fit."""
 
 
+def _distance(a: str, b: str) -> int:
+    """Levenshtein distance (small strings only)."""
+    prev = list(range(len(b) + 1))
+    for i, ca in enumerate(a, 1):
+        cur = [i]
+        for j, cb in enumerate(b, 1):
+            cur.append(min(prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (ca != cb)))
+        prev = cur
+    return prev[-1]
+
+
 def suggest(name: str, candidates: Iterable[str]) -> str | None:
-    """The candidate closest to ``name``, or None when nothing is close."""
+    """The candidate closest to ``name``, or None when nothing is close.
+
+    Close means an edit distance of at most a third of the name's length
+    (at least 1), or difflib's similarity of 0.6 or more.
+    """
     cands = sorted(set(candidates))
-    match = difflib.get_close_matches(name, cands, n=1, cutoff=0.6)
-    if match:
-        return match[0]
+    if not cands or len(name) > 200:
+        return None
     lowered = {c.lower(): c for c in cands}
-    if name.lower() in lowered:
+    if name.lower() in lowered and lowered[name.lower()] != name:
         return lowered[name.lower()]
-    return None
+    scored = sorted((_distance(name.lower(), c.lower()), c) for c in cands if len(c) < 200)
+    if scored and scored[0][0] <= max(1, len(name) // 3):
+        return scored[0][1]
+    match = difflib.get_close_matches(name, cands, n=1, cutoff=0.6)
+    return match[0] if match else None
 
 
 def did_you_mean(name: str, candidates: Iterable[str]) -> str | None:
