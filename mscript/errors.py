@@ -178,11 +178,11 @@ def _distance(a: str, b: str) -> int:
     return prev[-1]
 
 
-def suggest(name: str, candidates: Iterable[str]) -> str | None:
+def suggest(name: str, candidates: Iterable[str], strict: bool = False) -> str | None:
     """The candidate closest to ``name``, or None when nothing is close.
 
     Close means an edit distance of at most a third of the name's length
-    (at least 1), or difflib's similarity of 0.6 or more.
+    (at least 1), or (unless ``strict``) difflib's similarity of 0.6 or more.
     """
     cands = sorted(set(candidates))
     if not cands or len(name) > 200:
@@ -193,6 +193,8 @@ def suggest(name: str, candidates: Iterable[str]) -> str | None:
     scored = sorted((_distance(name.lower(), c.lower()), c) for c in cands if len(c) < 200)
     if scored and scored[0][0] <= max(1, len(name) // 3):
         return scored[0][1]
+    if strict:
+        return None
     match = difflib.get_close_matches(name, cands, n=1, cutoff=0.6)
     return match[0] if match else None
 

@@ -208,9 +208,11 @@ class _Checker:
                     parent_hits.extend(x.name for x in c.parent.iterdir() if x.is_file())
             except OSError:
                 pass
-        best = suggest(Path(name).name, parent_hits)
+        suffix = Path(name).suffix
+        stems = {Path(h).stem: h for h in parent_hits if Path(h).suffix == suffix}
+        best = suggest(Path(name).stem, stems, strict=True)
         if best:
-            hint = f"did you mean '{str(Path(name).with_name(best))}'?"
+            hint = f"did you mean '{str(Path(name).with_name(stems[best]))}'?"
         self.error(f"{what} '{name}' not found; tried: {listing}", span, hint)
         return None
 

@@ -358,8 +358,8 @@ def _describe_expected(expected: set[str], parser: Lark) -> str:
         else:
             names.append(term.lower())
     names = sorted(set(names), key=lambda s: (not s.startswith("'"), s))
-    if len(names) > 8:
-        names = names[:8] + ["..."]
+    if len(names) > 12:
+        names = names[:12] + ["..."]
     if len(names) == 1:
         return names[0]
     return ", ".join(names[:-1]) + " or " + names[-1]
@@ -427,6 +427,7 @@ def _syntax_error(exc: UnexpectedInput, file: str, text: str, parser: Lark) -> S
         want = _describe_expected(expected, parser)
         hint = None
         if "_INDENT" in expected:
+            want = "an indented block of steps after the line ending in ':'"
             hint = "the body of a block is indented under the line that ends in ':'"
         elif "COLON" in expected:
             hint = "a block header ends in ':'"
@@ -464,12 +465,15 @@ def _dedent_error(exc: DedentError, file: str, text: str) -> ScriptError:
         if ind > stack[-1]:
             stack.append(ind)
             continue
+        prev = stack[-1]
         while ind < stack[-1]:
             stack.pop()
         if ind != stack[-1]:
+            levels = sorted(set(stack + [prev]))
             return ScriptError("this line's indentation matches no outer block",
                                Span(file, no, 1, no, ind + 1),
-                               f"indent it by {stack[-1]} spaces to continue the block above")
+                               "indent it like a line above: by "
+                               + " or ".join(str(x) for x in levels) + " spaces")
     return ScriptError("inconsistent indentation", Span.point(file, 1, 1))
 
 

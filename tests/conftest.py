@@ -1,0 +1,36 @@
+"""Shared paths for the tests.
+
+The real demos live in ``../shared/demos`` beside the checkout; tests that
+need them fail (never skip) when they are missing, because CI always has them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+DEMOS = SHARED / "demos"
+GOLDEN = REPO / "tests" / "golden"
+
+
+@pytest.fixture(scope="session")
+def shared_demos() -> Path:
+    assert DEMOS.is_dir(), f"the real demos must be at {DEMOS} (../shared/demos beside the checkout)"
+    return DEMOS
+
+
+def language_md_scripts() -> list[tuple[str, str]]:
+    """The example scripts of ``../shared/spec/LANGUAGE.md``: (name, text)."""
+    import re
+
+    path = SHARED / "spec" / "LANGUAGE.md"
+    assert path.is_file(), f"missing {path}"
+    text = path.read_text(encoding="utf-8")
+    examples = text.split("## Example scripts", 1)[1]
+    out = []
+    for m in re.finditer(r"`([a-z_]+\.motion)`[^`]*?```\n(.*?)```", examples, re.S):
+        out.append((m.group(1), m.group(2)))
+    return out
