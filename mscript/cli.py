@@ -138,7 +138,10 @@ def _subcommands() -> dict[str, tuple[str, Callable, Callable]]:
     return cmds
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser. Only the ``selected`` sub-command's arguments
+    are added (its module imported), so that ``mscript check`` never loads
+    the heavy stages; with ``selected=None`` every command is complete."""
     parser = argparse.ArgumentParser(
         prog="mscript",
         description="Turn human demonstrations into safe motions for humanoid robots.",
@@ -147,7 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (help_text, add, run) in _subcommands().items():
         p = sub.add_parser(name, help=help_text, description=help_text[0].upper() + help_text[1:] + ".")
-        add(p)
+        if selected is None or selected == name:
+            add(p)
         p.set_defaults(_run=run)
     return parser
 
@@ -155,7 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     try:
-        parser = build_parser()
+        argv = list(sys.argv[1:] if argv is None else argv)
+        selected = next((a for a in argv if not a.startswith("-")), "")
+        parser = build_parser(selected)
         args = parser.parse_args(argv)
         if not getattr(args, "_run", None):
             parser.print_help(sys.stderr)

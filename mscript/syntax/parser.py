@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import threading
 from functools import lru_cache
 
 from lark import Lark, Token, Transformer, v_args
@@ -38,16 +39,22 @@ class _MotionIndenter(Indenter):
     tab_len = 8
 
 
+_TRANSFORMER = None
+_LOCK = threading.Lock()
+
+
 @lru_cache(maxsize=1)
 def _parser() -> Lark:
+    global _TRANSFORMER
+    _TRANSFORMER = _ToAst()
     return Lark(
         grammar_path().read_text(encoding="utf-8"),
         parser="lalr",
         lexer="contextual",
         postlex=_MotionIndenter(),
-        propagate_positions=True,
+        keep_all_tokens=True,
         maybe_placeholders=False,
-        cache=True,
+        transformer=_TRANSFORMER,
     )
 
 
@@ -70,46 +77,41 @@ _FRIENDLY = {
 }
 
 
-def _span(file: str, meta_or_tok) -> Span:
-    line = getattr(meta_or_tok, "line", None) or 1
-    col = getattr(meta_or_tok, "column", None) or 1
-    end_line = getattr(meta_or_tok, "end_line", None) or line
-    end_col = getattr(meta_or_tok, "end_column", None) or col + 1
-    return Span(file, line, col, end_line, end_col)
+_LAYOUT = frozenset({"_NL", "_INDENT", "_DEDENT"})
 
 
 class _ToAst(Transformer):
-    """Parse tree to AST nodes (without comments; see ``_attach_comments``)."""
+    """Builds AST nodes while lark parses (an inline LALR transformer).
 
-    def __init__(self, file: str, lines: list[str], comments: dict[int, tuple[int, str]]) -> None:
-        super().__init__()
-        self.file = file
-        self.lines = lines
-        self.comments = comments
+    The parser keeps every token (``keep_all_tokens``), so a node's span runs
+    from its first token to its last one that is not layout (newline,
+    indent, dedent): exact, without lark's position propagation.
+    ``file`` is set before each parse (under ``_LOCK``).
+    """
 
-    def _mspan(self, meta) -> Span:
-        """The span of a rule, without the newline, indentation and comments
-        that the grammar's ``_NL`` makes part of it."""
-        raw = _span(self.file, meta)
-        line, col = raw.end_line, raw.end_column
-        while line > raw.line or (line == raw.line and col > raw.column):
-            src = self.lines[line - 1] if 0 < line <= len(self.lines) else ""
-            limit = min(col - 1, len(src))
-            if line in self.comments:
-                limit = min(limit, self.comments[line][0] - 1)
-            head = src[:limit].rstrip()
-            if line == raw.line:
-                head_len = max(len(head), raw.column)
-                return Span(self.file, raw.line, raw.column, line, head_len + 1)
-            if head.strip():
-                return Span(self.file, raw.line, raw.column, line, len(head) + 1)
-            line -= 1
-            col = 10**9
-        return Span(self.file, raw.line, raw.column, raw.line, raw.column + 1)
+    file = "<string>"
 
-    # -- leaves
+    # -- helpers
+    def _tok_span(self, tok: Token) -> Span:
+        return Span(self.file, tok.line, tok.column, tok.end_line, tok.end_column)
+
+    def _node_span(self, children) -> Span:
+        first = children[0]
+        fs = first.span if not isinstance(first, Token) else None
+        if fs is not None:
+            line, col = fs.line, fs.column
+        else:
+            line, col = first.line, first.column
+        for last in reversed(children):
+            if isinstance(last, Token):
+                if last.type in _LAYOUT:
+                    continue
+                return Span(self.file, line, col, last.end_line, last.end_column)
+            return Span(self.file, line, col, last.span.end_line, last.span.end_column)
+        return Span(self.file, line, col, line, col + 1)
+
     def _ident(self, tok: Token) -> A.Ident:
-        span = _span(self.file, tok)
+        span = self._tok_span(tok)
         if str(tok) in A.KEYWORDS:
             raise ScriptError(
                 f"'{tok}' is a keyword and cannot be used as a name",
@@ -119,143 +121,123 @@ class _ToAst(Transformer):
         return A.Ident(str(tok), span)
 
     def _str(self, tok: Token) -> A.Str:
-        return A.Str(str(tok)[1:-1], _span(self.file, tok))
+        return A.Str(str(tok)[1:-1], self._tok_span(tok))
 
     def _qty(self, tok: Token) -> A.Quantity:
         m = _NUMBER_RE.fullmatch(str(tok))
         assert m is not None  # the grammar's NUMBER guarantees it
-        return A.Quantity(float(m.group(1)), m.group(2), m.group(1), _span(self.file, tok))
+        return A.Quantity(float(m.group(1)), m.group(2), m.group(1), self._tok_span(tok))
+
+    @staticmethod
+    def _of(children, type_: str) -> list[Token]:
+        return [c for c in children if isinstance(c, Token) and c.type == type_]
+
+    @staticmethod
+    def _nodes(children) -> list:
+        return [c for c in children if not isinstance(c, Token)]
 
     # -- statements
-    @v_args(meta=True)
-    def start(self, meta, children):
-        return tuple(children)
+    def start(self, children):
+        return tuple(self._nodes(children))
 
-    @v_args(meta=True)
-    def robot_builtin(self, meta, c):
-        return A.RobotBuiltin(self._ident(c[0]), span=self._mspan(meta))
+    def robot_builtin(self, c):
+        return A.RobotBuiltin(self._ident(self._of(c, "NAME")[0]), span=self._node_span(c))
 
-    @v_args(meta=True)
-    def robot_urdf(self, meta, c):
-        return A.RobotUrdf(self._str(c[0]), self._str(c[1]), span=self._mspan(meta))
+    def robot_urdf(self, c):
+        a, b = self._of(c, "STRING")
+        return A.RobotUrdf(self._str(a), self._str(b), span=self._node_span(c))
 
-    @v_args(meta=True)
-    def use_stmt(self, meta, c):
-        return A.Use(self._str(c[0]), span=self._mspan(meta))
+    def use_stmt(self, c):
+        return A.Use(self._str(self._of(c, "STRING")[0]), span=self._node_span(c))
 
-    @v_args(meta=True)
-    def action_stmt(self, meta, c):
-        name, source, *rest = c
+    def action_stmt(self, c):
         limbs = trim = None
         transforms = []
-        for item in rest:
+        for item in self._nodes(c):
             if isinstance(item, A.Limbs):
                 limbs = item
             elif isinstance(item, A.Trim):
                 trim = item
             else:
                 transforms.append(item)
-        return A.Action(self._ident(name), self._str(source), limbs, trim, tuple(transforms),
-                        span=self._mspan(meta))
+        return A.Action(self._ident(self._of(c, "NAME")[0]), self._str(self._of(c, "STRING")[0]),
+                        limbs, trim, tuple(transforms), span=self._node_span(c))
 
-    @v_args(meta=True)
-    def using(self, meta, c):
-        return A.Limbs(tuple(str(t) for t in c), self._mspan(meta))
+    def using(self, c):
+        return A.Limbs(tuple(str(t) for t in self._of(c, "NAME")), self._node_span(c))
 
-    @v_args(meta=True)
-    def trim(self, meta, c):
-        return A.Trim(self._qty(c[0]), self._qty(c[1]), self._mspan(meta))
+    def trim(self, c):
+        a, b = self._of(c, "NUMBER")
+        return A.Trim(self._qty(a), self._qty(b), self._node_span(c))
 
-    @v_args(meta=True)
-    def alias_stmt(self, meta, c):
-        return A.Alias(self._ident(c[0]), c[1], span=self._mspan(meta))
+    def alias_stmt(self, c):
+        return A.Alias(self._ident(self._of(c, "NAME")[0]), self._nodes(c)[0], span=self._node_span(c))
 
-    @v_args(meta=True)
-    def behaviour_stmt(self, meta, c):
-        kw, name, *steps = c
-        return A.Behaviour(self._ident(name), tuple(steps), spelling=str(kw),
-                           span=self._mspan(meta))
+    def behaviour_stmt(self, c):
+        return A.Behaviour(self._ident(self._of(c, "NAME")[0]), tuple(self._nodes(c)),
+                           spelling=str(c[0]), span=self._node_span(c))
 
-    @v_args(meta=True)
-    def scenario_stmt(self, meta, c):
-        name, *steps = c
-        return A.Scenario(self._ident(name), tuple(steps), span=self._mspan(meta))
+    def scenario_stmt(self, c):
+        return A.Scenario(self._ident(self._of(c, "NAME")[0]), tuple(self._nodes(c)),
+                          span=self._node_span(c))
 
-    @v_args(meta=True)
-    def stochastic_stmt(self, meta, c):
-        name, duration, *items = c
-        return A.Stochastic(self._ident(name), self._qty(duration), tuple(items),
-                            span=self._mspan(meta))
+    def stochastic_stmt(self, c):
+        return A.Stochastic(self._ident(self._of(c, "NAME")[0]), self._qty(self._of(c, "NUMBER")[0]),
+                            tuple(self._nodes(c)), span=self._node_span(c))
 
-    @v_args(meta=True)
-    def learn_item(self, meta, c):
-        return A.LearnItem(tuple(c), span=self._mspan(meta))
+    def learn_item(self, c):
+        return A.LearnItem(tuple(self._nodes(c)), span=self._node_span(c))
 
-    @v_args(meta=True)
-    def file_source(self, meta, c):
-        return A.FileSource(self._str(c[0]), self._mspan(meta))
+    def file_source(self, c):
+        return A.FileSource(self._str(c[0]), self._node_span(c))
 
-    @v_args(meta=True)
-    def motion_source(self, meta, c):
-        return A.MotionSource(c[0], self._mspan(meta))
+    def motion_source(self, c):
+        return A.MotionSource(c[0], self._node_span(c))
 
-    @v_args(meta=True)
-    def seed_item(self, meta, c):
-        return A.SeedItem(self._qty(c[0]), span=self._mspan(meta))
+    def seed_item(self, c):
+        return A.SeedItem(self._qty(self._of(c, "NUMBER")[0]), span=self._node_span(c))
 
-    @v_args(meta=True)
-    def vigilance_item(self, meta, c):
-        return A.VigilanceItem(self._qty(c[0]), span=self._mspan(meta))
+    def vigilance_item(self, c):
+        return A.VigilanceItem(self._qty(self._of(c, "NUMBER")[0]), span=self._node_span(c))
 
-    @v_args(meta=True)
-    def play_stmt(self, meta, c):
-        return A.Play(c[0], span=self._mspan(meta))
+    def play_stmt(self, c):
+        return A.Play(self._nodes(c)[0], span=self._node_span(c))
 
     # -- steps and motions
-    @v_args(meta=True)
-    def motion_step(self, meta, c):
-        return A.MotionStep(c[0], span=self._mspan(meta))
+    def motion_step(self, c):
+        return A.MotionStep(c[0], span=self._node_span(c))
 
-    @v_args(meta=True)
-    def hold_step(self, meta, c):
-        return A.HoldStep(self._qty(c[0]), span=self._mspan(meta))
+    def hold_step(self, c):
+        return A.HoldStep(self._qty(self._of(c, "NUMBER")[0]), span=self._node_span(c))
 
-    @v_args(meta=True)
-    def together_step(self, meta, c):
-        return A.TogetherStep(tuple(c), span=self._mspan(meta))
+    def together_step(self, c):
+        return A.TogetherStep(tuple(self._nodes(c)), span=self._node_span(c))
 
-    @v_args(meta=True)
-    def motion(self, meta, c):
-        return A.Motion(self._ident(c[0]), tuple(c[1:]), self._mspan(meta))
+    def motion(self, c):
+        return A.Motion(self._ident(c[0]), tuple(c[1:]), self._node_span(c))
 
-    @v_args(meta=True)
-    def rotate(self, meta, c):
-        axis = self._ident(c[1]) if len(c) > 1 else None
-        return A.Rotate(self._qty(c[0]), axis, self._mspan(meta))
+    def rotate(self, c):
+        names = self._of(c, "NAME")
+        axis = A.Ident(str(names[0]), self._tok_span(names[0])) if names else None
+        return A.Rotate(self._qty(c[1]), axis, self._node_span(c))
 
-    @v_args(meta=True)
-    def scale(self, meta, c):
-        return A.Scale(self._qty(c[0]), self._mspan(meta))
+    def scale(self, c):
+        return A.Scale(self._qty(c[1]), self._node_span(c))
 
-    @v_args(meta=True)
-    def mirror(self, meta, c):
-        return A.Mirror(self._mspan(meta))
+    def mirror(self, c):
+        return A.Mirror(self._node_span(c))
 
-    @v_args(meta=True)
-    def speed(self, meta, c):
-        return A.Speed(self._qty(c[0]), self._mspan(meta))
+    def speed(self, c):
+        return A.Speed(self._qty(c[1]), self._node_span(c))
 
-    @v_args(meta=True)
-    def repeat(self, meta, c):
-        return A.Repeat(self._qty(c[0]), self._mspan(meta))
+    def repeat(self, c):
+        return A.Repeat(self._qty(c[1]), self._node_span(c))
 
-    @v_args(meta=True)
-    def reversed(self, meta, c):
-        return A.Reversed(self._mspan(meta))
+    def reversed(self, c):
+        return A.Reversed(self._node_span(c))
 
-    @v_args(meta=True)
-    def lasting(self, meta, c):
-        return A.Lasting(self._qty(c[0]), self._mspan(meta))
+    def lasting(self, c):
+        return A.Lasting(self._qty(c[1]), self._node_span(c))
 
 
 # -- comments and blank lines -------------------------------------------------
@@ -323,18 +305,32 @@ class _Attacher:
         return (first - 1) in self.blanks
 
     def node(self, node, top: bool = False):
+        """Set the comments of a node just built by the parser (and of its
+        steps). The nodes are frozen; this runs before ``parse`` returns
+        them, while nothing else holds a reference, hence ``object.__setattr__``."""
+        setattr_ = object.__setattr__
+        if not self.lines:
+            if top:
+                setattr_(node, "blank_before", (_header_line(node) - 1) in self.blanks)
+            return node
         before = self._take_before(_header_line(node))
         trailing = self._take_trailing(node)
-        changes: dict = {"comments": before, "trailing": trailing}
+        if before:
+            setattr_(node, "comments", before)
+        if trailing:
+            setattr_(node, "trailing", trailing)
         if top:
-            changes["blank_before"] = self._blank_before(_header_line(node), len(before))
+            setattr_(node, "blank_before", self._blank_before(_header_line(node), len(before)))
         if isinstance(node, (A.Behaviour, A.Scenario)):
-            changes["steps"] = tuple(self.node(s) for s in node.steps)
+            for s in node.steps:
+                self.node(s)
         elif isinstance(node, A.TogetherStep):
-            changes["children"] = tuple(self.node(s) for s in node.children)
+            for s in node.children:
+                self.node(s)
         elif isinstance(node, A.Stochastic):
-            changes["items"] = tuple(self.node(s) for s in node.items)
-        return dataclasses.replace(node, **changes)
+            for s in node.items:
+                self.node(s)
+        return node
 
     def rest(self) -> tuple[str, ...]:
         return self._take_before(10**9)
@@ -498,21 +494,21 @@ def parse(text: str, filename: str = "<string>") -> A.Script:
                           Span.point(filename, line, 1))
     source = text if text.endswith("\n") else text + "\n"
     parser = _parser()
+    comments, blanks = _scan_layout(text)
     try:
-        tree = parser.parse(source)
+        with _LOCK:
+            _TRANSFORMER.file = filename
+            statements = parser.parse(source)
     except DedentError as exc:
         raise _dedent_error(exc, filename, text) from None
     except UnexpectedInput as exc:
         raise _syntax_error(exc, filename, text, parser) from None
-    except LarkError as exc:  # pragma: no cover - any other lark complaint
-        raise ScriptError(f"cannot parse: {exc}", Span.point(filename, 1, 1)) from None
-    comments, blanks = _scan_layout(text)
-    try:
-        statements = _ToAst(filename, text.splitlines(), comments).transform(tree)
-    except VisitError as exc:
+    except VisitError as exc:  # pragma: no cover - inline callbacks raise directly
         if isinstance(exc.orig_exc, ScriptError):
             raise exc.orig_exc from None
         raise
+    except LarkError as exc:  # pragma: no cover - any other lark complaint
+        raise ScriptError(f"cannot parse: {exc}", Span.point(filename, 1, 1)) from None
     att = _Attacher(comments, blanks)
     statements = tuple(att.node(s, top=True) for s in statements)
     end = att.rest()
