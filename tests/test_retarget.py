@@ -1,0 +1,221 @@
+"""Retargeting on real robot models and the real clips in ../shared/demos."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from mscript.demos import SUPPORTED_EXTENSIONS, read_demo
+from mscript.demos.types import JOINT_INDEX, JOINTS, Demo
+from mscript.errors import MscriptError
+from mscript.retarget import Cache, RetargetOptions, limbs_for, normalize, retarget, solve
+from mscript.retarget import command
+from mscript.retarget.cache import cache_key
+from mscript.retarget.ik import BOUND_VELOCITY, arm_problem
+from mscript.robots import LIMBS, load_robot
+
+DEMOS = Path(__file__).resolve().parents[2] / "shared" / "demos"
+ROBOTS = ("g1", "talos", "romeo", "icub")
+
+
+def _clips() -> list[Path]:
+    return sorted(p for p in DEMOS.rglob("*") if p.suffix.lower() in SUPPORTED_EXTENSIONS)
+
+
+def test_demos_are_present():
+    clips = _clips()
+    assert DEMOS.is_dir(), f"missing {DEMOS}"
+    assert len([c for c in clips if c.suffix == ".bvh"]) >= 21
+
+
+@pytest.fixture(scope="module")
+def demos() -> dict[Path, Demo]:
+    return {clip: read_demo(clip) for clip in _clips()}
+
+
+def _check_path(path, robot, limbs):
+    q = path.q
+    assert q.shape == (path.n_frames, robot.n_joints)
+    assert np.all(np.isfinite(q))
+    # zero position-limit violations, ever
+    assert np.all(q >= robot.lower) and np.all(q <= robot.upper)
+    # the per-frame step never exceeds velocity limit x frame time
+    if path.n_frames > 1:
+        allowed = np.outer(np.diff(path.times), robot.velocity)
+        assert np.all(np.abs(np.diff(q, axis=0)) <= allowed + 1e-9)
+    driven = sorted(i for l in limbs for i in robot.limbs[l])
+    undriven = [i for i in range(robot.n_joints) if i not in driven]
+    assert np.array_equal(q[:, undriven], np.tile(robot.standing_q[undriven], (path.n_frames, 1)))
+
+
+@pytest.mark.parametrize("robot_name", ROBOTS)
+def test_every_clip_retargets_onto_every_robot(robot_name, demos, tmp_path):
+    robot = load_robot(robot_name)
+    cache = Cache(tmp_path)
+    for clip, demo in demos.items():
+        path = retarget(demo, robot, cache=cache if demo.n_frames > 900 else None)
+        assert path.n_frames == demo.n_frames, clip
+        _check_path(path, robot, LIMBS)
+        for side in ("left", "right"):
+            assert np.all(np.isfinite(path.wrist_error[side]))
+
+
+def test_gentle_clips_are_tracked_closely(demos):
+    """On slow gestures g1 tracks the wrist to a few % of its arm length."""
+    g1 = load_robot("g1")
+    for stem in ("dataset-1_guide_normal_001", "dataset-2_raise-up-right-hand_normal_001",
+                 "dataset-2_wave-both-hands_normal_001"):
+        demo = next(d for c, d in demos.items() if c.stem == stem)
+        path = retarget(demo, g1)
+        for side in ("left", "right"):
+            assert path.wrist_error[side].mean() < 0.03, (stem, side)
+            assert path.elbow_error[side].mean() < 10.0, (stem, side)
+
+
+def _robot_demo(robot, q_arms: np.ndarray, times: np.ndarray) -> Demo:
+    """A Demo whose skeleton *is* the robot: FK points of a known joint trajectory."""
+    model = robot.model
+    data = model.createData()
+    n = len(times)
+    pos = np.zeros((n, len(JOINTS), 3))
+    for t in range(n):
+        q = np.array(robot.standing_q)
+        q[list(robot.limbs["left_arm"]) + list(robot.limbs["right_arm"])] = q_arms[t]
+        pin.framesForwardKinematics(model, data, q)
+        for side, p in (("left", "l"), ("right", "r")):
+            for role in ("shoulder", "elbow", "wrist"):
+                pos[t, JOINT_INDEX[f"{p}_{role}"]] = data.oMf[robot.frame_ids[f"{side}_{role}"]].translation
+            pos[t, JOINT_INDEX[f"{p}_hand"]] = pos[t, JOINT_INDEX[f"{p}_wrist"]]
+    mid = 0.5 * (robot.shoulders["left"] + robot.shoulders["right"])
+    for name, dz in (("pelvis", -0.3), ("chest", -0.1), ("neck", 0.05), ("head", 0.15)):
+        pos[:, JOINT_INDEX[name]] = mid + np.array([0.0, 0.0, dz])
+    return Demo(source="synthetic", times=times, positions=pos, skeleton="robot")
+
+
+@pytest.mark.parametrize("robot_name, tol", [("romeo", 0.005), ("icub", 0.005), ("g1", 0.03)])
+def test_fk_of_output_matches_targets_on_a_reachable_motion(robot_name, tol):
+    """Synthesize targets from FK of a known smooth joint trajectory, retarget, compare.
+
+    Romeo's and iCub's shoulder axes meet in one point, so the targets are
+    exactly reachable; G1's shoulder frame moves ~4 mm with shoulder pitch,
+    which shifts the demo's shoulder (and body frame) by ~1% of the arm.
+    """
+    robot = load_robot(robot_name)
+    arms = list(robot.limbs["left_arm"]) + list(robot.limbs["right_arm"])
+    lo, hi = robot.lower[arms], robot.upper[arms]
+    times = np.arange(150) / 30.0
+    # a smooth, slow trajectory well inside the limits
+    phase = np.linspace(0, 2 * np.pi, len(times))[:, None]
+    amp = 0.2 * (hi - lo) * np.array([0.5, 0.3, 0.4, 0.3] * 2)
+    centre = np.clip(robot.standing_q[arms], lo + amp + 0.1, hi - amp - 0.1)
+    q_true = centre + amp * np.sin(phase + np.arange(len(arms)))
+    assert np.all(np.abs(np.diff(q_true, axis=0)) < np.outer(np.diff(times), robot.velocity[arms]))
+    demo = _robot_demo(robot, q_true, times)
+    targets = normalize(demo)
+    path = solve(targets, robot, limbs=("left_arm", "right_arm"))
+    _check_path(path, robot, ("left_arm", "right_arm"))
+    for side in ("left", "right"):
+        assert path.wrist_error[side].max() < tol, side
+        assert path.elbow_error[side].mean() < (1.0 if tol < 0.01 else 5.0), side
+        # and the reported error is what FK of the output says
+        problem = arm_problem(robot, side)
+        wrist, _ = problem.targets(targets)
+        for t in (0, 75, 149):
+            _, _, w = problem.points(path.q[t, list(problem.joints)])
+            assert np.isclose(np.linalg.norm(w - wrist[t]) / problem.length, path.wrist_error[side][t], atol=1e-9)
+
+
+def test_normalization_ignores_heading_and_position(demos):
+    demo = next(d for c, d in demos.items() if "wave-right" in c.stem)
+    a = 1.1
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    moved = Demo(source="moved", times=demo.times, positions=demo.positions @ R.T + np.array([3.0, -2.0, 0.1]))
+    t1, t2 = normalize(Demo(source="x", times=demo.times, positions=demo.positions)), normalize(moved)
+    for side in ("left", "right"):
+        assert np.allclose(t1.arms[side].wrist, t2.arms[side].wrist, atol=1e-9)
+        assert np.allclose(t1.arms[side].elbow, t2.arms[side].elbow, atol=1e-9)
+    assert np.allclose(t1.torso, t2.torso, atol=1e-9)
+    for side in ("left", "right"):
+        assert np.allclose(np.linalg.norm(t1.arms[side].elbow_direction, axis=1), 1.0)
+
+
+def test_velocity_bound_holds_on_a_fast_clip(demos):
+    """The dance is faster than talos can go: the bound holds, and is reported."""
+    demo = next(d for c, d in demos.items() if "punch" in c.stem)
+    talos = load_robot("talos")
+    path = retarget(demo, talos)
+    _check_path(path, talos, LIMBS)
+    assert np.any(path.bound == BOUND_VELOCITY)
+    assert path.bound_frames
+
+
+def test_cache_returns_identical_arrays_and_recovers_from_corruption(demos, tmp_path):
+    demo = next(d for c, d in demos.items() if c.stem == "dataset-1_bye_normal_001")
+    robot = load_robot("romeo")
+    cache = Cache(tmp_path)
+    first = retarget(demo, robot, cache=cache)
+    key = cache_key(demo, robot, LIMBS, RetargetOptions())
+    file = cache.file(key)
+    assert file.is_file()
+    second = retarget(demo, robot, cache=cache)
+    assert np.array_equal(first.q, second.q) and np.array_equal(first.times, second.times)
+    assert np.array_equal(first.bound, second.bound)
+    assert first.joint_names == second.joint_names and first.limbs == second.limbs
+    for side in ("left", "right"):
+        assert np.array_equal(first.wrist_error[side], second.wrist_error[side])
+    # different options, different key
+    assert cache_key(demo, robot, LIMBS, RetargetOptions(elbow_weight=0.5)) != key
+    # corrupt the file: it is ignored, recomputed and rewritten
+    file.write_bytes(b"not an npz")
+    third = retarget(demo, robot, cache=cache)
+    assert np.array_equal(first.q, third.q)
+    assert cache.get(key) is not None
+    file.write_bytes(file.read_bytes()[:200])          # truncated
+    assert np.array_equal(retarget(demo, robot, cache=cache).q, first.q)
+
+
+def test_using_phrases():
+    assert limbs_for("left arm") == ("left_arm",)
+    assert limbs_for("Both  Arms") == ("left_arm", "right_arm")
+    assert limbs_for("upper body") == LIMBS
+    with pytest.raises(MscriptError) as exc:
+        limbs_for("left amr")
+    assert exc.value.hint == "did you mean 'left arm'?"
+
+
+def _args(parser_args):
+    parser = argparse.ArgumentParser()
+    command.add_arguments(parser)
+    return parser.parse_args(parser_args)
+
+
+def test_command_writes_csv(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("MSCRIPT_CACHE", str(tmp_path / "cache"))
+    clip = DEMOS / "bandai1" / "dataset-1_guide_normal_001.bvh"
+    out = tmp_path / "out" / "guide.csv"
+    assert command.run(_args([str(clip), "--robot", "g1", "--using", "left arm", "-o", str(out)])) == 0
+    printed = capsys.readouterr().out
+    assert "86 frames" in printed and "left wrist error" in printed
+    rows = list(csv.reader(out.open()))
+    g1 = load_robot("g1")
+    assert rows[0] == ["time", *g1.joint_names]
+    table = np.array(rows[1:], dtype=float)
+    assert table.shape == (86, 1 + g1.n_joints)
+    assert table[0, 0] == 0.0 and np.isclose(table[-1, 0], 85 / 30, atol=1e-4)
+    right = [1 + i for i in g1.limbs["right_arm"]]
+    assert np.allclose(table[:, right], g1.standing_q[list(g1.limbs["right_arm"])])
+    assert list(tmp_path.joinpath("cache").rglob("*.npz"))       # cached
+    assert not list(out.parent.glob("*.tmp"))                     # atomic write left nothing behind
+
+
+def test_command_errors_are_mscript_errors(tmp_path):
+    clip = DEMOS / "bandai1" / "dataset-1_guide_normal_001.bvh"
+    with pytest.raises(MscriptError):
+        command.run(_args([str(clip), "--robot", "g2", "-o", str(tmp_path / "x.csv"), "--no-cache"]))
+    with pytest.raises(MscriptError):
+        command.run(_args([str(clip), "--robot", "g1", "--using", "legs", "-o", str(tmp_path / "x.csv")]))
