@@ -103,6 +103,96 @@ def _cmd_fmt(args: argparse.Namespace) -> int:
     return status
 
 
+# -- run ----------------------------------------------------------------------
+
+def _percent(text: str) -> float:
+    t = text.strip()
+    try:
+        v = float(t[:-1]) / 100.0 if t.endswith("%") else float(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a fraction like 80% or 0.8, not '{text}'") from None
+    if not (0 < v <= 1):
+        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 100%], not '{text}'")
+    return v
+
+
+def _hertz(text: str) -> float:
+    t = text.strip()
+    t = t[:-2] if t.lower().endswith("hz") else t
+    try:
+        v = float(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a rate like 100 or 100Hz, not '{text}'") from None
+    if not (0 < v <= 10000):
+        raise argparse.ArgumentTypeError(f"expected a rate in (0, 10000] Hz, not '{text}'")
+    return v
+
+
+def _add_run(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", metavar="FILE", help="the .motion script to perform")
+    p.add_argument("-o", "--output", metavar="OUT",
+                   help="where to write the trajectory: .csv, .json, .npz or .yaml (ROS 2 "
+                        "JointTrajectory); default: FILE's name with .csv, in the current folder")
+    p.add_argument("--robot", metavar="NAME", help="perform on this robot instead of the script's")
+    p.add_argument("--rate", metavar="HZ", type=_hertz, default=100.0,
+                   help="output samples per second (default 100)")
+    p.add_argument("--velocity-scale", metavar="FRACTION", type=_percent, default=1.0,
+                   help="use this fraction of every joint's velocity limit, e.g. 80%% (default 100%%)")
+    p.add_argument("--fastest", action="store_true",
+                   help="as fast as the limits allow, instead of the demonstrated tempo")
+    p.add_argument("--allow-unsafe", action="store_true",
+                   help="write the trajectory even if validation fails (the violations go into its metadata)")
+    p.add_argument("--no-collision", action="store_true", help="skip the self-collision check")
+    p.add_argument("--no-cache", action="store_true", help="do not use the cache of retargeted clips")
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from mscript.interpreter import Interpreter, RunOptions
+
+    script = Path(args.file)
+    if not script.is_file():
+        _eprint(f"{args.file}: error: no such file")
+        return EXIT_ERRORS
+    out = Path(args.output) if args.output else Path(script.stem + ".csv")
+    from mscript.export import FORMATS, write_trajectory
+
+    if out.suffix.lower() not in FORMATS:
+        _eprint(f"error: cannot write '{out}': unknown format; use one of {', '.join(sorted(FORMATS))}")
+        return EXIT_USAGE
+    interp = Interpreter(RunOptions(robot=args.robot, rate=args.rate, velocity_scale=args.velocity_scale,
+                                    fastest=args.fastest, allow_unsafe=args.allow_unsafe,
+                                    collision=not args.no_collision, cache=not args.no_cache))
+    if sys.stderr.isatty():
+        def status(label: str) -> None:
+            sys.stderr.write(f"\r\x1b[Kretargeting {label} ...")
+            sys.stderr.flush()
+
+        interp.progress = status
+    try:
+        traj = interp.run_file(script)
+    except MscriptError as exc:
+        if interp.progress is not None:
+            sys.stderr.write("\r\x1b[K")
+        for w in interp.warnings:
+            _eprint(w.render())
+        _eprint(exc.render())
+        return EXIT_ERRORS
+    finally:
+        if interp.progress is not None:
+            sys.stderr.write("\r\x1b[K")
+    for w in interp.warnings:
+        _eprint(w.render())
+    write_trajectory(traj, out)
+    report = interp.last_report
+    print(f"{script}: {traj.duration:.2f} s on {traj.robot}, {traj.n_samples} samples at {traj.rate:g} Hz "
+          f"-> {out}")
+    if report is not None and hasattr(report, "summary"):
+        print(report.summary())
+    if interp.warnings:
+        print(f"{len(interp.warnings)} warning{'s' if len(interp.warnings) != 1 else ''}")
+    return EXIT_OK
+
+
 # -- the parser ---------------------------------------------------------------
 
 def _external(module: str) -> tuple[Callable, Callable]:
@@ -131,10 +221,15 @@ def _subcommands() -> dict[str, tuple[str, Callable, Callable]]:
         "check": ("check scripts and report every error", add_check, _cmd_check),
         "fmt": ("format scripts into canonical form", add_fmt, _cmd_fmt),
     }
+    cmds["run"] = ("perform a script: a validated, time-parameterized joint trajectory", _add_run, _cmd_run)
     here = Path(__file__).resolve().parent
-    if (here / "retarget" / "command.py").is_file():
-        add, run = _external("mscript.retarget.command")
-        cmds["retarget"] = ("retarget a demonstration onto a robot (dense joint angles)", add, run)
+    for name, module, help_text in (
+        ("retarget", "mscript.retarget.command", "retarget a demonstration onto a robot (dense joint angles)"),
+        ("keyframes", "mscript.keyframes.command", "extract the key frames of a demonstration (paper 4.1)"),
+    ):
+        if (here / Path(*module.split(".")[1:])).with_suffix(".py").is_file():
+            add, run = _external(module)
+            cmds[name] = (help_text, add, run)
     return cmds
 
 

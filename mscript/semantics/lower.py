@@ -167,7 +167,13 @@ class _Lowerer:
         self.memo: dict[str, MotionIR] = {}
 
     def motion(self, m: A.Motion) -> MotionIR:
-        return _apply(self.name(m.name.name, m.name.span), m.transforms, "")
+        """A motion reference: wrapped in a one-item Sequence that carries
+        the reference's own text and span (so messages point at the step
+        that asked for the motion, not only at its definition)."""
+        from mscript.syntax.printer import format_motion
+
+        ir = _apply(self.name(m.name.name, m.name.span), m.transforms, "")
+        return Sequence((ir,), format_motion(m), m.span)
 
     def name(self, name: str, span: Span | None) -> MotionIR:
         if name in self.memo:

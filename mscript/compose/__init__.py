@@ -1,0 +1,324 @@
+"""Composition: MotionIR on one robot becomes a list of untimed pieces.
+
+``flatten`` walks the IR and returns :class:`Piece` values, each a stretch
+of motion in *demonstrated* time (the tempo the demonstrator used, changed
+by ``speed`` and ``lasting``), one after another:
+
+- a clip is read, trimmed, normalized, edited (rotate, scale, mirror act on
+  the normalized targets, paper 4.2-4.3) and retargeted (paper 3), cached on
+  disk by the content of everything it depends on;
+- ``speed``/``lasting``/``reversed`` change the times or order of pieces,
+  ``repeat`` repeats them, ``hold`` is a piece that does not move;
+- ``together`` merges its children onto one time grid: each drives its own
+  joints, and a shorter child holds its last posture.
+
+A piece says which joints it drives; ``fill`` then gives every undriven
+joint the posture it had at the end of the previous piece (the robot starts
+at its standing posture), so an arm that is not part of a step stays where
+it was. Timing (``mscript.timing``) turns the pieces, and the transitions
+between them, into a trajectory.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from mscript import __version__
+from mscript.errors import Diagnostic, MscriptError, Span
+from mscript.semantics import lower as L
+
+__all__ = ["Piece", "BuildContext", "flatten", "fill", "demonstrated_duration"]
+
+COMPOSE_VERSION = "compose-1"
+
+
+@dataclass(frozen=True, eq=False)
+class Piece:
+    """A stretch of motion in demonstrated time.
+
+    Attributes:
+        times: ``(n,)`` seconds from 0, increasing (n >= 2).
+        q: ``(n, n_joints)`` rad; only the ``driven`` columns are meaningful
+            until :func:`fill` has run.
+        driven: ``(n_joints,)`` bool, the joints this piece moves.
+        label: what made it, e.g. ``greeting > wave_left repeat 2``.
+        span: the script text that asked for it.
+        hold: True for ``hold``: the robot keeps its posture.
+    """
+
+    times: np.ndarray
+    q: np.ndarray
+    driven: np.ndarray
+    label: str
+    span: Span | None = None
+    hold: bool = False
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1] - self.times[0])
+
+
+@dataclass
+class BuildContext:
+    """What building a motion for one robot needs; no globals.
+
+    Attributes:
+        robot: the :class:`mscript.robots.Robot`.
+        cache: a :class:`mscript.retarget.Cache`, or None for no disk cache.
+        options: :class:`mscript.retarget.RetargetOptions`.
+        warnings: collected :class:`Diagnostic` warnings, in order.
+        progress: called as ``progress(label)`` before each clip is built.
+    """
+
+    robot: object
+    cache: object | None = None
+    options: object | None = None
+    warnings: list[Diagnostic] = field(default_factory=list)
+    progress: Callable[[str], None] | None = None
+    _memo: dict = field(default_factory=dict)
+    _warned: set = field(default_factory=set)
+
+    def warn(self, message: str, span: Span | None, hint: str | None = None) -> None:
+        key = (message, span)
+        if key not in self._warned:
+            self._warned.add(key)
+            self.warnings.append(Diagnostic(message, span, hint, "warning"))
+
+
+# -- clips ----------------------------------------------------------------------
+
+def _clip_key(clip: L.Clip, ctx: BuildContext, limbs: tuple[str, ...]) -> str:
+    from mscript.retarget.cache import ALGORITHM_VERSION
+
+    h = hashlib.sha256()
+    robot = ctx.robot
+    for part in (COMPOSE_VERSION, ALGORITHM_VERSION, __version__, ctx.options.key(), ",".join(limbs),
+                 repr(clip.trim), repr([(e.kind, e.value, e.axis) for e in clip.edits])):
+        h.update(part.encode())
+        h.update(b"\0")
+    h.update(Path(clip.demo).read_bytes())
+    h.update(b"\0")
+    h.update(robot.profile.text if isinstance(robot.profile.text, bytes) else str(robot.profile.text).encode())
+    h.update(Path(robot.urdf_path).read_bytes())
+    return h.hexdigest()
+
+
+def _trim(demo, window: tuple[float, float], span: Span | None, ctx: BuildContext):
+    from mscript.demos.types import Demo
+
+    start, end = window
+    if start >= demo.duration:
+        raise MscriptError(f"the trim starts at {start:g} s but '{Path(demo.source).name}' lasts only "
+                           f"{demo.duration:.2f} s", span)
+    if end > demo.duration + 1e-9:
+        ctx.warn(f"the trim ends at {end:g} s but '{Path(demo.source).name}' lasts only "
+                 f"{demo.duration:.2f} s: kept up to its end", span)
+    sel = (demo.times >= start - 1e-9) & (demo.times <= end + 1e-9)
+    if sel.sum() < 2:
+        raise MscriptError(f"the trim {start:g}s..{end:g}s keeps fewer than two frames of "
+                           f"'{Path(demo.source).name}'", span)
+    t = demo.times[sel]
+    return Demo(
+        source=demo.source,
+        times=t - t[0],
+        positions=demo.positions[sel],
+        orientations=None if demo.orientations is None else demo.orientations[sel],
+        arm_lengths=demo.arm_lengths,
+        hand_flex=None if demo.hand_flex is None else demo.hand_flex[sel],
+        skeleton=demo.skeleton,
+        meta=dict(demo.meta),
+    )
+
+
+def _apply_edits(targets, edits: tuple[L.Edit, ...], ctx: BuildContext):
+    from mscript import edit as E
+
+    for e in edits:
+        if e.kind == "rotate":
+            targets, warns = E.rotate(targets, e.value, axis=e.axis, span=e.span)
+        elif e.kind == "scale":
+            targets, warns = E.scale(targets, e.value, span=e.span)
+        elif e.kind == "mirror":
+            targets, warns = E.mirror(targets, span=e.span)
+        else:  # pragma: no cover - lowering makes only these
+            raise MscriptError(f"unknown edit '{e.kind}'", e.span)
+        for w in warns:
+            ctx.warn(w.message, w.span, w.hint)
+    return targets
+
+
+def _robot_limbs(clip: L.Clip, ctx: BuildContext) -> tuple[str, ...]:
+    from mscript.retarget import LIMBS
+
+    robot = ctx.robot
+    limbs = []
+    for limb in LIMBS:
+        if limb not in clip.limbs:
+            continue
+        if not robot.limbs.get(limb):
+            if ("no-limb", limb) not in ctx._warned:
+                ctx._warned.add(("no-limb", limb))
+                ctx.warn(f"{robot.name} has no {limb.replace('_', ' ')} joints: the "
+                         f"{limb.replace('_', ' ')} part of '{clip.name}' (and of any other motion) "
+                         "is skipped", clip.span)
+            continue
+        limbs.append(limb)
+    return tuple(limbs)
+
+
+def _build_clip(clip: L.Clip, ctx: BuildContext) -> "object":
+    """The retarget JointPath of a clip (cached in memory and on disk)."""
+    from mscript.demos import read_demo
+    from mscript.retarget import RetargetOptions, normalize, solve
+
+    ctx.options = ctx.options or RetargetOptions()
+    limbs = _robot_limbs(clip, ctx)
+    memo_key = (clip.demo, clip.trim, tuple((e.kind, e.value, e.axis) for e in clip.edits), limbs)
+    if memo_key in ctx._memo:
+        return ctx._memo[memo_key]
+    if ctx.progress:
+        ctx.progress(clip.name)
+    key = None
+    path = None
+    if ctx.cache is not None:
+        try:
+            key = _clip_key(clip, ctx, limbs)
+        except OSError as exc:
+            raise MscriptError(f"cannot read '{clip.demo}': {exc.strerror or exc}", clip.span) from None
+        path = ctx.cache.get(key)
+    if path is None:
+        demo = read_demo(clip.demo)
+        if clip.trim is not None:
+            demo = _trim(demo, clip.trim, clip.span, ctx)
+        targets = _apply_edits(normalize(demo), clip.edits, ctx)
+        path = solve(targets, ctx.robot, limbs or ("left_arm",), ctx.options) if limbs else None
+        if path is None:
+            raise MscriptError(f"'{clip.name}' drives no joint of {ctx.robot.name}", clip.span)
+        if ctx.cache is not None and key is not None:
+            ctx.cache.put(key, path)
+    ctx._memo[memo_key] = (path, limbs)
+    return ctx._memo[memo_key]
+
+
+# -- flattening -------------------------------------------------------------------
+
+def _join(trail: str, label: str) -> str:
+    return f"{trail} > {label}" if trail and label else (label or trail)
+
+
+def _retime(pieces: list[Piece], factor: float) -> list[Piece]:
+    """Demonstrated times divided by ``factor`` (2 = twice as fast)."""
+    return [replace(p, times=p.times / factor) for p in pieces]
+
+
+def demonstrated_duration(pieces: list[Piece]) -> float:
+    """Total demonstrated time of pieces (transitions not counted), seconds."""
+    return float(sum(p.duration for p in pieces))
+
+
+def _merge_together(children: list[list[Piece]], n_joints: int, label: str,
+                    span: Span | None, node: L.Together) -> Piece:
+    """Children at the same time on one time grid (the finest frame time)."""
+    flat: list[Piece] = []
+    for pieces in children:
+        if not pieces:
+            continue
+        if len(pieces) == 1:
+            flat.append(pieces[0])
+            continue
+        # a child that is itself a sequence: its pieces back to back
+        t_all, q_all, off = [], [], 0.0
+        driven = np.zeros(n_joints, bool)
+        for p in pieces:
+            t_all.append(p.times - p.times[0] + off)
+            q_all.append(p.q)
+            off = t_all[-1][-1] + 1e-3
+            driven |= p.driven
+        flat.append(Piece(np.concatenate(t_all), np.concatenate(q_all), driven, pieces[0].label, pieces[0].span))
+    if not flat:
+        raise MscriptError("'together' has nothing to perform", span)
+    dt = min(float(np.min(np.diff(p.times))) for p in flat if len(p.times) > 1)
+    dt = max(dt, 1e-3)
+    total = max(p.duration for p in flat)
+    n = int(np.ceil(total / dt - 1e-9)) + 1
+    grid = np.linspace(0.0, total, max(n, 2))
+    q = np.zeros((len(grid), n_joints))
+    driven = np.zeros(n_joints, bool)
+    for p in flat:
+        cols = np.where(p.driven & ~driven)[0]
+        t = p.times - p.times[0]
+        idx = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(t) - 2)
+        u = np.clip((grid - t[idx]) / np.maximum(t[idx + 1] - t[idx], 1e-12), 0.0, 1.0)
+        sub = p.q[:, cols]
+        q[:, cols] = sub[idx] * (1 - u)[:, None] + sub[idx + 1] * u[:, None]
+        driven[cols] = True
+    return Piece(grid, q, driven, label, span)
+
+
+def flatten(ir: L.MotionIR, ctx: BuildContext, trail: str = "", site: Span | None = None) -> list[Piece]:
+    """The pieces of ``ir`` on ``ctx.robot``, in order (see the module doc)."""
+    n_joints = ctx.robot.n_joints
+    if isinstance(ir, L.Clip):
+        path, limbs = _build_clip(ir, ctx)
+        driven = np.zeros(n_joints, bool)
+        for limb in limbs:
+            driven[list(ctx.robot.limbs[limb])] = True
+        return [Piece(np.asarray(path.times, float), np.asarray(path.q, float), driven,
+                      _join(trail, ir.name) if not trail.endswith(ir.name) else trail,
+                      site or ir.span)]
+    if isinstance(ir, L.Hold):
+        q = np.zeros((2, n_joints))
+        return [Piece(np.array([0.0, ir.seconds]), q, np.zeros(n_joints, bool),
+                      _join(trail, f"hold {ir.seconds:g}s"), ir.span, hold=True)]
+    if isinstance(ir, L.Sequence):
+        sub_trail = _join(trail, ir.label) if ir.label and ir.label != "play" else trail
+        out: list[Piece] = []
+        for item in ir.items:
+            out.extend(flatten(item, ctx, sub_trail, ir.span if ir.label != "play" else site))
+        return out
+    if isinstance(ir, L.Together):
+        children = [flatten(c, ctx, "", None) for c in ir.items]
+        labels = " + ".join(p[0].label for p in children if p)
+        return [_merge_together(children, n_joints, _join(trail, f"together({labels})"), site or ir.span, ir)]
+    if isinstance(ir, L.Retime):
+        pieces = flatten(ir.child, ctx, trail, site)
+        if ir.kind == "speed":
+            return _retime(pieces, ir.value)
+        if ir.kind == "lasting":
+            total = demonstrated_duration(pieces)
+            if total <= 0:
+                raise MscriptError("'lasting' of a motion that takes no time", ir.span)
+            return _retime(pieces, total / ir.value)
+        if ir.kind == "reversed":
+            return [replace(p, times=p.times[-1] - p.times[::-1], q=p.q[::-1].copy()) for p in reversed(pieces)]
+        raise MscriptError(f"unknown time edit '{ir.kind}'", ir.span)  # pragma: no cover
+    if isinstance(ir, L.Repeat):
+        pieces = flatten(ir.child, ctx, trail, site)
+        return pieces * ir.count
+    if isinstance(ir, L.Stochastic):
+        raise MscriptError(f"stochastic '{ir.name}' cannot be performed yet: the stochastic model is "
+                           "not built in this version", ir.span,
+                           "compose it from actions with behaviours and scenarios for now")
+    raise MscriptError(f"cannot perform {type(ir).__name__}")  # pragma: no cover
+
+
+def fill(pieces: list[Piece], start: np.ndarray) -> list[Piece]:
+    """Undriven joints keep the posture of the end of the previous piece.
+
+    ``start`` ``(n_joints,)`` is where the robot is before the first piece
+    (its standing posture). Returns new pieces with every column set.
+    """
+    state = np.asarray(start, float).copy()
+    out = []
+    for p in pieces:
+        q = np.array(p.q, float, copy=True)
+        keep = ~p.driven
+        q[:, keep] = state[keep]
+        out.append(replace(p, q=q))
+        state = q[-1].copy()
+    return out
