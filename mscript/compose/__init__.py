@@ -208,6 +208,8 @@ def _build_clip(clip: L.Clip, ctx: BuildContext) -> "object":
 # -- flattening -------------------------------------------------------------------
 
 def _join(trail: str, label: str) -> str:
+    if trail and label and trail.rsplit(" > ", 1)[-1] == label:
+        return trail
     return f"{trail} > {label}" if trail and label else (label or trail)
 
 
@@ -269,7 +271,7 @@ def flatten(ir: L.MotionIR, ctx: BuildContext, trail: str = "", site: Span | Non
         for limb in limbs:
             driven[list(ctx.robot.limbs[limb])] = True
         return [Piece(np.asarray(path.times, float), np.asarray(path.q, float), driven,
-                      _join(trail, ir.name) if not trail.endswith(ir.name) else trail,
+                      _join(trail, ir.name),
                       site or ir.span)]
     if isinstance(ir, L.Hold):
         q = np.zeros((2, n_joints))
