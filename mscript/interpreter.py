@@ -148,7 +148,7 @@ class Interpreter:
     def build(self, ir, robot):
         """MotionIR on ``robot`` to a validated Trajectory."""
         from mscript.compose import BuildContext, fill, flatten
-        from mscript.timing.build import time_pieces
+        from mscript.compose.timed import time_pieces
 
         ctx = BuildContext(robot=robot, cache=self.cache(), progress=self.progress)
         pieces = fill(flatten(ir, ctx), robot.standing_q)
@@ -157,6 +157,7 @@ class Interpreter:
                                             velocity_scale=self.options.velocity_scale,
                                             fastest=self.options.fastest)
         self.warnings.extend(timing_warnings)
+        self.warnings = self._dedupe(self.warnings)
         return self._validate(traj, robot)
 
     def _validate(self, traj, robot):
@@ -183,6 +184,16 @@ class Interpreter:
                            "(the violations are recorded in the output's metadata)")])
         self.last_report = report
         return traj
+
+    @staticmethod
+    def _dedupe(diags: list[Diagnostic]) -> list[Diagnostic]:
+        seen, out = set(), []
+        for d in diags:
+            key = (d.message, d.span, d.severity)
+            if key not in seen:
+                seen.add(key)
+                out.append(d)
+        return out
 
 
 def run_file(path: str | os.PathLike, robot: str | None = None, **options):
