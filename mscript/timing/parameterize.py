@@ -1,0 +1,713 @@
+"""Time-parameterization of joint paths (toppra) and transitions (ruckig).
+
+Two kinds of :class:`Segment`:
+
+* :func:`time_segment` -- a path through postures at a demonstrated tempo.
+  The postures are joined by a C2 cubic spline whose parameter ``s`` is the
+  demonstrated time (seconds), clamped (zero slope) at both ends so the path
+  starts and ends at rest. toppra finds ``s(t)`` under the joint velocity and
+  acceleration limits (scaled by :data:`TOPPRA_MARGIN`), with one more bound,
+  ``ds/dt <= speed``: the robot is never faster than the demonstrator (times
+  ``speed``), and slower only where a limit forces it. Where it is slower,
+  the segment carries a warning naming the joint(s), the limit, when, and by
+  how much. ``fastest=True`` lifts the tempo bound (time-optimal).
+* :func:`transition` -- a jerk-limited, time-optimal, time-synchronized move
+  from one posture (at rest, or from a given state) to another at rest, by
+  ruckig (offline).
+
+Neither is a finished trajectory: toppra's reference has no jerk limit (its
+acceleration is piecewise constant in ``s``). :func:`mscript.timing.sample`
+turns segments into a :class:`~mscript.timing.Trajectory` that obeys all four
+limits at every sample.
+
+toppra and scipy are imported inside the functions (toppra imports matplotlib,
+over a second); ruckig too.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from mscript.errors import Diagnostic, MscriptError, Span
+from mscript.timing.limits import Limits
+from mscript.timing.trajectory import SourceInterval
+
+__all__ = [
+    "Segment",
+    "SlowDown",
+    "time_segment",
+    "transition",
+    "uniform_scaling_duration",
+    "toppra_optimal_duration",
+    "TOPPRA_MARGIN",
+    "MAX_GRID_STEP",
+]
+
+#: toppra plans with ``v_max`` and ``a_max`` times this. Its constant-
+#: acceleration output meets the limits at the grid points and overshoots
+#: acceleration between them by at most ~1.5% (measured); the margin keeps
+#: the reference inside the hard limits, and the ruckig stage (hard limits)
+#: guarantees them. 0.97 costs at most 3% of time where velocity binds.
+TOPPRA_MARGIN = 0.97
+
+#: toppra's acceleration limits are ``a_max`` times this (and the margin):
+#: its reference switches acceleration instantly, the jerk stage needs
+#: ``a / j_max`` to do it, and keeps to the reference's timing only with
+#: acceleration to spare (see :mod:`mscript.timing.sample`).
+ACCELERATION_SHARE = 0.5
+
+#: Largest grid step, seconds of demonstrated time: key frames far apart get
+#: grid points in between (dense frames at >= 25 Hz use one per posture).
+MAX_GRID_STEP = 0.04
+
+#: The first and last grid intervals are split geometrically this many times
+#: (at 1/2, 1/4, ... of the interval) so the rest-to-rest ramp costs next to no
+#: time: a path demonstrated from rest plays at its tempo from the first instant.
+END_REFINEMENT = 10
+
+#: In fastest mode ``ds/dt`` is still bounded, by this times ``speed``: a
+#: stretch where nothing moves would otherwise take zero time and make the
+#: problem ill-conditioned (sd up to 1e8).
+FASTEST_TEMPO_CAP = 100.0
+
+#: A stretch is reported as slowed down when it needs this much more time
+#: than demonstrated (ratio), and at least :data:`SLOWDOWN_MIN_EXTRA` seconds.
+SLOWDOWN_RATIO = 1.05
+SLOWDOWN_MIN_EXTRA = 0.02
+#: Slowed stretches closer than this (seconds of demonstrated time) are merged.
+SLOWDOWN_MERGE_GAP = 0.1
+
+#: Input postures may lie outside the position limits by this much (rad).
+POSITION_TOLERANCE = 1e-6
+
+_log = logging.getLogger(__name__)
+
+Evaluate = Callable[[np.ndarray], "tuple[np.ndarray, np.ndarray, np.ndarray]"]
+
+
+@dataclass(frozen=True)
+class SlowDown:
+    """A stretch of a path that the limits force to play slower than demonstrated.
+
+    Attributes:
+        demo_start, demo_end: where, seconds of demonstrated time from the
+            segment's first posture.
+        start, end: the same stretch in the timed segment, seconds from its start.
+        ratio: timed / demonstrated duration of the stretch (>= 1; speed applied).
+        joints: URDF names of the joints whose limits bind there, most binding first.
+        kinds: for each joint, ``"velocity"`` or ``"acceleration"``.
+    """
+
+    demo_start: float
+    demo_end: float
+    start: float
+    end: float
+    ratio: float
+    joints: tuple[str, ...]
+    kinds: tuple[str, ...]
+
+
+@dataclass(frozen=True, eq=False)
+class Segment:
+    """One timed piece of a motion, before sampling.
+
+    Attributes:
+        kind: ``"path"`` (toppra reference, not jerk-limited) or
+            ``"transition"`` (ruckig, jerk-limited: sampled as it is).
+        label: what it is, for messages and the source map.
+        span: the script construct that produced it (None if inserted).
+        joint_names: ``(n_joints,)``.
+        duration: seconds of the reference.
+        evaluate: ``evaluate(t) -> (q, qd, qdd)`` for times ``t`` ``(m,)``
+            seconds in ``[0, duration]`` (clipped), each ``(m, n_joints)``.
+        q_start, q_end: ``(n_joints,)`` first and last posture, rad.
+        v_start, a_start: ``(n_joints,)`` state at the start (zero for paths).
+        demonstrated: the demonstrated duration divided by ``speed``, seconds
+            (None for transitions).
+        warnings: slow-down warnings (:class:`~mscript.errors.Diagnostic`).
+        slowdowns: the same, as values.
+        parts: sub-intervals (reference times within the segment) that other
+            script constructs produced, for the source map.
+        info: numbers about how it was timed (grid size, speed, fastest...).
+    """
+
+    kind: str
+    label: str
+    span: Span | None
+    joint_names: tuple[str, ...]
+    duration: float
+    evaluate: Evaluate = field(repr=False)
+    q_start: np.ndarray = field(repr=False)
+    q_end: np.ndarray = field(repr=False)
+    v_start: np.ndarray = field(repr=False)
+    a_start: np.ndarray = field(repr=False)
+    demonstrated: float | None = None
+    warnings: tuple[Diagnostic, ...] = ()
+    slowdowns: tuple[SlowDown, ...] = ()
+    parts: tuple[SourceInterval, ...] = ()
+    info: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        for name in ("q_start", "q_end", "v_start", "a_start"):
+            a = np.array(getattr(self, name), dtype=np.float64)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    @property
+    def jerk_limited(self) -> bool:
+        return self.kind == "transition"
+
+
+# ---------------------------------------------------------------- helpers
+
+
+def _silence_toppra() -> None:
+    for name in ("toppra", "matplotlib"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+def _where(span: Span | None, label: str) -> str:
+    return f"'{label}'" if label else "the motion"
+
+
+def joint_phrase(name: str) -> str:
+    """``left_elbow_joint`` -> ``left elbow``."""
+    base = name[:-6] if name.endswith("_joint") else name
+    return base.replace("_", " ")
+
+
+def _check_postures(q, t_demo, limits: Limits, label: str, span: Span | None):
+    what = _where(span, label)
+    try:
+        q = np.array(q, dtype=np.float64)
+        t = np.array(t_demo, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise MscriptError(f"cannot time {what}: postures and times must be numbers ({exc})", span) from None
+    if q.ndim != 2 or q.shape[1] != limits.n_joints:
+        raise MscriptError(f"cannot time {what}: postures have shape {q.shape}, expected "
+                           f"(n_points, {limits.n_joints}) for {limits.n_joints} joints", span)
+    if t.shape != (q.shape[0],):
+        raise MscriptError(f"cannot time {what}: {t.shape[0] if t.ndim == 1 else t.shape} times for "
+                           f"{q.shape[0]} postures", span)
+    if q.shape[0] < 2:
+        raise MscriptError(f"cannot time {what}: a path needs at least 2 postures, got {q.shape[0]}", span,
+                           hint="a single posture is a hold or a transition target, not a path")
+    if not np.all(np.isfinite(t)):
+        i = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise MscriptError(f"cannot time {what}: time {i} is {t[i]}", span)
+    bad = ~np.isfinite(q)
+    if bad.any():
+        i, j = (int(x[0]) for x in np.nonzero(bad))
+        raise MscriptError(f"cannot time {what}: joint '{limits.joint_names[j]}' is {q[i, j]} at "
+                           f"{t[i] - t[0]:.3f} s (posture {i})", span)
+    dt = np.diff(t)
+    if np.any(dt < 1e-6):
+        i = int(np.flatnonzero(dt < 1e-6)[0])
+        if t[-1] - t[0] <= 0:
+            raise MscriptError(f"cannot time {what}: the path has zero length in time "
+                               f"(all {len(t)} postures at {t[0]:g} s)", span)
+        raise MscriptError(f"cannot time {what}: times must increase, but posture {i + 1} is at "
+                           f"{t[i + 1]:g} s after {t[i]:g} s", span)
+    _check_inside(q, t - t[0], limits, what, span)
+    return q, t
+
+
+def _check_inside(q: np.ndarray, t: np.ndarray | None, limits: Limits, what: str, span: Span | None) -> None:
+    below = q < limits.q_min - POSITION_TOLERANCE
+    above = q > limits.q_max + POSITION_TOLERANCE
+    out = below | above
+    if out.any():
+        over = np.maximum(limits.q_min - q, q - limits.q_max)
+        i, j = np.unravel_index(int(np.argmax(np.where(out, over, -np.inf))), q.shape)
+        when = f" at {t[i]:.3f} s" if t is not None else ""
+        n_out = int(out.any(axis=0).sum())
+        more = f" ({n_out - 1} more joint{'s' if n_out > 2 else ''} outside too)" if n_out > 1 else ""
+        raise MscriptError(
+            f"cannot time {what}: joint '{limits.joint_names[j]}' is {q[i, j]:.4f} rad{when}, outside "
+            f"its limits [{limits.q_min[j]:.4f}, {limits.q_max[j]:.4f}] rad{more}", span,
+            hint="postures must be inside the robot's joint limits (retargeting clips them)")
+
+
+def _grid(s_knots: np.ndarray, max_step: float, end_refinement: int) -> np.ndarray:
+    """Grid points: every knot, intervals longer than ``max_step`` split evenly,
+    the first and last interval split geometrically ``end_refinement`` times."""
+    d = np.diff(s_knots)
+    k = np.maximum(np.ceil(d / max_step - 1e-9).astype(np.int64), 1)
+    # knot i plus k_i - 1 evenly spaced points after it
+    idx = np.repeat(np.arange(len(d)), k)
+    offs = np.arange(len(idx)) - np.repeat(np.cumsum(k) - k, k)
+    pts = s_knots[idx] + d[idx] * offs / k[idx]
+    grid = np.concatenate([pts, s_knots[-1:]])
+    if end_refinement > 0 and len(grid) >= 2:
+        fr = 0.5 ** np.arange(end_refinement, 0, -1)
+        first = grid[0] + (grid[1] - grid[0]) * fr
+        last = grid[-1] - (grid[-1] - grid[-2]) * fr[::-1]
+        if len(grid) == 2:
+            mid = 0.5 * (grid[0] + grid[1])
+            first, last = first[first < mid], last[last > mid]
+            grid = np.concatenate([grid[:1], first, [mid], last, grid[1:]])
+        else:
+            grid = np.concatenate([grid[:1], first, grid[1:-1], last, grid[-1:]])
+    return grid
+
+
+class _Path:
+    """toppra's geometric path protocol over a scipy ``CubicSpline``.
+
+    ``path(s, order)`` -> ``(m, n_joints)`` (or ``(n_joints,)`` for a scalar).
+    """
+
+    def __init__(self, s: np.ndarray, q: np.ndarray):
+        from scipy.interpolate import CubicSpline
+
+        self._s = s
+        self._spline = CubicSpline(s, q, axis=0, bc_type="clamped")
+        self._d = [self._spline, self._spline.derivative(1), self._spline.derivative(2),
+                   self._spline.derivative(3)]
+        self.dof = q.shape[1]
+
+    @property
+    def path_interval(self) -> np.ndarray:
+        return np.array([self._s[0], self._s[-1]])
+
+    @property
+    def waypoints(self):
+        return self._s, self._spline(self._s)
+
+    def __call__(self, s, order: int = 0):
+        return self._d[order](s)
+
+    def eval(self, s):
+        return self(s, 0)
+
+    def evald(self, s):
+        return self(s, 1)
+
+    def evaldd(self, s):
+        return self(s, 2)
+
+
+def _tempo_constraint(sd_max: float):
+    """A toppra constraint ``ds/dt <= sd_max``: a bound on ``x = sd^2`` at every
+    grid point, the same form toppra's own joint-velocity constraint takes."""
+    from toppra.constraint import LinearConstraint
+
+    class TempoConstraint(LinearConstraint):
+        def __init__(self):
+            super().__init__()
+            self.dof = -1  # not a joint constraint
+
+        def get_dof(self):
+            return self.dof
+
+        def compute_constraint_params(self, path, gridpoints, *args, **kwargs):
+            xbound = np.zeros((len(gridpoints), 2))
+            xbound[:, 1] = sd_max * sd_max
+            return None, None, None, None, None, None, xbound
+
+    return TempoConstraint()
+
+
+def _toppra_solve(path: _Path, grid: np.ndarray, v: np.ndarray, a: np.ndarray, sd_cap: float | None):
+    """``sd`` at the grid points, or (None, return code). Rest to rest."""
+    import toppra
+    import toppra.constraint as constraint
+
+    _silence_toppra()
+    cons = [constraint.JointVelocityConstraint(v),
+            constraint.JointAccelerationConstraint(a, discretization_scheme=constraint.DiscretizationType.Interpolation)]
+    if sd_cap is not None:
+        cons.append(_tempo_constraint(sd_cap))
+    instance = toppra.algorithm.TOPPRA(cons, path, gridpoints=grid, solver_wrapper="seidel",
+                                       parametrizer="ParametrizeConstAccel")
+    instance.compute_parameterization(0.0, 0.0)
+    data = instance.problem_data
+    if data.return_code != toppra.algorithm.ParameterizationReturnCode.Ok or data.sd_vec is None:
+        return None, data
+    return np.asarray(data.sd_vec, dtype=np.float64).reshape(-1), data
+
+
+def _const_accel_times(grid: np.ndarray, sd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Grid times and per-interval path accelerations of toppra's
+    ``ParametrizeConstAccel`` (constant ``sdd`` on each grid interval)."""
+    ds = np.diff(grid)
+    x = sd * sd
+    u = 0.5 * np.diff(x) / ds
+    with np.errstate(divide="ignore"):
+        dt = 2.0 * ds / (sd[:-1] + sd[1:])
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    return t, u
+
+
+class _PathReference:
+    """``evaluate(t)`` of a toppra-timed path: toppra's ``ParametrizeConstAccel``,
+    vectorized (the same formulas)."""
+
+    def __init__(self, path: _Path, grid: np.ndarray, sd: np.ndarray, t: np.ndarray, u: np.ndarray):
+        self.path, self.grid, self.sd, self.t, self.u = path, grid, sd, t, u
+
+    def s_at(self, t: np.ndarray):
+        """Path parameter, its rate and its acceleration at times ``t`` ``(m,)``."""
+        t = np.clip(np.asarray(t, dtype=np.float64), 0.0, self.t[-1])
+        i = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.u) - 1)
+        h = t - self.t[i]
+        u = self.u[i]
+        s = self.grid[i] + self.sd[i] * h + 0.5 * u * h * h
+        s = np.clip(s, self.grid[i], self.grid[i + 1])
+        sd = np.maximum(self.sd[i] + u * h, 0.0)
+        return s, sd, u
+
+    def __call__(self, t: np.ndarray):
+        s, sd, u = self.s_at(t)
+        q = self.path(s, 0)
+        d1 = self.path(s, 1)
+        d2 = self.path(s, 2)
+        return q, d1 * sd[:, None], d2 * (sd * sd)[:, None] + d1 * u[:, None]
+
+    def time_of(self, s: np.ndarray) -> np.ndarray:
+        """Reference time at path parameters ``s`` (inverse of ``s_at``)."""
+        s = np.clip(np.asarray(s, dtype=np.float64), self.grid[0], self.grid[-1])
+        i = np.clip(np.searchsorted(self.grid, s, side="right") - 1, 0, len(self.u) - 1)
+        ds = s - self.grid[i]
+        v0 = self.sd[i]
+        v1 = np.sqrt(np.maximum(v0 * v0 + 2 * self.u[i] * ds, 0.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            h = np.where(v0 + v1 > 0, 2 * ds / (v0 + v1), 0.0)
+        return self.t[i] + h
+
+
+def uniform_scaling_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_GRID_STEP) -> float:
+    """Duration (s) of the same path played with one global time scale, the
+    largest one the slowest joint allows: ``c = min(v/|q'|, sqrt(a/|q''|))`` over
+    the path (the baseline that :func:`time_segment` with ``fastest=True`` beats)."""
+    q = np.asarray(q, dtype=np.float64)
+    s = np.asarray(t_demo, dtype=np.float64) - float(t_demo[0])
+    path = _Path(s, q)
+    grid = _grid(s, max_step / 4, 0)
+    d1 = np.abs(path(grid, 1))
+    d2 = np.abs(path(grid, 2))
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        c = min(float(np.min(limits.v_max / d1)), float(np.sqrt(np.min(limits.a_max / d2))))
+    return float(s[-1] / c)
+
+
+def toppra_optimal_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_GRID_STEP,
+                            automatic_grid: bool = False) -> float:
+    """toppra's time-optimal duration (s) for the same path under the hard
+    velocity and acceleration limits (no margin, no jerk limit), rest to rest,
+    ``ds/dt <= FASTEST_TEMPO_CAP`` as in fastest mode:
+    the reference figure for ``fastest=True``. ``automatic_grid`` uses toppra's
+    own grid and its default spline parametrizer instead of ours."""
+    import toppra
+    import toppra.constraint as constraint
+
+    _silence_toppra()
+    q = np.asarray(q, dtype=np.float64)
+    s = np.asarray(t_demo, dtype=np.float64) - float(t_demo[0])
+    path = _Path(s, q)
+    if automatic_grid:
+        cons = [constraint.JointVelocityConstraint(limits.v_max),
+                constraint.JointAccelerationConstraint(limits.a_max)]
+        inst = toppra.algorithm.TOPPRA(cons, path, solver_wrapper="seidel")
+        traj = inst.compute_trajectory(0.0, 0.0)
+        if traj is None:
+            raise MscriptError("toppra found no time-optimal parameterization")
+        return float(traj.duration)
+    grid = _grid(s, max_step, END_REFINEMENT)
+    sd, _ = _toppra_solve(path, grid, limits.v_max, limits.a_max, FASTEST_TEMPO_CAP)
+    if sd is None:
+        raise MscriptError("toppra found no time-optimal parameterization")
+    t, _ = _const_accel_times(grid, sd)
+    return float(t[-1])
+
+
+# ---------------------------------------------------------------- paths
+
+
+def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool = False,
+                 label: str = "", span: Span | None = None,
+                 parts: Sequence[SourceInterval] = (), max_step: float = MAX_GRID_STEP) -> Segment:
+    """Time a path through postures, at the demonstrated tempo where the robot can.
+
+    Args:
+        q: ``(n_points, n_joints)`` postures along the path, rad (dense frames
+            or key frames), inside the position limits; ``n_points >= 2``.
+        t_demo: ``(n_points,)`` demonstrated times, seconds, increasing.
+        limits: the robot's limits (joint order of ``q``'s columns).
+        speed: tempo factor (> 0): ``ds/dt <= speed`` where ``s`` is
+            demonstrated time, so the segment lasts at least
+            ``demonstrated / speed``.
+        fastest: drop the tempo bound: as fast as the velocity and
+            acceleration limits allow (time-optimal), no slow-down warnings.
+        label, span: what and where, for messages and the source map.
+        parts: sub-intervals of the path that other script constructs
+            produced, as ``SourceInterval``s in demonstrated time (seconds
+            from ``t_demo[0]``); mapped to reference times in the result.
+        max_step: largest grid step, seconds of demonstrated time.
+
+    Returns:
+        a ``"path"`` :class:`Segment` at rest at both ends, with a warning
+        per stretch the limits slow down.
+
+    Raises:
+        MscriptError: bad shapes, NaN, times not increasing, fewer than two
+            postures, a posture outside the position limits, or toppra
+            finding no parameterization.
+    """
+    what = _where(span, label)
+    if not (isinstance(speed, (int, float)) and math.isfinite(speed) and speed > 0):
+        raise MscriptError(f"cannot time {what}: speed must be more than 0, got {speed!r}", span)
+    q, t = _check_postures(q, t_demo, limits, label, span)
+    s_knots = t - t[0]
+    path = _Path(s_knots, q)
+    grid = _grid(s_knots, max_step, END_REFINEMENT)
+    v_ref = limits.v_max * TOPPRA_MARGIN
+    a_ref = limits.a_max * (TOPPRA_MARGIN * ACCELERATION_SHARE)
+    sd_cap = speed * (FASTEST_TEMPO_CAP if fastest else 1.0)
+    try:
+        sd, data = _toppra_solve(path, grid, v_ref, a_ref, sd_cap)
+    except (ValueError, ArithmeticError, AssertionError, IndexError) as exc:  # toppra's own failures
+        raise MscriptError(f"cannot time {what}: toppra failed ({exc})", span) from None
+    if sd is None:
+        raise MscriptError(f"cannot time {what}: toppra found no parameterization "
+                           f"({data.return_code.value}){_culprit(path, grid, data, limits)}", span,
+                           hint="the path may turn too sharply for the acceleration limits; "
+                                "smooth it or add postures")
+    t_grid, u = _const_accel_times(grid, sd)
+    if not (np.all(np.isfinite(t_grid)) and np.all(np.isfinite(sd))):
+        i = int(np.flatnonzero(~np.isfinite(t_grid))[0]) if not np.all(np.isfinite(t_grid)) else 0
+        raise MscriptError(f"cannot time {what}: the limits stop the path at {grid[max(i - 1, 0)]:.3f} s "
+                           f"of the demonstration{_culprit(path, grid, data, limits, i)}", span)
+    ref = _PathReference(path, grid, sd, t_grid, u)
+    demonstrated = float(s_knots[-1] / speed)
+    slowdowns: tuple[SlowDown, ...] = ()
+    warnings: tuple[Diagnostic, ...] = ()
+    if not fastest:
+        slowdowns = _slowdowns(path, grid, sd, t_grid, u, speed, v_ref, a_ref, limits)
+        if slowdowns:
+            hint_speed = _even_speed(path, grid, limits, speed)
+            warnings = tuple(_slowdown_warning(sl, limits, label, span, hint_speed if k == 0 else -1.0)
+                             for k, sl in enumerate(slowdowns))
+    mapped = tuple(SourceInterval(float(ref.time_of(np.array([p.start]))[0]),
+                                  float(ref.time_of(np.array([p.end]))[0]), p.label, p.span) for p in parts)
+    zeros = np.zeros(limits.n_joints)
+    return Segment(
+        kind="path", label=label, span=span, joint_names=limits.joint_names,
+        duration=float(t_grid[-1]), evaluate=ref, q_start=q[0], q_end=q[-1], v_start=zeros,
+        a_start=zeros, demonstrated=demonstrated, warnings=warnings, slowdowns=slowdowns,
+        parts=mapped,
+        info={"grid_points": int(len(grid)), "postures": int(len(q)), "speed": float(speed),
+              "fastest": bool(fastest), "toppra_margin": TOPPRA_MARGIN},
+    )
+
+
+def _culprit(path: _Path, grid, data, limits: Limits, i: int | None = None) -> str:
+    """``: joint 'x' (acceleration limit ...) near 1.2 s`` where toppra gave up, if it can tell."""
+    try:
+        if i is None:
+            K = getattr(data, "K", None)
+            if K is None:
+                return ""
+            K = np.asarray(K)
+            bad = np.flatnonzero(~np.all(np.isfinite(K), axis=1) | (K[:, 1] < K[:, 0]))
+            if len(bad) == 0:
+                return ""
+            i = int(bad[-1])
+        d2 = np.abs(path(grid[i:i + 1], 2))[0] / limits.a_max
+        d1 = np.abs(path(grid[i:i + 1], 1))[0] / limits.v_max
+        j = int(np.argmax(np.maximum(d1, d2)))
+        kind = "acceleration" if d2[j] >= d1[j] else "velocity"
+        return f": joint '{limits.joint_names[j]}' ({kind} limit) near {grid[i]:.3f} s"
+    except Exception:  # noqa: BLE001 - best effort diagnosis only
+        return ""
+
+
+def _slowdowns(path, grid, sd, t_grid, u, speed, v_ref, a_ref, limits: Limits) -> tuple[SlowDown, ...]:
+    ds = np.diff(grid)
+    dt = np.diff(t_grid)
+    demo = ds / speed
+    slow = dt > demo * (1 + 0.25 * (SLOWDOWN_RATIO - 1))
+    if not slow.any():
+        return ()
+    # runs of slow intervals, merged across short gaps
+    idx = np.flatnonzero(slow)
+    breaks = np.flatnonzero(grid[idx[1:]] - grid[idx[:-1] + 1] > SLOWDOWN_MERGE_GAP)
+    starts = np.concatenate([[idx[0]], idx[breaks + 1]])
+    ends = np.concatenate([idx[breaks], [idx[-1]]]) + 1  # exclusive interval index
+    d1 = path(grid, 1)
+    d2 = path(grid, 2)
+    x = sd * sd
+    vel_use = np.abs(d1) * sd[:, None] / v_ref
+    u_left = np.concatenate([[0.0], u])
+    u_right = np.concatenate([u, [0.0]])
+    acc_use = np.maximum(np.abs(d1 * u_left[:, None] + d2 * x[:, None]),
+                         np.abs(d1 * u_right[:, None] + d2 * x[:, None])) / a_ref
+    out = []
+    for i0, i1 in zip(starts, ends):
+        t_sum = float(t_grid[i1] - t_grid[i0])
+        d_sum = float((grid[i1] - grid[i0]) / speed)
+        if t_sum - d_sum < SLOWDOWN_MIN_EXTRA or t_sum < SLOWDOWN_RATIO * d_sum:
+            continue
+        pts = slice(i0, i1 + 1)
+        use = np.maximum(vel_use[pts], acc_use[pts])  # (m, n)
+        binding = use >= 0.995
+        counts = binding.sum(axis=0)
+        if counts.max() == 0:
+            order = [int(np.argmax(use.max(axis=0)))]
+        else:
+            order = [int(j) for j in np.lexsort((np.arange(limits.n_joints), -counts)) if counts[j] > 0]
+            order = [j for j in order if counts[j] >= 0.25 * counts.max()][:3]
+        kinds = []
+        for j in order:
+            vmax = float(vel_use[pts, j].max())
+            amax = float(acc_use[pts, j].max())
+            kinds.append("velocity" if vmax >= amax else "acceleration")
+        out.append(SlowDown(
+            demo_start=float(grid[i0]), demo_end=float(grid[i1]), start=float(t_grid[i0]),
+            end=float(t_grid[i1]), ratio=t_sum / d_sum,
+            joints=tuple(limits.joint_names[j] for j in order), kinds=tuple(kinds)))
+    return tuple(out)
+
+
+def _even_speed(path, grid, limits: Limits, speed: float) -> float:
+    """The ``speed`` at which uniform scaling of this path meets the limits (no slow-down)."""
+    d1 = np.abs(path(grid, 1))
+    d2 = np.abs(path(grid, 2))
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        c = min(float(np.min(limits.v_max * TOPPRA_MARGIN / d1)),
+                float(np.sqrt(np.min(limits.a_max * TOPPRA_MARGIN / d2))))
+    return min(c, speed)
+
+
+def _slowdown_warning(sl: SlowDown, limits: Limits, label: str, span: Span | None,
+                      even_speed: float) -> Diagnostic:
+    parts = []
+    for name, kind in zip(sl.joints, sl.kinds):
+        j = limits.joint_names.index(name)
+        if kind == "velocity":
+            lim = f"velocity limit {limits.v_max[j]:.3g} rad/s"
+        else:
+            lim = f"acceleration limit {limits.a_max[j]:.3g} rad/s^2"
+        parts.append(f"the {joint_phrase(name)} ({lim})")
+    who = parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
+    verb = "needs" if len(parts) == 1 else "need"
+    pct = (sl.ratio - 1) * 100
+    prefix = f"{label}: " if label else ""
+    msg = (f"{prefix}{who} {verb} {pct:.0f}% more time than demonstrated between "
+           f"{sl.demo_start:.2f} s and {sl.demo_end:.2f} s")
+    hint = None
+    if even_speed > 0:
+        hint = (f"to keep the tempo even instead, slow the whole motion down "
+                f"(speed {math.floor(even_speed * 100):d}% or less)")
+    return Diagnostic(msg, span, hint=hint, severity="warning")
+
+
+# ---------------------------------------------------------------- transitions
+
+
+_RUCKIG_OK = None
+
+
+def _ruckig_result_text(result) -> str:
+    import ruckig
+
+    return {
+        ruckig.Result.Error: "an unclassified error",
+        ruckig.Result.ErrorInvalidInput: "an invalid input (a state outside the limits?)",
+        ruckig.Result.ErrorPositionalLimits: "the position limits",
+        ruckig.Result.ErrorExecutionTimeCalculation: "a failed duration calculation",
+        ruckig.Result.ErrorSynchronizationCalculation: "a failed time synchronization",
+    }.get(result, str(result))
+
+
+def _vector(x, n: int, name: str, what: str, span: Span | None) -> np.ndarray:
+    try:
+        a = np.array(x, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise MscriptError(f"cannot plan {what}: {name} is not a posture of numbers", span) from None
+    if a.shape != (n,):
+        raise MscriptError(f"cannot plan {what}: {name} has {a.size} values, expected {n} (one per joint)", span)
+    if not np.all(np.isfinite(a)):
+        raise MscriptError(f"cannot plan {what}: {name} has a value that is not a finite number", span)
+    return a
+
+
+class _RuckigReference:
+    """``evaluate(t)`` of a ruckig trajectory (exact; jerk-limited)."""
+
+    def __init__(self, traj, q_end: np.ndarray):
+        self.traj = traj
+        self.duration = float(traj.duration)
+        self.q_end = q_end
+
+    def __call__(self, t: np.ndarray):
+        t = np.clip(np.asarray(t, dtype=np.float64), 0.0, self.duration)
+        n = len(self.q_end)
+        q = np.empty((len(t), n))
+        v = np.empty((len(t), n))
+        a = np.empty((len(t), n))
+        at = self.traj.at_time
+        for k, tk in enumerate(t.tolist()):
+            q[k], v[k], a[k] = at(tk)
+        return q, v, a
+
+
+def transition(q0, q1, limits: Limits, *, v0=None, a0=None, label: str = "transition",
+               span: Span | None = None) -> Segment:
+    """The shortest jerk-limited move from ``q0`` (at rest, or moving at
+    ``v0``/``a0``) to rest at ``q1``: ruckig, offline, time-synchronized.
+
+    Args:
+        q0, q1: ``(n_joints,)`` postures, rad, inside the position limits.
+        limits: hard limits (no margin: the result is sampled as it is).
+        v0, a0: ``(n_joints,)`` initial velocity (rad/s) and acceleration
+            (rad/s^2), default zero; must be inside the limits.
+        label, span: for messages and the source map (span None: inserted).
+
+    Raises:
+        MscriptError: bad shapes or values, postures outside the limits, or
+            any ruckig result other than Working/Finished.
+    """
+    import ruckig
+
+    what = f"'{label}'" if label else "the transition"
+    n = limits.n_joints
+    q0 = _vector(q0, n, "the start posture", what, span)
+    q1 = _vector(q1, n, "the end posture", what, span)
+    v0 = np.zeros(n) if v0 is None else _vector(v0, n, "the start velocity", what, span)
+    a0 = np.zeros(n) if a0 is None else _vector(a0, n, "the start acceleration", what, span)
+    _check_inside(np.stack([q0, q1]), None, limits, what, span)
+    if np.any(np.abs(v0) > limits.v_max * (1 + 1e-9)) or np.any(np.abs(a0) > limits.a_max * (1 + 1e-9)):
+        j = int(np.argmax(np.maximum(np.abs(v0) / limits.v_max, np.abs(a0) / limits.a_max)))
+        raise MscriptError(f"cannot plan {what}: joint '{limits.joint_names[j]}' starts at "
+                           f"{v0[j]:.3g} rad/s, {a0[j]:.3g} rad/s^2, outside its limits "
+                           f"({limits.v_max[j]:.3g} rad/s, {limits.a_max[j]:.3g} rad/s^2)", span)
+    inp = ruckig.InputParameter(n)
+    inp.current_position = q0.tolist()
+    inp.current_velocity = v0.tolist()
+    inp.current_acceleration = a0.tolist()
+    inp.target_position = q1.tolist()
+    inp.target_velocity = [0.0] * n
+    inp.target_acceleration = [0.0] * n
+    inp.max_velocity = limits.v_max.tolist()
+    inp.max_acceleration = limits.a_max.tolist()
+    inp.max_jerk = limits.j_max.tolist()
+    otg = ruckig.Ruckig(n)
+    traj = ruckig.Trajectory(n)
+    try:
+        result = otg.calculate(inp, traj)
+    except Exception as exc:  # ruckig raises RuckigError on invalid input  # noqa: BLE001
+        raise MscriptError(f"cannot plan {what}: ruckig refused it ({exc})", span) from None
+    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+        raise MscriptError(f"cannot plan {what}: ruckig failed with {_ruckig_result_text(result)}", span)
+    ref = _RuckigReference(traj, q1)
+    return Segment(
+        kind="transition", label=label, span=span, joint_names=limits.joint_names,
+        duration=float(traj.duration), evaluate=ref, q_start=q0, q_end=q1, v_start=v0, a_start=a0,
+        info={"ruckig_duration": float(traj.duration)},
+    )

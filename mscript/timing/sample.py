@@ -1,0 +1,433 @@
+"""Segments to a :class:`~mscript.timing.Trajectory` at the control rate, and
+the limit check.
+
+The jerk stage. A toppra segment's reference meets the velocity and
+acceleration limits (with a margin) but its acceleration jumps at every grid
+point. :func:`sample` runs ruckig's online generator at the control rate on
+it: every cycle, the target is the reference's state a short look-ahead
+``L`` ahead, and ruckig must reach it in at least the time left to it
+(``minimum_duration``), under the hard velocity, acceleration and jerk
+limits. So the output *is* a ruckig trajectory: continuous position,
+velocity and acceleration, jerk within its limit, every cycle the exact
+state of the previous cycle's profile. Transitions (already ruckig
+trajectories) are sampled as they are. Segments join at rest.
+
+Why the samples then meet the limits, also by finite differences: for any
+continuous trajectory whose k-th derivative stays within a bound, the k-th
+finite difference of its samples is a weighted average of that derivative
+(a B-spline kernel of unit weight), hence within the same bound. The only
+error is rounding, see :func:`check_limits`.
+
+Target states are made safe before ruckig sees them: positions clipped to
+``[q_min, q_max]`` (a clipped joint gets a target at rest), accelerations to
+the limit, and velocities to ``v_max - a^2 / (2 j_max)`` so a target state
+never forces the next cycle over the velocity limit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from mscript.errors import MscriptError
+from mscript.timing.limits import Limits
+from mscript.timing.trajectory import SourceInterval, Trajectory
+
+__all__ = ["sample", "check_limits", "worst_ratios", "Violation", "LOOKAHEAD", "JOIN_TOLERANCE",
+           "CHECK_RTOL"]
+
+#: Look-ahead of the jerk stage, seconds: about the time the jerk limit needs
+#: to swing the acceleration across its range on g1 (a_max / j_max = 0.1 s).
+LOOKAHEAD = 0.1
+
+#: Consecutive segments must join within this, rad (positions) and rad/s.
+JOIN_TOLERANCE = 1e-6
+
+#: Relative tolerance of :func:`check_limits` (see there).
+CHECK_RTOL = 1e-6
+
+#: Reference grid points per control cycle, for the jerk stage's progress.
+_SUBSTEPS = 4
+
+#: How far (seconds of reference time) the reference clock may run ahead of
+#: the robot's progress along the path before it waits for it.
+_MAX_LAG = 0.05
+
+#: How often the jerk stage may re-run a segment with a tighter position box.
+_POSITION_RETRIES = 6
+
+#: Most extra cycles the jerk stage may take after the reference ends, seconds.
+_SETTLE_LIMIT = 30.0
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One sample outside a limit.
+
+    Attributes:
+        kind: ``"position"``, ``"velocity"``, ``"acceleration"`` or ``"jerk"``.
+        source: ``"samples"`` (the reported q, qd, qdd) or ``"finite
+            differences"`` (of positions, or of qdd for jerk).
+        joint: URDF joint name.
+        time: seconds (the first sample of the difference stencil).
+        value: the offending value (SI units).
+        limit: the limit it exceeds (bound nearest to ``value``).
+    """
+
+    kind: str
+    source: str
+    joint: str
+    time: float
+    value: float
+    limit: float
+
+    def __str__(self) -> str:
+        return (f"{self.kind} of '{self.joint}' at {self.time:.3f} s is {self.value:.6g} "
+                f"({self.source}), limit {self.limit:.6g}")
+
+
+def _stop_speed(d: np.ndarray, a: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Largest speed (rad/s) from which a joint at zero acceleration can stop
+    within distance ``d`` (rad) under acceleration ``a`` and jerk ``j`` limits."""
+    d = np.maximum(d, 0.0)
+    v_small = np.cbrt(d * d * j)  # d = v^(3/2) / sqrt(j), for v <= a^2 / j
+    v_big = 0.5 * (-a * a / j + np.sqrt((a * a / j) ** 2 + 8 * a * d))
+    return np.where(v_small <= a * a / j, v_small, v_big)
+
+
+def _safe_targets(p: np.ndarray, v: np.ndarray, a: np.ndarray, limits: Limits,
+                  lo: np.ndarray, hi: np.ndarray):
+    """Target states ruckig can reach and leave without breaking a limit.
+
+    Positions clipped to ``[lo, hi]`` (a clipped joint gets a target at rest);
+    near a position bound the velocity toward it is capped to one the joint
+    can still stop from before the bound (and its acceleration zeroed);
+    accelerations clipped to ``a_max``; velocities to
+    ``v_max - a^2 / (2 j_max)``.
+    """
+    clipped = (p < lo) | (p > hi)
+    p = np.clip(p, lo, hi)
+    v = np.where(clipped, 0.0, v)
+    a = np.where(clipped, 0.0, a)
+    a_cap = np.minimum(limits.a_max, np.sqrt(limits.v_max * limits.j_max)) * (1 - 1e-9)
+    a = np.clip(a, -a_cap, a_cap)
+    v_cap = (limits.v_max - a * a / (2 * limits.j_max)) * (1 - 1e-9)
+    v = np.clip(v, -v_cap, v_cap)
+    up = _stop_speed(hi - p, limits.a_max, limits.j_max) * 0.9
+    down = _stop_speed(p - lo, limits.a_max, limits.j_max) * 0.9
+    near = (v > up) | (v < -down)
+    v = np.clip(v, -down, up)
+    a = np.where(near, 0.0, a)
+    return p, v, a
+
+
+def _follow(seg, limits: Limits, dt: float, lookahead: float, q_start: np.ndarray,
+            lo: np.ndarray, hi: np.ndarray):
+    """The jerk stage on a path segment.
+
+    Returns ``(q, qd, qdd, tau)``: ``(m, n_joints)`` states at ``k * dt`` from
+    the segment's start, at rest at both ends, and ``tau`` ``(m,)`` the
+    reference time of each sample (``k * dt``, capped at the reference's end).
+    """
+    import ruckig
+
+    n = limits.n_joints
+    T = seg.duration
+    k_ref = int(math.ceil(T / dt - 1e-9))  # cycles until the reference ends
+    times = np.arange(k_ref + 1) * dt
+    tau = np.minimum(times + lookahead, T)
+    min_dur = tau - times
+    p, v, a = seg.evaluate(tau)
+    p, v, a = _safe_targets(p, v, a, limits, lo, hi)
+    md = min_dur.tolist()
+    otg = ruckig.Ruckig(n, dt)
+    inp = ruckig.InputParameter(n)
+    out = ruckig.OutputParameter(n)
+    inp.max_velocity = limits.v_max.tolist()
+    inp.max_acceleration = limits.a_max.tolist()
+    inp.max_jerk = limits.j_max.tolist()
+    inp.current_position = q_start.tolist()
+    inp.current_velocity = [0.0] * n
+    inp.current_acceleration = [0.0] * n
+    qs = [q_start.tolist()]
+    vs = [[0.0] * n]
+    as_ = [[0.0] * n]
+    working, finished = ruckig.Result.Working, ruckig.Result.Finished
+    k = 0
+    k_max = k_ref + int(_SETTLE_LIMIT / dt)
+    while True:
+        i = min(k, k_ref)
+        inp.target_position = p[i].tolist()
+        inp.target_velocity = v[i].tolist()
+        inp.target_acceleration = a[i].tolist()
+        inp.minimum_duration = md[i] if md[i] > dt else None
+        try:
+            result = otg.update(inp, out)
+        except Exception as exc:  # noqa: BLE001 - ruckig raises RuckigError on invalid input
+            raise MscriptError(f"cannot time '{seg.label}': the jerk stage (ruckig) refused a target "
+                               f"at {k * dt:.3f} s ({exc})", seg.span) from None
+        if result != working and result != finished:
+            from mscript.timing.parameterize import _ruckig_result_text
+
+            raise MscriptError(f"cannot time '{seg.label}': the jerk stage (ruckig) failed at "
+                               f"{k * dt:.3f} s with {_ruckig_result_text(result)}", seg.span)
+        qs.append(out.new_position)
+        vs.append(out.new_velocity)
+        as_.append(out.new_acceleration)
+        out.pass_to_input(inp)
+        k += 1
+        if result == finished and k >= k_ref:
+            break
+        if k > k_max:
+            raise MscriptError(f"cannot time '{seg.label}': the jerk stage did not settle "
+                               f"{_SETTLE_LIMIT:g} s after the reference ended", seg.span)
+    q = np.array(qs)
+    qd = np.array(vs)
+    qdd = np.array(as_)
+    # Finished: the target (rest at the last posture) was reached within the
+    # last cycle, and ruckig reports the target state itself.
+    qd[-1] = 0.0
+    qdd[-1] = 0.0
+    return q, qd, qdd, np.minimum(np.arange(len(q)) * dt, T)
+
+
+def _follow_inside(seg, limits: Limits, dt: float, lookahead: float, q_start: np.ndarray):
+    """:func:`_follow`, then verify the position limits; where a joint went past
+    one (ruckig has no position limits), shrink that joint's target box by
+    three times the overshoot (+0.1 mrad) and run again (deterministic; rarely needed)."""
+    lo = limits.q_min.copy()
+    hi = limits.q_max.copy()
+    # never shrink the box past the segment's own end postures
+    inner_lo = np.minimum(seg.q_start, seg.q_end)
+    inner_hi = np.maximum(seg.q_start, seg.q_end)
+    for attempt in range(_POSITION_RETRIES + 1):
+        q, qd, qdd, tau = _follow(seg, limits, dt, lookahead, q_start, lo, hi)
+        over_hi = q.max(axis=0) - limits.q_max
+        over_lo = limits.q_min - q.min(axis=0)
+        if over_hi.max() <= 0 and over_lo.max() <= 0:
+            return q, qd, qdd, tau, attempt
+        hi = np.where(over_hi > 0, np.maximum(hi - 3 * over_hi - 1e-4, inner_hi), hi)
+        lo = np.where(over_lo > 0, np.minimum(lo + 3 * over_lo + 1e-4, inner_lo), lo)
+    j = int(np.argmax(np.maximum(over_hi, over_lo)))
+    raise MscriptError(f"cannot time '{seg.label}': the jerk stage keeps joint '{limits.joint_names[j]}' "
+                       f"{max(over_hi[j], over_lo[j]):.3g} rad past its position limit", seg.span,
+                       hint="the path runs into the limit too fast; slow it down (speed) near there")
+
+
+def _exact(seg, dt: float):
+    """A jerk-limited segment sampled as it is, held at rest up to the next sample."""
+    m = int(math.ceil(seg.duration / dt - 1e-9))
+    t = np.minimum(np.arange(m + 1) * dt, seg.duration)
+    q, qd, qdd = seg.evaluate(t)
+    q[-1] = seg.q_end
+    qd[-1] = 0.0
+    qdd[-1] = 0.0
+    return q, qd, qdd
+
+
+def sample(segments: Sequence, limits: Limits, rate: float = 100.0, robot_name: str = "", *,
+           lookahead: float = LOOKAHEAD, meta: dict | None = None) -> Trajectory:
+    """Concatenate segments and sample them at the control rate.
+
+    Args:
+        segments: :class:`~mscript.timing.parameterize.Segment`\\ s in play
+            order; each must start where the previous one ends, and the first
+            at rest (all segments end at rest).
+        limits: the hard limits every sample must meet.
+        rate: the control rate, Hz (``--rate``).
+        robot_name: written into the trajectory.
+        lookahead: the jerk stage's look-ahead, seconds.
+        meta: extra metadata to store (copied).
+
+    Returns:
+        a :class:`Trajectory` at ``rate`` starting and ending at rest, whose
+        positions, velocities, accelerations and jerks (reported and by finite
+        differences) are within ``limits`` at every sample, with a
+        ``source_map`` entry per segment (and per ``Segment.parts``).
+        ``meta["timing"]`` holds the rate, the look-ahead and, per segment,
+        its sampled start, end and largest deviation from the toppra
+        reference (rad); ``meta["warnings"]`` the segments' warning texts.
+
+    Raises:
+        MscriptError: no segments, a bad rate, joint names that do not match,
+            segments that do not join, or a ruckig failure.
+    """
+    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
+        raise MscriptError(f"the control rate must be more than 0 Hz, got {rate!r}")
+    if not (math.isfinite(lookahead) and lookahead > 0):
+        raise MscriptError(f"the look-ahead must be more than 0 s, got {lookahead!r}")
+    segments = list(segments)
+    if not segments:
+        raise MscriptError("nothing to sample: no segments")
+    dt = 1.0 / float(rate)
+    zeros = np.zeros(limits.n_joints)
+    prev_end = None
+    pieces = []
+    spans = []
+    info = []
+    n_done = 0  # samples so far, the shared one included
+    for i, seg in enumerate(segments):
+        where = f"'{seg.label}'" if seg.label else f"segment {i + 1}"
+        if tuple(seg.joint_names) != limits.joint_names:
+            raise MscriptError(f"cannot sample {where}: its joints do not match the limits' "
+                               f"({len(seg.joint_names)} vs {limits.n_joints} joints)", seg.span)
+        if prev_end is None:
+            if np.any(seg.v_start != 0) or np.any(seg.a_start != 0):
+                raise MscriptError(f"cannot sample {where}: a trajectory starts at rest, but this "
+                                   f"segment starts moving", seg.span)
+            start_q = seg.q_start
+        else:
+            gap = np.abs(seg.q_start - prev_end)
+            if gap.max() > JOIN_TOLERANCE or np.any(seg.v_start != 0) or np.any(seg.a_start != 0):
+                j = int(np.argmax(gap))
+                raise MscriptError(
+                    f"cannot sample {where}: it does not start where the previous segment ends "
+                    f"(joint '{limits.joint_names[j]}' jumps {gap[j]:.3g} rad, or it starts moving)",
+                    seg.span, hint="insert a transition between them")
+            start_q = prev_end
+        if seg.jerk_limited:
+            q, qd, qdd = _exact(seg, dt)
+            dev = 0.0
+            retries = 0
+            tau = np.minimum(np.arange(len(q)) * dt, seg.duration)
+        else:
+            q, qd, qdd, tau, retries = _follow_inside(seg, limits, dt, lookahead, np.asarray(start_q))
+            ref_q = seg.evaluate(tau)[0]
+            dev = float(np.max(np.abs(q - ref_q))) if len(q) else 0.0
+        if prev_end is not None:
+            q, qd, qdd = q[1:], qd[1:], qdd[1:]  # its first sample is the previous one's last
+        start_index = n_done - 1 if prev_end is not None else 0
+        n_done += len(q)
+        end_index = n_done - 1
+        t0, t1 = start_index * dt, end_index * dt
+        spans.append(SourceInterval(t0, t1, seg.label, seg.span))
+        for part in seg.parts:
+            # reference time -> output time through the jerk stage's progress
+            ks = np.searchsorted(tau, [part.start, part.end], side="left")
+            ks = np.minimum(ks, len(tau) - 1)
+            p0, p1 = t0 + float(ks[0]) * dt, t0 + float(ks[1]) * dt
+            spans.append(SourceInterval(p0, min(p1, t1), part.label, part.span))
+        info.append({"label": seg.label, "kind": seg.kind, "start": t0, "end": t1,
+                     "reference_duration": seg.duration, "max_deviation": dev,
+                     "position_retries": retries})
+        pieces.append((q, qd, qdd))
+        prev_end = seg.q_end
+    q = np.concatenate([p[0] for p in pieces])
+    qd = np.concatenate([p[1] for p in pieces])
+    qdd = np.concatenate([p[2] for p in pieces])
+    times = np.arange(len(q)) / float(rate)
+    # Sub-intervals (parts) come after their segment; keep time order.
+    order = sorted(range(len(spans)), key=lambda k: (spans[k].start, k))
+    source_map = tuple(spans[k] for k in order)
+    warnings = tuple(w.message for seg in segments for w in seg.warnings)
+    md = dict(meta or {})
+    md["timing"] = {"rate": float(rate), "lookahead": float(lookahead), "segments": info,
+                    "velocity_scale": limits.velocity_scale}
+    md["warnings"] = warnings
+    traj = Trajectory(robot=robot_name, joint_names=limits.joint_names, times=times, q=q, qd=qd,
+                      qdd=qdd, rate=float(rate), source_map=source_map, meta=md)
+    pos = [v for v in check_limits(traj, limits, kinds=("position",))]
+    if pos:
+        raise MscriptError(f"internal error: the jerk stage left the position limits: {pos[0]}")
+    return traj
+
+
+def _tolerances(q: np.ndarray, dt: float, rtol: float):
+    """Absolute rounding allowance of the k-th finite difference of positions."""
+    eps = np.finfo(np.float64).eps
+    scale = float(np.max(np.abs(q))) if q.size else 0.0
+    scale = max(scale, 1.0)
+    return {k: (2 ** k) * 4 * eps * scale / dt ** k for k in (1, 2, 3)}
+
+
+def check_limits(trajectory: Trajectory, limits: Limits, *, rtol: float = CHECK_RTOL,
+                 kinds: Sequence[str] = ("position", "velocity", "acceleration", "jerk"),
+                 max_reports: int = 100) -> list[Violation]:
+    """Every sample that leaves a limit, by the reported states and by finite
+    differences at the output rate.
+
+    Checked: ``q`` within ``[q_min, q_max]``; ``|qd|``, ``|qdd|`` and the finite
+    differences ``|dq/dt|``, ``|d2q/dt2|``, ``|dqd/dt|`` (acceleration),
+    ``|d3q/dt3|``, ``|dqdd/dt|`` (jerk) within ``v_max``, ``a_max``,
+    ``j_max``.
+
+    Tolerance: a value passes if it is within ``limit * (1 + rtol)`` plus the
+    rounding of the difference, ``2^k * 4 * eps * max|q| / dt^k`` for the k-th
+    difference (about 5e-9 rad/s^3 for jerk at 100 Hz). No allowance for
+    discretization is needed: the finite differences of samples of a
+    continuous trajectory that stays within a bound are weighted averages of
+    the corresponding derivative, so they stay within that bound too. ``rtol``
+    (1e-6) covers ruckig's own numerical tolerance on its profiles (~1e-12
+    relative) with room to spare and is far below anything physical.
+
+    Returns:
+        at most ``max_reports`` violations, in order of kind, then time.
+    """
+    q, qd, qdd = trajectory.q, trajectory.qd, trajectory.qdd
+    if len(q) == 0:
+        return []
+    dt = 1.0 / trajectory.rate
+    tol = _tolerances(q, dt, rtol)
+    names = limits.joint_names
+    out: list[Violation] = []
+
+    def report(kind, source, values, bound, abs_tol, lower=None):
+        if len(out) >= max_reports or values.size == 0:
+            return
+        hi = bound * (1 + rtol) + abs_tol
+        lo = -hi if lower is None else lower
+        bad = (values > hi) | (values < lo)
+        for k, j in zip(*np.nonzero(bad)):
+            if len(out) >= max_reports:
+                return
+            val = float(values[k, j])
+            lim = float(bound[j]) if val > 0 or lower is None else float(lower[j])
+            if lower is None and val < 0:
+                lim = -float(bound[j])
+            out.append(Violation(kind, source, names[j], float(k * dt), val, lim))
+
+    if "position" in kinds:
+        bad_hi = q > limits.q_max + 1e-12
+        bad_lo = q < limits.q_min - 1e-12
+        for k, j in zip(*np.nonzero(bad_hi | bad_lo)):
+            if len(out) >= max_reports:
+                break
+            lim = limits.q_max[j] if bad_hi[k, j] else limits.q_min[j]
+            out.append(Violation("position", "samples", names[j], float(k * dt), float(q[k, j]), float(lim)))
+    if "velocity" in kinds:
+        report("velocity", "samples", qd, limits.v_max, 0.0)
+        report("velocity", "finite differences", np.diff(q, axis=0) / dt, limits.v_max, tol[1])
+    if "acceleration" in kinds:
+        report("acceleration", "samples", qdd, limits.a_max, 0.0)
+        report("acceleration", "finite differences", np.diff(q, 2, axis=0) / dt ** 2, limits.a_max, tol[2])
+        report("acceleration", "finite differences", np.diff(qd, axis=0) / dt, limits.a_max, tol[1])
+    if "jerk" in kinds:
+        report("jerk", "finite differences", np.diff(q, 3, axis=0) / dt ** 3, limits.j_max, tol[3])
+        report("jerk", "finite differences", np.diff(qdd, axis=0) / dt, limits.j_max, tol[1])
+    return out
+
+
+def worst_ratios(trajectory: Trajectory, limits: Limits) -> dict[str, float]:
+    """Largest ``|value| / limit`` over all samples and joints, per kind
+    (position: how far into the range, 1 = at a limit), by reported states
+    and finite differences alike. Every ratio is <= 1 for a valid trajectory
+    (up to :func:`check_limits`' tolerance)."""
+    q, qd, qdd = trajectory.q, trajectory.qd, trajectory.qdd
+    dt = 1.0 / trajectory.rate
+    mid = 0.5 * (limits.q_min + limits.q_max)
+    half = np.maximum(0.5 * (limits.q_max - limits.q_min), 1e-12)
+
+    def r(x, lim):
+        return float(np.max(np.abs(x) / lim)) if x.size else 0.0
+
+    return {
+        "position": r(q - mid, half),
+        "velocity": max(r(qd, limits.v_max), r(np.diff(q, axis=0) / dt, limits.v_max)),
+        "acceleration": max(r(qdd, limits.a_max), r(np.diff(q, 2, axis=0) / dt ** 2, limits.a_max),
+                            r(np.diff(qd, axis=0) / dt, limits.a_max)),
+        "jerk": max(r(np.diff(q, 3, axis=0) / dt ** 3, limits.j_max),
+                    r(np.diff(qdd, axis=0) / dt, limits.j_max)),
+    }

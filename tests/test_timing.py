@@ -1,0 +1,238 @@
+"""Timing: toppra (velocity, acceleration, tempo) + ruckig (jerk) on the real g1 limits."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mscript.errors import MscriptError, Span
+from mscript.robots import load_robot
+from mscript.timing import Limits, check_limits, sample, time_segment, transition, worst_ratios
+from mscript.timing.parameterize import toppra_optimal_duration, uniform_scaling_duration
+
+SPAN = Span("test.motion", 3, 5, 3, 12)
+
+
+@pytest.fixture(scope="module")
+def g1():
+    return load_robot("g1")
+
+
+@pytest.fixture(scope="module")
+def limits(g1):
+    return Limits.from_robot(g1)
+
+
+def smooth_walk(g1, limits, T=12.0, hz=30.0, amp=0.5, seed=0):
+    """A smooth random walk through 29-joint postures, at rest at both ends,
+    kept away from the position limits."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(T * hz) + 1) / hz
+    q = np.tile(g1.standing_q, (len(t), 1)).astype(float)
+    for j in range(limits.n_joints):
+        for k in range(4):
+            f = rng.uniform(0.05, 0.5)
+            q[:, j] += amp * rng.uniform(0.02, 0.2) / (1 + k) * np.sin(2 * np.pi * f * t + rng.uniform(0, 6.3))
+    w = np.clip(np.minimum(t, T - t) / 1.0, 0, 1)
+    w = w * w * (3 - 2 * w)
+    q = g1.standing_q + (q - g1.standing_q) * w[:, None]
+    mid = 0.5 * (limits.q_min + limits.q_max)
+    half = 0.5 * (limits.q_max - limits.q_min) * 0.9
+    return np.clip(q, mid - half, mid + half), t
+
+
+def jump_path(g1, limits):
+    """Slow motion with a fast 1.2 rad jump of the left elbow in 0.1 s at 2 s."""
+    t = np.arange(0, 4.0 + 1e-9, 1 / 30)
+    q = np.tile(g1.standing_q, (len(t), 1)).astype(float)
+    j = limits.index("left_elbow_joint")
+    x = np.clip((t - 2.0) / 0.1, 0, 1)
+    q[:, j] = 1.3 - 1.2 * (x * x * (3 - 2 * x))
+    return q, t, j
+
+
+def assert_inside(traj, limits):
+    bad = check_limits(traj, limits)
+    assert not bad, [str(v) for v in bad[:5]]
+    r = worst_ratios(traj, limits)
+    assert all(v <= 1 + 1e-6 for v in r.values()), r
+    for a in (traj.qd[0], traj.qdd[0], traj.qd[-1], traj.qdd[-1]):
+        assert np.all(a == 0)
+
+
+def test_import_is_light():
+    code = ("import sys, mscript.timing, mscript.timing.trajectory;"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('toppra','ruckig','matplotlib')"
+            " or m.startswith('scipy.interpolate')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_limits_from_robot(g1):
+    lim = Limits.from_robot(g1, velocity_scale=0.8)
+    assert np.allclose(lim.v_max, 0.8 * g1.velocity)
+    assert np.array_equal(lim.a_max, g1.acceleration) and np.array_equal(lim.j_max, g1.jerk)
+    with pytest.raises(MscriptError):
+        Limits.from_robot(g1, velocity_scale=1.5)
+    with pytest.raises(MscriptError):
+        Limits.from_robot(g1, velocity_scale=0)
+
+
+def test_walk_inside_limits_and_tempo(g1, limits):
+    q, t = smooth_walk(g1, limits)
+    seg = time_segment(q, t, limits, label="walk", span=SPAN)
+    assert seg.duration >= seg.demonstrated - 1e-9
+    traj = sample([seg], limits, 100.0, robot_name="g1")
+    assert_inside(traj, limits)
+    assert traj.duration >= t[-1] - 1e-9
+    # source map points at the script
+    assert traj.source_at(traj.duration / 2).span == SPAN
+
+
+def test_slow_path_keeps_demonstrated_duration(g1, limits):
+    q, t = smooth_walk(g1, limits, T=8.0, amp=0.15, seed=3)
+    seg = time_segment(q, t, limits, label="slow")
+    assert not seg.warnings
+    traj = sample([seg], limits, 100.0)
+    assert_inside(traj, limits)
+    assert t[-1] - 1e-9 <= traj.duration <= t[-1] + 0.01 + 1e-9
+
+
+def test_speed_scales_tempo(g1, limits):
+    q, t = smooth_walk(g1, limits, T=8.0, amp=0.15, seed=3)
+    seg = time_segment(q, t, limits, speed=0.5)
+    assert seg.duration >= 2 * t[-1] - 1e-9
+    assert seg.duration <= 2 * t[-1] + 0.01
+
+
+def test_jump_is_slowed_with_warning(g1, limits):
+    q, t, j = jump_path(g1, limits)
+    seg = time_segment(q, t, limits, label="jump", span=SPAN)
+    assert seg.duration > t[-1] + 0.1
+    assert seg.warnings and all(w.severity == "warning" and w.span == SPAN for w in seg.warnings)
+    sl = max(seg.slowdowns, key=lambda s: s.ratio)
+    assert sl.joints[0] == "left_elbow_joint"
+    assert 1.8 <= sl.demo_start <= 2.05 and 2.05 <= sl.demo_end <= 2.3
+    assert "left elbow" in seg.warnings[0].message and "more time than demonstrated" in seg.warnings[0].message
+    traj = sample([seg], limits, 100.0)
+    assert_inside(traj, limits)
+
+
+def test_fastest_vs_optimal_and_uniform(g1, limits):
+    q, t, _ = jump_path(g1, limits)
+    seg = time_segment(q, t, limits, fastest=True)
+    traj = sample([seg], limits, 100.0)
+    assert_inside(traj, limits)
+    optimal = toppra_optimal_duration(q, t, limits)
+    uniform = uniform_scaling_duration(q, t, limits)
+    assert traj.duration >= optimal * 0.999
+    # jerk-limited and with a margin for the jerk stage: see docs/timing.md
+    assert traj.duration <= optimal * 1.5
+    assert uniform >= 1.5 * traj.duration
+
+
+def test_transition_rest_to_rest_shortest(g1, limits):
+    import ruckig
+
+    q0 = g1.standing_q.copy()
+    q1 = q0.copy()
+    q1[limits.index("left_shoulder_pitch_joint")] = -1.5
+    q1[limits.index("waist_yaw_joint")] = 0.6
+    seg = transition(q0, q1, limits, label="to wave")
+    n = limits.n_joints
+    inp = ruckig.InputParameter(n)
+    inp.current_position, inp.target_position = q0.tolist(), q1.tolist()
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = (limits.v_max.tolist(), limits.a_max.tolist(),
+                                                           limits.j_max.tolist())
+    tr = ruckig.Trajectory(n)
+    ruckig.Ruckig(n).calculate(inp, tr)
+    assert seg.duration == pytest.approx(tr.duration, rel=1e-12)
+    traj = sample([seg], limits, 100.0)
+    assert_inside(traj, limits)
+    assert np.allclose(traj.q[0], q0) and np.allclose(traj.q[-1], q1, atol=1e-9)
+    assert tr.duration <= traj.duration <= tr.duration + 0.01 + 1e-9
+
+
+def test_sequence_source_map_and_at_time(g1, limits):
+    q, t = smooth_walk(g1, limits, T=4.0, amp=0.2, seed=5)
+    tr_in = transition(g1.standing_q, q[0], limits, label="into walk")
+    seg = time_segment(q, t, limits, label="walk", span=SPAN)
+    tr_out = transition(q[-1], g1.standing_q, limits, label="back")
+    traj = sample([tr_in, seg, tr_out], limits, 100.0)
+    assert_inside(traj, limits)
+    labels = [iv.label for iv in traj.source_map]
+    assert labels == ["into walk", "walk", "back"]
+    mid = traj.source_map[1]
+    assert traj.source_at(0.5 * (mid.start + mid.end)).span == SPAN
+    for k in (0, 7, traj.n_samples // 2, traj.n_samples - 1):
+        qa, va, aa = traj.at_time(float(traj.times[k]))
+        assert np.allclose(qa, traj.q[k]) and np.allclose(va, traj.qd[k]) and np.allclose(aa, traj.qdd[k])
+
+
+def test_rate_and_velocity_scale(g1):
+    lim = Limits.from_robot(g1, velocity_scale=0.8)
+    q, t, _ = jump_path(g1, lim)
+    traj = sample([time_segment(q, t, lim)], lim, 250.0)
+    assert traj.rate == 250.0 and np.allclose(np.diff(traj.times), 1 / 250)
+    assert_inside(traj, lim)
+
+
+def test_deterministic(g1, limits):
+    q, t = smooth_walk(g1, limits, T=4.0, seed=9)
+    a = sample([time_segment(q, t, limits)], limits, 100.0)
+    b = sample([time_segment(q.copy(), t.copy(), limits)], limits, 100.0)
+    for x, y in ((a.q, b.q), (a.qd, b.qd), (a.qdd, b.qdd), (a.times, b.times)):
+        assert x.tobytes() == y.tobytes()
+
+
+def test_key_frames(g1, limits):
+    t = np.array([0.0, 1.0, 2.0, 3.5])
+    q = np.tile(g1.standing_q, (4, 1))
+    j = limits.index("right_shoulder_pitch_joint")
+    q[:, j] = [0.0, -1.2, -0.4, 0.0]
+    seg = time_segment(q, t, limits, label="keys")
+    assert seg.info["grid_points"] > 4 * 10
+    assert_inside(sample([seg], limits, 100.0), limits)
+
+
+@pytest.mark.parametrize("case", ["nan", "outside", "zero_length", "one", "shape", "decreasing"])
+def test_failures_are_errors(g1, limits, case):
+    q, t = smooth_walk(g1, limits, T=2.0, seed=1)
+    if case == "nan":
+        q[5, 3] = np.nan
+    elif case == "outside":
+        q[10, limits.index("left_elbow_joint")] = 3.0
+    elif case == "zero_length":
+        t = np.zeros_like(t)
+    elif case == "one":
+        q, t = q[:1], t[:1]
+    elif case == "shape":
+        q = q[:, :10]
+    elif case == "decreasing":
+        t = t[::-1].copy()
+    with pytest.raises(MscriptError) as info:
+        time_segment(q, t, limits, label="bad", span=SPAN)
+    assert info.value.span == SPAN
+    if case == "outside":
+        assert "left_elbow_joint" in info.value.message
+
+
+def test_transition_and_sample_errors(g1, limits):
+    with pytest.raises(MscriptError):
+        transition(g1.standing_q, np.full(limits.n_joints, np.nan), limits, span=SPAN)
+    far = g1.standing_q.copy()
+    far[limits.index("waist_roll_joint")] = 2.0
+    with pytest.raises(MscriptError):
+        transition(g1.standing_q, far, limits, span=SPAN)
+    with pytest.raises(MscriptError):
+        sample([], limits)
+    q, t = smooth_walk(g1, limits, T=2.0, seed=1)
+    a = time_segment(q, t, limits)
+    b = time_segment(q + 0.01, t, limits)
+    with pytest.raises(MscriptError):
+        sample([a, b], limits)
+    with pytest.raises(MscriptError):
+        sample([a], limits, rate=0)
