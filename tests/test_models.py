@@ -1,0 +1,266 @@
+"""The stochastic motion model: Gaussian ART, the transition graph, generation (paper 5.2, 6.2)."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from mscript.errors import MscriptError
+from mscript.models import GaussianART, generate, generate_motion, learn, resolve_seed
+from mscript.models.command import add_arguments, graph_figure, run
+
+D = 6
+A, B, C = np.zeros(D), np.full(D, 1.0), np.r_[np.full(3, -1.0), np.full(3, 1.0)]
+SETTINGS = dict(vigilance=0.5, gamma=0.2)
+
+
+def postures(labels: str, noise: float = 0.0, seed: int = 0) -> np.ndarray:
+    """``(len(labels), D)`` postures A, B, C (rad) with optional Gaussian noise."""
+    base = {"A": A, "B": B, "C": C}
+    q = np.array([base[c] for c in labels])
+    return q + noise * np.random.default_rng(seed).standard_normal(q.shape)
+
+
+def source(labels: str, dt: float = 0.5, noise: float = 0.0, seed: int = 0):
+    return np.arange(len(labels)) * dt, postures(labels, noise, seed)
+
+
+def long_source(n: int = 120, seed: int = 3):
+    """A random A/B/C walk with varied intervals and a little posture noise."""
+    rng = np.random.default_rng(seed)
+    labels = "".join(rng.choice(list("ABC"), n))
+    times = np.cumsum(np.r_[0.0, rng.uniform(0.2, 0.8, n - 1)])
+    return times, postures(labels, 0.02, seed)
+
+
+# --- Gaussian ART ---------------------------------------------------------
+
+
+def test_art_clusters_separated_postures() -> None:
+    x = postures("ABACAB", noise=0.01)
+    c = GaussianART(0.5, 0.2).fit(x)
+    assert c.k == 3
+    assert c.labels.tolist() == [0, 1, 0, 2, 0, 1]
+    assert c.counts.tolist() == [3, 2, 1]
+    np.testing.assert_allclose(c.means[0], x[[0, 2, 4]].mean(axis=0))
+    # Williamson's variance: (gamma^2 + sum of squared deviations from the running mean) / n.
+    assert np.all(c.variances[2] == 0.2 ** 2)
+    assert np.all(c.variances[0] < 0.2 ** 2)
+
+
+def test_art_is_deterministic_and_read_only() -> None:
+    x = long_source()[1]
+    a, b = GaussianART(0.3, 0.2).fit(x), GaussianART(0.3, 0.2).fit(x)
+    for f in ("means", "variances", "counts", "labels"):
+        assert np.array_equal(getattr(a, f), getattr(b, f))
+        assert not getattr(a, f).flags.writeable
+
+
+def test_higher_vigilance_more_clusters() -> None:
+    x = np.random.default_rng(0).uniform(-1, 1, (200, 4))
+    ks = [GaussianART(v, 0.3).fit(x).k for v in (0.01, 0.1, 0.4, 0.8)]
+    assert ks == sorted(ks) and ks[0] < ks[-1]
+
+
+def test_art_choice_prefers_the_likelier_category() -> None:
+    # Two categories both match the last sample; it goes to the one with the larger count-weighted likelihood.
+    x = np.array([[0.0], [0.0], [0.0], [0.5], [0.25]])
+    c = GaussianART(0.05, 0.2).fit(x)
+    assert c.k == 2 and c.labels[-1] == 0
+    assert c.predict(x).tolist() == c.labels.tolist()
+
+
+def test_art_rejects_bad_settings() -> None:
+    for kw in ({"vigilance": 0.0, "gamma": 0.1}, {"vigilance": 1.5, "gamma": 0.1}, {"vigilance": 0.5, "gamma": 0.0},
+               {"vigilance": 0.5, "gamma": 0.1, "sigma_min": 0.2}):
+        with pytest.raises(MscriptError):
+            GaussianART(**kw)
+    with pytest.raises(MscriptError):
+        GaussianART(0.5, 0.1).fit(np.zeros((0, 3)))
+
+
+# --- learning the graph ---------------------------------------------------
+
+
+def test_transition_probabilities_by_hand() -> None:
+    m = learn([source("ABACAB")], **SETTINGS)
+    a, b, c = 0, 1, 2
+    assert m.sequences[0].tolist() == [a, b, a, c, a, b]
+    assert m.counts.tolist() == [[0, 2, 1], [1, 0, 0], [1, 0, 0]]
+    np.testing.assert_allclose(m.transitions, [[0, 2 / 3, 1 / 3], [1, 0, 0], [1, 0, 0]])
+    assert m.start.tolist() == [1.0, 0.0, 0.0]
+    assert m.ends.tolist() == [0, 1, 0]
+    assert sorted(m.intervals) == [(a, b), (a, c), (b, a), (c, a)]
+    assert m.intervals[(a, b)].tolist() == [0.5, 0.5]
+    assert m.populations.tolist() == [3, 2, 1]
+    np.testing.assert_allclose(m.walk.sum(axis=1), 1.0)
+
+
+def test_intervals_per_edge_and_several_sources() -> None:
+    s1 = (np.array([0.0, 1.0, 1.5, 3.5]), postures("ABAB"))
+    s2 = (np.array([0.0, 0.25]), postures("CA"))
+    m = learn([s1, s2], **SETTINGS)
+    a, b, c = 0, 1, 2
+    assert m.intervals[(a, b)].tolist() == [1.0, 2.0]
+    assert m.intervals[(b, a)].tolist() == [0.5]
+    assert m.intervals[(c, a)].tolist() == [0.25]
+    np.testing.assert_allclose(m.start, [0.5, 0.0, 0.5])
+    assert [s.tolist() for s in m.sequences] == [[a, b, a, b], [c, a]]
+
+
+def test_keyframe_motion_like_sources() -> None:
+    class Keys:  # what mscript.keyframes.KeyframeMotion offers
+        times = np.arange(4) * 0.5
+        q = postures("ABAB")
+        joint_names = tuple(f"j{i}" for i in range(D))
+
+    m = learn([Keys()], **SETTINGS)
+    assert m.joint_names == Keys.joint_names and m.k == 2
+
+
+def test_learn_rejects_bad_sources() -> None:
+    with pytest.raises(MscriptError):
+        learn([], **SETTINGS)
+    with pytest.raises(MscriptError, match="strictly"):
+        learn([(np.array([0.0, 1.0, 1.0]), postures("ABA"))], **SETTINGS)
+    with pytest.raises(MscriptError, match="two key frames"):
+        learn([(np.array([0.0]), postures("A"))], **SETTINGS)
+    with pytest.raises(MscriptError, match="joints"):
+        learn([source("AB"), (np.arange(2.0), np.zeros((2, 3)))], **SETTINGS)
+    with pytest.raises(MscriptError, match="dead-end"):
+        learn([source("AB")], dead_end="loop", **SETTINGS)
+
+
+# --- generation -----------------------------------------------------------
+
+
+def test_same_seed_same_motion_bit_for_bit() -> None:
+    m = learn([long_source()], **SETTINGS)
+    a = generate(m, 30.0, 1234)
+    b = generate(m, 30.0, 1234)
+    for x, y in zip(a, b):
+        assert x.dtype == y.dtype and x.tobytes() == y.tobytes()
+    # A model learned again from the same sources gives the same motion too.
+    c = generate(learn([long_source()], **SETTINGS), 30.0, 1234)
+    assert all(x.tobytes() == y.tobytes() for x, y in zip(a, c))
+
+
+def test_different_seeds_different_motions() -> None:
+    m = learn([long_source()], **SETTINGS)
+    motions = [generate(m, 30.0, s) for s in range(5)]
+    ids = {tuple(g[2].tolist()) for g in motions}
+    assert len(ids) == 5
+    assert not np.array_equal(motions[0][1][:5], motions[1][1][:5])
+
+
+def test_no_seed_means_a_fresh_printable_one() -> None:
+    m = learn([long_source()], **SETTINGS)
+    g1, g2 = generate_motion(m, 5.0), generate_motion(m, 5.0)
+    assert isinstance(g1.seed, int) and g1.seed != g2.seed
+    again = generate_motion(m, 5.0, g1.seed)
+    assert again.postures.tobytes() == g1.postures.tobytes()
+    assert resolve_seed(7) == 7
+    with pytest.raises(MscriptError):
+        resolve_seed(-1)
+
+
+def test_durations_reach_the_requested_one() -> None:
+    m = learn([long_source()], **SETTINGS)
+    for duration in (0.1, 3.0, 60.0):
+        times, q, ids = generate(m, duration, 5)
+        assert times[0] == 0.0 and np.all(np.diff(times) > 0)
+        assert times[-1] >= duration and (len(times) == 1 or times[-2] < duration)
+        assert len(times) == len(q) == len(ids)
+        assert set(np.diff(times).round(12)) <= set(m.all_intervals.round(12))
+
+
+def test_postures_inside_joint_limits_and_demonstrated_range() -> None:
+    times, q = long_source()
+    lower, upper = np.full(D, -0.8), np.full(D, 2.0)  # tighter than the demo on the low side
+    m = learn([(times, q)], vigilance=0.5, gamma=0.5, lower=lower, upper=upper)
+    qmin, qmax = q.min(axis=0), q.max(axis=0)
+    for seed in range(10):
+        _, g, _ = generate(m, 60.0, seed)
+        assert np.all(g >= np.maximum(lower, qmin)) and np.all(g <= np.minimum(upper, qmax))
+    # Limits given to generate() override the model's.
+    _, g, _ = generate(m, 20.0, 0, lower=np.full(D, -0.5), upper=np.full(D, 0.5))
+    assert np.all(np.abs(g) <= 0.5)
+    # Joints that never move are generated at their one value.
+    q2 = q.copy()
+    q2[:, 0] = 0.3
+    _, g, _ = generate(learn([(times, q2)], **SETTINGS), 20.0, 0)
+    assert np.all(g[:, 0] == 0.3)
+
+
+def test_dead_end_is_left() -> None:
+    # A, B, C: C has no outgoing transition.
+    for policy, expected in (("restart", 0), ("nearest", None)):
+        m = learn([source("ABC")], dead_end=policy, **SETTINGS)
+        assert m.dead_ends.tolist() == [2]
+        assert m.walk[2].sum() == 1.0 and m.walk[2, 2] == 0.0
+        if expected is not None:
+            assert m.walk[2, expected] == 1.0
+        else:  # the live cluster whose mean is nearest to C's
+            near = int(np.argmin([np.sum((C - A) ** 2), np.sum((C - B) ** 2)]))
+            assert m.walk[2, near] == 1.0
+        times, q, ids = generate(m, 20.0, 0)
+        assert times[-1] >= 20.0 and len(ids) > 10
+        assert np.all(ids[1:][ids[:-1] == 2] != 2)
+
+
+def test_end_of_source_trap_is_left() -> None:
+    # The source ends with a pose that only repeats itself: the walk must not stay there for ever.
+    m = learn([source("ABABACCCC")], **SETTINGS)
+    assert m.dead_ends.size == 0 and m.counts[2].tolist() == [0, 0, 3]
+    assert m.walk[2, 2] == pytest.approx(0.75) and m.walk[2, 0] == pytest.approx(0.25)
+    _, _, ids = generate(m, 300.0, 1)
+    assert np.count_nonzero(ids == 0) > 0.2 * len(ids)
+
+
+def test_transition_frequencies_match_the_graph() -> None:
+    m = learn([long_source(300)], **SETTINGS)
+    _, _, ids = generate(m, 3000.0, 11)
+    counts = np.zeros((m.k, m.k))
+    np.add.at(counts, (ids[:-1], ids[1:]), 1)
+    rows = counts.sum(axis=1)
+    freq = counts / rows[:, None]
+    tv = 0.5 * np.abs(freq - m.walk).sum(axis=1)
+    assert float((tv * rows).sum() / rows.sum()) < 0.06  # sampling noise of ~6000 transitions
+    assert np.all(counts[m.walk == 0] == 0)
+
+
+def test_start_cluster_and_bad_arguments() -> None:
+    m = learn([source("ABACAB")], **SETTINGS)
+    assert generate(m, 2.0, 0, start=2)[2][0] == 2
+    assert generate(m, 2.0, 0)[2][0] == 0  # the start distribution: A
+    for bad in (dict(duration_s=0.0), dict(duration_s=1.0, start=7)):
+        with pytest.raises(MscriptError):
+            generate(m, seed=0, **bad)
+    with pytest.raises(MscriptError, match="outside the joint limits"):
+        generate(m, 1.0, 0, lower=np.full(D, 5.0), upper=np.full(D, 6.0))
+
+
+# --- the graph picture ----------------------------------------------------
+
+
+def test_graph_figure(tmp_path) -> None:
+    pytest.importorskip("matplotlib")
+    m = learn([source("ABACAB"), source("CCB")], **SETTINGS)
+    out = graph_figure(m, tmp_path / "g.png")
+    assert out.stat().st_size > 5000 and out.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_graph_command_on_a_demo(tmp_path, shared_demos) -> None:
+    pytest.importorskip("matplotlib")
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    out = tmp_path / "punch.png"
+    args = parser.parse_args([str(shared_demos / "bandai1" / "dataset-1_punch_normal_001.bvh"),
+                              "--robot", "g1", "-o", str(out)])
+    assert run(args) == 0 and out.stat().st_size > 5000
+    with pytest.raises(MscriptError, match="interpreter"):
+        run(parser.parse_args(["boxing.motion", "boxing", "-o", str(out)]))
+    with pytest.raises(MscriptError, match="--robot"):
+        run(parser.parse_args([str(shared_demos / "bandai1" / "dataset-1_punch_normal_001.bvh"), "-o", str(out)]))
