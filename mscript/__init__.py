@@ -34,6 +34,10 @@ __all__ = [
     "check_text",
     "CheckContext",
     "CheckedScript",
+    "run_file",
+    "Interpreter",
+    "RunOptions",
+    "Trajectory",
     "MscriptError",
     "ScriptError",
     "DemoError",
@@ -49,6 +53,10 @@ _LAZY = {
     "check_text": ("mscript.semantics.check", "check_text"),
     "CheckContext": ("mscript.semantics.check", "CheckContext"),
     "CheckedScript": ("mscript.semantics.check", "CheckedScript"),
+    "run_file": ("mscript.interpreter", "run_file"),
+    "Interpreter": ("mscript.interpreter", "Interpreter"),
+    "RunOptions": ("mscript.interpreter", "RunOptions"),
+    "Trajectory": ("mscript.timing.trajectory", "Trajectory"),
 }
 
 

@@ -165,7 +165,7 @@ class Interpreter:
 
         report = validate(traj, robot, collision=self.options.collision)
         meta = dict(traj.meta)
-        meta["report"] = report.to_dict() if hasattr(report, "to_dict") else str(report)
+        meta["report"] = report_dict(report)
         meta["warnings"] = [w.render() for w in self.warnings]
         meta["options"] = {"rate_hz": self.options.rate, "velocity_scale": self.options.velocity_scale,
                            "fastest": self.options.fastest, "allow_unsafe": self.options.allow_unsafe}
@@ -194,6 +194,34 @@ class Interpreter:
                 seen.add(key)
                 out.append(d)
         return out
+
+
+def report_dict(report) -> dict:
+    """A validation Report as JSON-ready values (written into outputs)."""
+    def src(iv):
+        if iv is None:
+            return None
+        return {"label": iv.label, "file": iv.span.file if iv.span else None,
+                "line": iv.span.line if iv.span else None}
+
+    return {
+        "ok": bool(report.ok),
+        "violations": [
+            {"kind": v.kind, "subject": list(v.subject), "time": float(v.time), "start": float(v.start),
+             "end": float(v.end), "value": float(v.value), "limit": float(v.limit),
+             "message": v.message(), "source": src(v.source)}
+            for v in report.violations
+        ],
+        "margins": {
+            m.joint: {"position": m.position, "velocity": m.velocity, "acceleration": m.acceleration,
+                      "jerk": m.jerk, "clearance_rad": m.clearance}
+            for m in report.margins
+        },
+        "min_collision_distance_m": report.min_distance,
+        "min_collision_distance_bodies": list(report.min_distance_bodies or ()),
+        "balance_margin_m": report.balance_margin,
+        "warnings": [w.render() for w in report.warnings],
+    }
 
 
 def run_file(path: str | os.PathLike, robot: str | None = None, **options):
