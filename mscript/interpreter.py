@@ -150,7 +150,7 @@ class Interpreter:
         from mscript.compose import BuildContext, fill, flatten
         from mscript.compose.timed import time_pieces
 
-        ctx = BuildContext(robot=robot, cache=self.cache(), progress=self.progress)
+        ctx = BuildContext(robot=robot, cache=self.cache(), progress=self.progress, seed=self.options.seed)
         pieces = fill(flatten(ir, ctx), robot.standing_q)
         self.warnings.extend(ctx.warnings)
         traj, timing_warnings = time_pieces(pieces, robot, rate=self.options.rate,

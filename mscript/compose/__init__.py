@@ -32,7 +32,7 @@ from mscript import __version__
 from mscript.errors import Diagnostic, MscriptError, Span
 from mscript.semantics import lower as L
 
-__all__ = ["Piece", "BuildContext", "flatten", "fill", "demonstrated_duration"]
+__all__ = ["Piece", "BuildContext", "flatten", "fill", "demonstrated_duration", "learn_stochastic"]
 
 COMPOSE_VERSION = "compose-1"
 
@@ -73,6 +73,7 @@ class BuildContext:
         options: :class:`mscript.retarget.RetargetOptions`.
         warnings: collected :class:`Diagnostic` warnings, in order.
         progress: called as ``progress(label)`` before each clip is built.
+        seed: the seed of stochastic motions that give none (None: fresh).
     """
 
     robot: object
@@ -80,6 +81,7 @@ class BuildContext:
     options: object | None = None
     warnings: list[Diagnostic] = field(default_factory=list)
     progress: Callable[[str], None] | None = None
+    seed: int | None = None
     _memo: dict = field(default_factory=dict)
     _warned: set = field(default_factory=set)
 
@@ -303,10 +305,68 @@ def flatten(ir: L.MotionIR, ctx: BuildContext, trail: str = "", site: Span | Non
         pieces = flatten(ir.child, ctx, trail, site)
         return pieces * ir.count
     if isinstance(ir, L.Stochastic):
-        raise MscriptError(f"stochastic '{ir.name}' cannot be performed yet: the stochastic model is "
-                           "not built in this version", ir.span,
-                           "compose it from actions with behaviours and scenarios for now")
+        return [_stochastic(ir, ctx, trail, site)]
     raise MscriptError(f"cannot perform {type(ir).__name__}")  # pragma: no cover
+
+
+@dataclass(frozen=True, eq=False)
+class _PathView:
+    """The parts of a JointPath that key-frame extraction reads, for a piece."""
+
+    robot: str
+    times: np.ndarray
+    q: np.ndarray
+    joint_names: tuple[str, ...]
+    limbs: tuple[str, ...]
+
+    @property
+    def n_frames(self) -> int:
+        return int(len(self.times))
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1] - self.times[0])
+
+
+def learn_stochastic(ir: L.Stochastic, ctx: BuildContext):
+    """The stochastic model of ``ir`` on ``ctx.robot`` (paper 5.2): key frames
+    of every source piece (paper 4.1), clustered with Gaussian ART, and the
+    transition graph. Returns ``(StochasticModel, driven (n_joints,) bool)``."""
+    from mscript.keyframes.motion import extract_keyframes
+    from mscript.models.stochastic import learn
+
+    robot = ctx.robot
+    sequences = []
+    driven = np.zeros(robot.n_joints, bool)
+    for src in ir.sources:
+        for p in fill(flatten(src, ctx, "", None), robot.standing_q):
+            if p.hold or len(p.times) < 3:
+                continue
+            view = _PathView(robot.name, p.times - p.times[0], p.q, tuple(robot.joint_names), ())
+            sequences.append(extract_keyframes(view, source=p.label))
+            driven |= p.driven
+    if not sequences:
+        raise MscriptError(f"stochastic '{ir.name}' has no motion to learn from", ir.span)
+    kw = {} if ir.vigilance is None else {"vigilance": ir.vigilance}
+    model = learn(sequences, lower=robot.lower, upper=robot.upper,
+                  joint_names=tuple(robot.joint_names), **kw)
+    return model, driven
+
+
+def _stochastic(ir: L.Stochastic, ctx: BuildContext, trail: str, site: Span | None) -> Piece:
+    """A stochastic motion (paper 6.2): a seeded walk on the learned graph."""
+    from mscript.models.stochastic import generate_motion, resolve_seed
+
+    model, driven = learn_stochastic(ir, ctx)
+    seed = ir.seed if ir.seed is not None else ctx.seed
+    if seed is None:
+        seed = resolve_seed(None)
+        ctx.warnings.append(Diagnostic(
+            f"stochastic '{ir.name}' used seed {seed}", ir.span,
+            f"add 'seed {seed}' to its block to get this motion again", "note"))
+    gen = generate_motion(model, ir.seconds, seed)
+    return Piece(np.asarray(gen.times, float), np.array(gen.postures, float), driven,
+                 _join(trail, ir.name), site or ir.span)
 
 
 def fill(pieces: list[Piece], start: np.ndarray) -> list[Piece]:

@@ -1,0 +1,346 @@
+r"""Key frames of a dense :class:`~mscript.retarget.JointPath` (paper 4.1) and playing them back.
+
+1. **Candidates.** Every joint-angle trajectory is simplified by Lowe's
+   method (:func:`~mscript.keyframes.simplify.lowe`). Each frame that any
+   joint keeps is a key-frame candidate. Joints that do not move keep only
+   the two ends.
+2. **Clustering.** The candidates' frame indices, normalized to [0, 1]
+   (``index / (n_frames - 1)``), are clustered by Fuzzy ART
+   (:func:`~mscript.keyframes.art.fuzzy_art`; complement coding, choice
+   ``alpha``, fast learning ``beta = 1``). The vigilance ``rho`` bounds a
+   cluster's width to ``1 - rho`` of the clip. By default it comes from a
+   time window, ``rho = 1 - window / duration``, so clusters are at most
+   ``window`` seconds wide whatever the clip's length.
+3. **Key frames.** Each cluster gives one key frame: the candidate nearest the
+   mean of the cluster's candidates (the cluster's centre). The first and
+   last frames are always key frames.
+4. **Refinement** (``refine=True``, the default; not in the paper). Lowe +
+   ART bound nothing about the playback error. So keys are inserted where
+   playback is worst until every joint is within ``rms_tolerance`` (RMS) and
+   ``max_tolerance`` (any frame), and then every key whose removal keeps both
+   bounds is dropped (:func:`refine_keys`). ``refine=False`` is the paper's
+   method alone.
+5. **Playback.** :meth:`KeyframeMotion.reconstruct` interpolates the key
+   postures with the curve the timing stage fits through postures: a C2
+   cubic spline with zero velocity at both ends (``interpolation="spline"``).
+   ``"pchip"`` (shape-preserving, never overshoots a key) is the
+   alternative.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mscript.errors import MscriptError
+from mscript.keyframes.art import fuzzy_art
+from mscript.keyframes.simplify import as_curve, douglas_peucker, lowe
+
+#: Playback interpolants: name -> what the docs call it.
+INTERPOLATIONS = {"spline": "clamped C2 cubic spline", "pchip": "shape-preserving cubic (PCHIP)"}
+
+__all__ = ["INTERPOLATIONS", "refine_keys", "interpolate", "KeyframeOptions", "KeyframeMotion", "ReconstructionError", "candidates", "extract_keyframes",
+           "select_keyframes"]
+
+
+@dataclass(frozen=True)
+class KeyframeOptions:
+    """How key frames are chosen. The defaults are tuned by ``bench/bench_keyframes.py``.
+
+    Attributes:
+        angular_speed: deg/s. Time is scaled by it to be compared with angles
+            (see :mod:`mscript.keyframes.simplify`).
+        floor: deg, Lowe's deviation floor (noise level). This is the main
+            accuracy knob: smaller keeps more frames.
+        max_deviation: deg or None, a hard cap on a kept chord's deviation.
+        significance: Lowe's comparison ratio (1 = Lowe; > 1 keeps fewer frames).
+        vigilance: Fuzzy ART vigilance in [0, 1], or None to derive it from ``window``.
+        window: s, the widest cluster when ``vigilance`` is None.
+        alpha: Fuzzy ART choice parameter.
+        beta: Fuzzy ART learning rate (1 = fast learning).
+        method: ``"lowe"`` or ``"dp"`` (Douglas-Peucker at tolerance ``floor``, for comparison).
+        interpolation: how key postures are played back: ``"spline"`` (a C2
+            cubic spline, zero velocity at both ends: the curve the timing
+            stage fits through postures) or ``"pchip"`` (shape-preserving
+            cubic, no overshoot).
+        refine: after clustering, make the playback error bounded: insert
+            the worst frame while any joint is over ``rms_tolerance`` (RMS)
+            or ``max_tolerance`` (any frame), then drop every key whose
+            removal keeps both bounds (see :func:`refine_keys`).
+        rms_tolerance, max_tolerance: deg, the bounds ``refine`` keeps.
+    """
+
+    angular_speed: float = 90.0
+    floor: float = 5.0
+    max_deviation: float | None = None
+    significance: float = 1.0
+    vigilance: float | None = None
+    window: float = 0.1
+    alpha: float = 1e-3
+    beta: float = 1.0
+    method: str = "lowe"
+    interpolation: str = "spline"
+    refine: bool = True
+    rms_tolerance: float = 3.0
+    max_tolerance: float = 8.0
+
+    def __post_init__(self) -> None:
+        if not (self.angular_speed > 0 and self.floor > 0 and self.significance > 0 and self.window >= 0
+                and self.alpha > 0 and 0 < self.beta <= 1 and self.method in ("lowe", "dp")
+                and self.interpolation in INTERPOLATIONS and self.rms_tolerance > 0 and self.max_tolerance > 0
+                and (self.vigilance is None or 0 <= self.vigilance <= 1)
+                and (self.max_deviation is None or self.max_deviation > 0)):
+            raise MscriptError(f"invalid key-frame options: {self}")
+
+    def vigilance_for(self, duration: float) -> float:
+        """The vigilance used for a clip of ``duration`` seconds."""
+        if self.vigilance is not None:
+            return self.vigilance
+        if duration <= 0:
+            return 1.0
+        return float(np.clip(1.0 - self.window / duration, 0.0, 1.0))
+
+
+@dataclass(frozen=True)
+class ReconstructionError:
+    """How far playback from the key frames is from the dense path, per joint.
+
+    Attributes:
+        joint_names: ``(n_joints,)``.
+        rms_deg: ``(n_joints,)`` root-mean-square error over the frames, degrees.
+        max_deg: ``(n_joints,)`` largest absolute error, degrees.
+    """
+
+    joint_names: tuple[str, ...]
+    rms_deg: np.ndarray
+    max_deg: np.ndarray
+
+    @property
+    def worst_rms_deg(self) -> float:
+        """The largest per-joint RMS error, degrees."""
+        return float(self.rms_deg.max()) if self.rms_deg.size else 0.0
+
+    @property
+    def worst_max_deg(self) -> float:
+        """The largest error of any joint at any frame, degrees."""
+        return float(self.max_deg.max()) if self.max_deg.size else 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class KeyframeMotion:
+    """A motion as a few key postures (paper 4.1).
+
+    Attributes:
+        times: ``(k,)`` key times, seconds from 0, strictly increasing.
+        q: ``(k, n_joints)`` key postures, rad (URDF joint order of ``joint_names``).
+        joint_names: ``(n_joints,)``.
+        limbs: the limbs the motion drives.
+        source: where it came from (a demo path, or a description).
+        robot: the robot's name.
+        indices: ``(k,)`` frame index of each key frame in the dense path it
+            was extracted from (``-1`` where there was none).
+        frames: the number of frames of that dense path.
+        interpolation: how :meth:`reconstruct` plays the keys back
+            (a key of :data:`INTERPOLATIONS`).
+    """
+
+    times: np.ndarray
+    q: np.ndarray
+    joint_names: tuple[str, ...]
+    limbs: tuple[str, ...]
+    source: str
+    robot: str
+    indices: np.ndarray
+    frames: int
+    interpolation: str = "spline"
+
+    def __post_init__(self) -> None:
+        t, q = np.asarray(self.times), np.asarray(self.q)
+        if t.ndim != 1 or q.shape != (len(t), len(self.joint_names)) or len(t) == 0:
+            raise MscriptError(f"key frames need times (k,) and postures (k, {len(self.joint_names)}), "
+                               f"got {t.shape} and {q.shape}")
+        if np.any(np.diff(t) <= 0):
+            raise MscriptError("key-frame times must be strictly increasing")
+
+    @property
+    def n_keyframes(self) -> int:
+        return int(self.times.shape[0])
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1] - self.times[0])
+
+    @property
+    def compression(self) -> float:
+        """Dense frames per key frame."""
+        return self.frames / self.n_keyframes
+
+    def reconstruct(self, times: np.ndarray) -> np.ndarray:
+        """``(m, n_joints)`` postures (rad) at ``(m,)`` times (s), interpolated through the key postures.
+
+        The interpolant is :attr:`interpolation`. Times outside the key times
+        hold the first or last posture.
+        """
+        return interpolate(self.times, self.q, times, self.interpolation)
+
+    def error(self, path) -> ReconstructionError:
+        """Playback error against the dense ``path`` (a :class:`~mscript.retarget.JointPath`), per joint."""
+        if tuple(path.joint_names) != tuple(self.joint_names):
+            raise MscriptError("the path and the key frames have different joints")
+        diff = np.degrees(self.reconstruct(path.times) - path.q)
+        rms = np.sqrt(np.mean(diff ** 2, axis=0)) if len(diff) else np.zeros(len(self.joint_names))
+        mx = np.abs(diff).max(axis=0) if len(diff) else np.zeros(len(self.joint_names))
+        return ReconstructionError(self.joint_names, rms, mx)
+
+
+def interpolate(key_times: np.ndarray, key_q: np.ndarray, times: np.ndarray, kind: str = "spline") -> np.ndarray:
+    """``(m, n)`` values at ``(m,)`` times through ``(k, n)`` keys at ``(k,)`` times.
+
+    ``"spline"``: a C2 cubic spline with zero slope at both ends (what the
+    timing stage fits through postures). ``"pchip"``: shape-preserving
+    cubic. With two keys, both are the smooth (zero-end-slope) cubic step.
+    Outside the key times the end values are held.
+    """
+    from scipy.interpolate import CubicSpline, PchipInterpolator
+
+    key_times = np.asarray(key_times, dtype=float)
+    key_q = np.asarray(key_q, dtype=float)
+    t = np.clip(np.asarray(times, dtype=float), key_times[0], key_times[-1])
+    if len(key_times) == 1:
+        return np.tile(key_q[0], (len(t), 1))
+    if kind == "pchip" and len(key_times) > 2:
+        return PchipInterpolator(key_times, key_q, axis=0, extrapolate=False)(t)
+    if kind not in INTERPOLATIONS:
+        raise MscriptError(f"unknown interpolation '{kind}' (expected one of: {', '.join(INTERPOLATIONS)})")
+    return CubicSpline(key_times, key_q, axis=0, bc_type="clamped")(t)
+
+
+def _errors(times, q, keys, kind):
+    """``(n, j)`` absolute playback errors (same unit as ``q``) for key indices ``keys``."""
+    return np.abs(interpolate(times[keys], q[keys], times, kind) - q)
+
+
+def refine_keys(times: np.ndarray, q_deg: np.ndarray, keys: np.ndarray, rms_tolerance: float,
+                max_tolerance: float, kind: str = "spline", prune: bool = True) -> np.ndarray:
+    """Key indices whose playback is within both tolerances on every column of ``q_deg``.
+
+    Args:
+        times: ``(n,)`` s. q_deg: ``(n, j)`` degrees (only moving joints need be passed).
+        keys: ``(k,)`` starting key indices (sorted, ends included).
+        rms_tolerance, max_tolerance: deg, per column.
+        kind: the interpolant (see :func:`interpolate`).
+        prune: after inserting, drop keys whose removal keeps both bounds,
+            trying first those whose posture the neighbours predict best.
+
+    Insertion: while some column breaks a bound, the frame where it is worst
+    becomes a key (for the max bound, the frame of the largest error of any
+    column; for the RMS bound, the worst frame of the worst column). This
+    always ends: with every frame a key the error is zero.
+    """
+    n = len(times)
+    keys = sorted(set(int(k) for k in keys) | {0, n - 1})
+    if q_deg.shape[1] == 0 or n <= 2:
+        return np.array(keys, dtype=int)
+
+    def ok(e: np.ndarray) -> bool:
+        return bool(e.max() <= max_tolerance and np.sqrt((e ** 2).mean(axis=0)).max() <= rms_tolerance)
+
+    while True:
+        e = _errors(times, q_deg, keys, kind)
+        worst = e.max(axis=1)
+        if worst.max() > max_tolerance:
+            f = int(np.argmax(worst))
+        else:
+            rms = np.sqrt((e ** 2).mean(axis=0))
+            if rms.max() <= rms_tolerance:
+                break
+            f = int(np.argmax(e[:, int(np.argmax(rms))]))
+        if f in keys:                     # cannot happen for an interpolant through the keys; be safe
+            break
+        keys = sorted(keys + [f])
+    if prune and len(keys) > 2:
+        k = np.array(keys)
+        # how well the neighbours predict each interior key (linear), in degrees: try the easiest first
+        prev, nxt = k[:-2], k[2:]
+        w = ((times[k[1:-1]] - times[prev]) / (times[nxt] - times[prev]))[:, None]
+        pred = (1 - w) * q_deg[prev] + w * q_deg[nxt]
+        order = k[1:-1][np.argsort(np.abs(pred - q_deg[k[1:-1]]).max(axis=1), kind="stable")]
+        current = set(keys)
+        for cand in order.tolist():
+            trial = sorted(current - {cand})
+            if ok(_errors(times, q_deg, trial, kind)):
+                current.discard(cand)
+        keys = sorted(current)
+    return np.array(keys, dtype=int)
+
+
+def candidates(path, options: KeyframeOptions | None = None) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Key-frame candidates of ``path``: (sorted union ``(c,)``, per-joint kept indices).
+
+    Joints whose angle never changes contribute only the first and last frames.
+    """
+    options = options or KeyframeOptions()
+    n = path.n_frames
+    per_joint = []
+    for j in range(path.q.shape[1]):
+        col = path.q[:, j]
+        if n <= 2 or np.ptp(col) == 0:
+            per_joint.append(np.array([0, n - 1]) if n > 1 else np.array([0]))
+            continue
+        x, y = as_curve(path.times, col, options.angular_speed)
+        if options.method == "dp":
+            kept = douglas_peucker(x, y, options.floor)
+        else:
+            kept = lowe(x, y, options.floor, options.max_deviation, options.significance)
+        per_joint.append(kept)
+    union = np.unique(np.concatenate(per_joint)) if per_joint else np.arange(min(n, 1))
+    return union, per_joint
+
+
+def select_keyframes(cands: np.ndarray, n_frames: int, vigilance: float, alpha: float = 1e-3,
+                     beta: float = 1.0) -> np.ndarray:
+    """Key-frame indices ``(k,)`` from candidate indices ``(c,)``: one per Fuzzy ART cluster, plus the ends.
+
+    The representative of a cluster is the candidate nearest the mean of its
+    candidates (ties go to the earlier frame).
+    """
+    cands = np.unique(np.asarray(cands, dtype=int))
+    if n_frames <= 1:
+        return np.zeros(min(n_frames, 1), dtype=int)
+    art = fuzzy_art(cands / (n_frames - 1), vigilance, alpha, beta)
+    keys = {0, n_frames - 1}
+    for c in range(art.n_categories):
+        members = cands[art.labels == c]
+        centre = members.mean()
+        keys.add(int(members[np.argmin(np.abs(members - centre))]))
+    return np.array(sorted(keys), dtype=int)
+
+
+def extract_keyframes(path, options: KeyframeOptions | None = None, *, source: str = "") -> KeyframeMotion:
+    """Key frames of a dense joint path (paper 4.1; see the module docstring).
+
+    Args:
+        path: a :class:`~mscript.retarget.JointPath` (times ``(n,)`` s, q ``(n, n_joints)`` rad).
+        options: :class:`KeyframeOptions`.
+        source: recorded in the result (e.g. the demo's path).
+    """
+    options = options or KeyframeOptions()
+    n = path.n_frames
+    if n == 0:
+        raise MscriptError(f"{source or 'the motion'}: no frames to take key frames from")
+    cands, _ = candidates(path, options)
+    keys = select_keyframes(cands, n, options.vigilance_for(path.duration), options.alpha, options.beta)
+    if options.refine and n > 2:
+        moving = np.flatnonzero(np.ptp(path.q, axis=0) > 0)
+        t = np.asarray(path.times, dtype=float)
+        keys = refine_keys(t, np.degrees(path.q[:, moving]), keys, options.rms_tolerance,
+                           options.max_tolerance, options.interpolation)
+    times = np.asarray(path.times, dtype=float)[keys] - float(path.times[0])
+    q = np.array(path.q[keys], dtype=float)
+    for a in (times, q, keys):
+        a.setflags(write=False)
+    return KeyframeMotion(times=times, q=q, joint_names=tuple(path.joint_names), limbs=tuple(path.limbs),
+                          source=source, robot=path.robot, indices=keys, frames=n,
+                          interpolation=options.interpolation)
+

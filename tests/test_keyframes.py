@@ -1,0 +1,216 @@
+"""Key frames: Lowe and DP on hand-made curves, Fuzzy ART on hand-made indices, real clips, the command."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mscript.demos import read_demo
+from mscript.errors import MscriptError
+from mscript.keyframes import (KeyframeMotion, KeyframeOptions, as_curve, douglas_peucker, extract_keyframes,
+                               fuzzy_art, interpolate, lowe, select_keyframes)
+from mscript.keyframes import command
+from mscript.retarget import Cache, retarget
+from mscript.robots import load_robot
+
+REPO = Path(__file__).resolve().parents[1]
+DEMOS = REPO.parent / "shared" / "demos"
+CLIPS = (
+    "bandai1/dataset-1_bye_normal_001.bvh",
+    "bandai1/dataset-1_bow_normal_001.bvh",
+    "bandai1/dataset-1_guide_normal_001.bvh",
+    "bandai2/dataset-2_wave-left-hand_normal_001.bvh",
+    "bandai1/dataset-1_punch_normal_001.bvh",
+    "deepmotionediting-xia/depressed_18_000.bvh",
+    "xsens-blender-mvnx-io/test_mocap.bvh",
+)
+
+
+# ------------------------------------------------------------------ simplification
+
+
+def test_lowe_straight_line_gives_two_points():
+    t = np.linspace(0, 3, 91)
+    for slope in (0.0, 5.0, -40.0, 300.0):
+        x, y = as_curve(t, np.radians(slope * t))
+        assert lowe(x, y).tolist() == [0, 90]
+        assert douglas_peucker(x, y, 0.1).tolist() == [0, 90]
+
+
+@pytest.mark.parametrize("apex", [0.3, 1.0, 10.0, 60.0])
+def test_lowe_triangle_keeps_its_apex(apex):
+    t = np.linspace(0, 2, 61)
+    # a clean triangle: up to frame 39 (t = 1.3), down to frame 60
+    y = np.where(t <= 1.3, apex * t / 1.3, apex * (2 - t) / 0.7)
+    x = t * 90
+    kept = lowe(x, y, floor=0.01)
+    assert kept.tolist() == [0, 39, 60]
+
+
+def test_noisy_line_lowe_keeps_few_dp_at_small_tolerance_many():
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 4, 121)
+    y = 20 * t + rng.normal(0, 0.5, t.size)         # degrees: a ramp with half a degree of noise
+    x = t * 90
+    lw = lowe(x, y, floor=1.0)
+    dp = douglas_peucker(x, y, 0.5)
+    assert len(lw) <= 4
+    assert len(dp) >= 5 * len(lw)
+
+
+def test_lowe_is_not_dp_with_a_fixed_tolerance():
+    """Lowe keeps a small sharp corner on a long line but drops larger smooth noise."""
+    t = np.linspace(0, 4, 401)
+    x = t * 90
+    y = np.where(np.abs(t - 2) < 0.02, 3.0 * (1 - np.abs(t - 2) / 0.02), 0.0)   # a 3 deg spike
+    kept = lowe(x, y, floor=0.2)
+    assert 200 in kept
+
+
+def test_simplification_handles_short_curves():
+    assert lowe(np.array([0.0]), np.array([1.0])).tolist() == [0]
+    assert lowe(np.array([0.0, 1.0]), np.array([1.0, 2.0])).tolist() == [0, 1]
+    assert douglas_peucker(np.array([0.0, 1.0, 2.0]), np.array([0.0, 5.0, 0.0]), 1.0).tolist() == [0, 1, 2]
+
+
+def test_lowe_long_curve_no_recursion_limit():
+    t = np.linspace(0, 60, 20001)
+    x, y = as_curve(t, np.sin(3 * t) + 0.01 * np.sin(97 * t))
+    kept = lowe(x, y)
+    assert kept[0] == 0 and kept[-1] == 20000 and np.all(np.diff(kept) > 0)
+
+
+# -------------------------------------------------------------------------- ART
+
+
+def test_art_well_separated_groups_one_cluster_each():
+    rng = np.random.default_rng(0)
+    centres = np.array([0.05, 0.3, 0.55, 0.8, 0.97])
+    x = np.concatenate([c + rng.uniform(-0.01, 0.01, 7) for c in centres]).clip(0, 1)
+    art = fuzzy_art(x, vigilance=0.9)
+    assert art.n_categories == 5
+    for c in range(5):
+        members = x[art.labels == c]
+        assert np.ptp(members) < 0.03
+    # the vigilance bounds each cluster's width by 1 - rho
+    assert np.all(np.diff(art.intervals, axis=1) <= 0.1 + 1e-12)
+
+
+def test_art_vigilance_one_gives_one_cluster_per_distinct_value():
+    x = np.array([0.1, 0.1, 0.2, 0.35, 0.35, 0.9, 0.91])
+    art = fuzzy_art(x, vigilance=1.0)
+    assert art.n_categories == len(np.unique(x))
+    assert fuzzy_art(x, vigilance=0.0).n_categories == 1
+
+
+def test_art_is_order_independent_by_construction_and_validates():
+    x = np.array([0.9, 0.1, 0.5, 0.12, 0.52])
+    a, b = fuzzy_art(x, 0.9), fuzzy_art(x[::-1], 0.9)
+    assert a.n_categories == b.n_categories == 3
+    with pytest.raises(ValueError):
+        fuzzy_art(np.array([1.5]), 0.5)
+
+
+def test_select_keyframes_one_per_cluster_plus_ends():
+    cands = np.array([0, 10, 11, 12, 50, 51, 99])
+    keys = select_keyframes(cands, 100, vigilance=0.95)
+    assert keys.tolist() == [0, 11, 50, 99]
+    assert select_keyframes(cands, 100, vigilance=1.0).tolist() == cands.tolist()
+
+
+# ------------------------------------------------------------------ real clips
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("g1")
+
+
+@pytest.fixture(scope="module")
+def paths(robot, tmp_path_factory):
+    cache = Cache(tmp_path_factory.mktemp("retarget"))
+    out = {}
+    for clip in CLIPS:
+        f = DEMOS / clip
+        assert f.is_file(), f"missing demo {f}"
+        out[clip] = retarget(read_demo(f), robot, cache=cache)
+    return out
+
+
+@pytest.mark.parametrize("clip", CLIPS)
+def test_reconstruction_within_bounds_on_real_clips(clip, paths):
+    path = paths[clip]
+    opt = KeyframeOptions()
+    motion = extract_keyframes(path, opt, source=clip)
+    err = motion.error(path)
+    assert err.worst_rms_deg <= opt.rms_tolerance + 1e-9
+    assert err.worst_max_deg <= opt.max_tolerance + 1e-9
+    assert motion.compression >= 3.0
+    assert motion.indices[0] == 0 and motion.indices[-1] == path.n_frames - 1
+    np.testing.assert_array_equal(motion.q, path.q[motion.indices])
+    # playback passes through every key posture
+    np.testing.assert_allclose(motion.reconstruct(motion.times), motion.q, atol=1e-12)
+    assert not motion.q.flags.writeable
+
+
+def test_compression_on_calm_clips(paths):
+    for clip in ("bandai1/dataset-1_bye_normal_001.bvh", "bandai1/dataset-1_guide_normal_001.bvh",
+                 "deepmotionediting-xia/depressed_18_000.bvh"):
+        assert extract_keyframes(paths[clip]).compression >= 8.0, clip
+
+
+def test_paper_method_and_dp(paths):
+    path = paths["bandai2/dataset-2_wave-left-hand_normal_001.bvh"]
+    paper = extract_keyframes(path, KeyframeOptions(refine=False))
+    dp = extract_keyframes(path, KeyframeOptions(method="dp", floor=3.0, refine=False))
+    for m in (paper, dp):
+        assert 2 < m.n_keyframes < path.n_frames / 3
+    pchip = extract_keyframes(path, KeyframeOptions(interpolation="pchip"))
+    assert pchip.error(path).worst_max_deg <= 8.0 + 1e-9
+
+
+def test_keyframe_motion_validates():
+    with pytest.raises(MscriptError):
+        KeyframeMotion(times=np.array([0.0, 0.0]), q=np.zeros((2, 1)), joint_names=("a",), limbs=(),
+                       source="", robot="r", indices=np.array([0, 1]), frames=2)
+    with pytest.raises(MscriptError):
+        KeyframeOptions(floor=0.0)
+    np.testing.assert_allclose(interpolate(np.array([0.0, 1.0]), np.array([[0.0], [2.0]]), np.array([-1, 0.5, 3])),
+                               [[0.0], [1.0], [2.0]])
+
+
+# --------------------------------------------------------------------- command
+
+
+def test_command_writes_json(tmp_path, monkeypatch):
+    monkeypatch.setenv("MSCRIPT_CACHE", str(tmp_path / "cache"))
+    parser = argparse.ArgumentParser()
+    command.add_arguments(parser)
+    out = tmp_path / "sub" / "wave.json"
+    args = parser.parse_args([str(REPO / "library" / "demos" / "wave.bvh"), "--robot", "g1",
+                              "--using", "left arm", "-o", str(out)])
+    buf = io.StringIO()
+    assert command.run(args, stdout=buf) == 0
+    doc = json.loads(out.read_text())
+    assert doc["robot"] == "g1" and len(doc["joint_names"]) == 29
+    assert {"keyframes", "frames", "rms_error_deg", "max_error_deg"} <= set(doc)
+    keys = doc["keyframes"]
+    assert keys[0]["index"] == 0 and keys[-1]["index"] == doc["frames"] - 1
+    assert all(len(k["q"]) == 29 for k in keys) and keys[0]["time"] == 0.0
+    assert all(a["time"] < b["time"] for a, b in zip(keys, keys[1:]))
+    assert doc["max_error_deg"] <= 8.0 and doc["rms_error_deg"] <= 3.0
+    assert "key frames" in buf.getvalue() and not list(out.parent.glob("*.tmp"))
+
+
+def test_command_errors(tmp_path):
+    parser = argparse.ArgumentParser()
+    command.add_arguments(parser)
+    args = parser.parse_args([str(REPO / "library" / "demos" / "wave.bvh"), "--robot", "g1",
+                              "--using", "left amr", "-o", str(tmp_path / "x.json")])
+    with pytest.raises(MscriptError):
+        command.run(args, stdout=io.StringIO())
