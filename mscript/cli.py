@@ -202,9 +202,36 @@ def _external(module: str) -> tuple[Callable, Callable]:
         __import__(module, fromlist=["add_arguments"]).add_arguments(p)
 
     def run(args: argparse.Namespace) -> int:
+        if module == "mscript.models.command" and str(args.file).endswith(".motion"):
+            return _graph_of_script(args)
         return __import__(module, fromlist=["run"]).run(args)
 
     return add, run
+
+
+def _graph_of_script(args: argparse.Namespace) -> int:
+    """``mscript graph FILE.motion NAME -o graph.png``: the model of one
+    stochastic definition, on the script's robot (or --robot)."""
+    from mscript.compose import BuildContext, learn_stochastic
+    from mscript.errors import did_you_mean
+    from mscript.interpreter import Interpreter, RunOptions
+    from mscript.models.command import graph_figure
+    from mscript.semantics import lower as L
+
+    interp = Interpreter(RunOptions(robot=args.robot, cache=not args.no_cache))
+    checked = interp.check(args.file)
+    stochastic = sorted(n for n, d in checked.definitions.items() if d.kind == "stochastic")
+    if not args.name or args.name not in stochastic:
+        what = f"'{args.name}' is not a stochastic definition of {args.file}" if args.name else \
+            f"name the stochastic definition of {args.file} to draw"
+        raise MscriptError(what, hint=(did_you_mean(args.name, stochastic) if args.name else None)
+                           or ("its stochastic definitions: " + (", ".join(stochastic) or "none")))
+    ir = L.lower_name(checked, args.name)
+    robot = interp.robot(None, checked.robot)
+    model, _ = learn_stochastic(ir, BuildContext(robot=robot, cache=interp.cache()))
+    out = graph_figure(model, args.output, title=f"{args.name} on {robot.name}: {model.k} clusters")
+    print(f"{args.name}: {model.k} clusters, {int(model.counts.sum())} transitions -> {out}")
+    return EXIT_OK
 
 
 def _subcommands() -> dict[str, tuple[str, Callable, Callable]]:
@@ -226,6 +253,7 @@ def _subcommands() -> dict[str, tuple[str, Callable, Callable]]:
     for name, module, help_text in (
         ("retarget", "mscript.retarget.command", "retarget a demonstration onto a robot (dense joint angles)"),
         ("keyframes", "mscript.keyframes.command", "extract the key frames of a demonstration (paper 4.1)"),
+        ("graph", "mscript.models.command", "draw the transition graph of a stochastic model (paper figure 11)"),
     ):
         if (here / Path(*module.split(".")[1:])).with_suffix(".py").is_file():
             add, run = _external(module)
