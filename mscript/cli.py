@@ -193,6 +193,123 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# -- library and show ---------------------------------------------------------
+
+def _add_library(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", metavar="FILE", nargs="?",
+                   help="a .motion script (default: every script on the search path)")
+    p.add_argument("--robot", metavar="NAME",
+                   help="give each motion's duration on this robot (retargets, cached)")
+
+
+def _library_scripts() -> list[Path]:
+    from mscript.resources import library_roots
+
+    seen, out = set(), []
+    for root in library_roots(os.environ.get("MSCRIPT_PATH")):
+        if Path(root).is_dir():
+            for p in sorted(Path(root).rglob("*.motion")):
+                if p.resolve() not in seen:
+                    seen.add(p.resolve())
+                    out.append(p)
+    return out
+
+
+def _cmd_library(args: argparse.Namespace) -> int:
+    from mscript.models.hierarchy import entries
+    from mscript.semantics.check import CheckContext, check_file
+
+    files = [Path(args.file)] if args.file else _library_scripts()
+    if args.file and not files[0].is_file():
+        _eprint(f"{args.file}: error: no such file")
+        return EXIT_ERRORS
+    ctx = CheckContext.from_env()
+    rows, seen, status = [], set(), EXIT_OK
+    for f in files:
+        try:
+            checked = check_file(f, ctx)
+        except MscriptError as exc:
+            _eprint(exc.render())
+            status = EXIT_ERRORS
+            continue
+        for e in entries(checked):
+            key = (e.name, e.where)
+            if key not in seen:
+                seen.add(key)
+                rows.append((e, checked))
+    durations: dict = {}
+    if args.robot and rows:
+        durations = _durations(rows, args.robot)
+    table = [("NAME", "LEVEL", "LIMBS", "DURATION", "DEMO", "DEFINED AT")]
+    cwd = Path.cwd()
+
+    def rel(where: str) -> str:
+        file, _, line = where.rpartition(":")
+        try:
+            return f"{Path(file).resolve().relative_to(cwd)}:{line}"
+        except ValueError:
+            return where
+
+    for e, _ in rows:
+        d = durations.get((e.name, e.where))
+        table.append((e.name, e.level, ", ".join(e.limbs).replace("_", " ") or "-",
+                      f"{d:.2f} s" if isinstance(d, float) else (d or "-"),
+                      Path(e.demo).name if e.demo else "-", rel(e.where)))
+    widths = [max(len(r[i]) for r in table) for i in range(len(table[0]))]
+    for r in table:
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+    return status
+
+
+def _durations(rows, robot_name: str) -> dict:
+    """Demonstrated duration of each motion on the robot (seconds), from
+    the cached retargeted clips; stochastic models give their length."""
+    from mscript.compose import BuildContext, demonstrated_duration, flatten
+    from mscript.interpreter import Interpreter, RunOptions
+    from mscript.semantics import lower as L
+
+    interp = Interpreter(RunOptions(robot=robot_name))
+    robot = interp.robot(robot_name)
+    ctx = BuildContext(robot=robot, cache=interp.cache())
+    out = {}
+    for e, checked in rows:
+        try:
+            ir = L.lower_name(checked, e.name)
+            if isinstance(ir, L.Stochastic):
+                out[(e.name, e.where)] = float(ir.seconds)
+            else:
+                out[(e.name, e.where)] = demonstrated_duration(flatten(ir, ctx))
+        except MscriptError as exc:
+            out[(e.name, e.where)] = f"error: {exc.message}"
+    return out
+
+
+def _add_show(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", metavar="FILE", help="a .motion script")
+    p.add_argument("name", metavar="NAME", help="the motion to show")
+    p.add_argument("--png", metavar="OUT", help="also draw the tree to this image (.png or .svg)")
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from mscript.errors import did_you_mean
+    from mscript.models.hierarchy import draw_tree, render_tree, tree
+    from mscript.semantics.check import check_file
+
+    if not Path(args.file).is_file():
+        _eprint(f"{args.file}: error: no such file")
+        return EXIT_ERRORS
+    checked = check_file(args.file)
+    if args.name not in checked.definitions:
+        raise MscriptError(f"'{args.name}' is not defined in {args.file}",
+                           hint=did_you_mean(args.name, checked.definitions)
+                           or "defined: " + ", ".join(sorted(checked.definitions)))
+    node = tree(checked, args.name)
+    print(render_tree(node))
+    if args.png:
+        print(f"wrote {draw_tree(node, args.png)}")
+    return EXIT_OK
+
+
 # -- the parser ---------------------------------------------------------------
 
 def _external(module: str) -> tuple[Callable, Callable]:
@@ -249,6 +366,9 @@ def _subcommands() -> dict[str, tuple[str, Callable, Callable]]:
         "fmt": ("format scripts into canonical form", add_fmt, _cmd_fmt),
     }
     cmds["run"] = ("perform a script: a validated, time-parameterized joint trajectory", _add_run, _cmd_run)
+    cmds["library"] = ("list the actions, behaviours and scenarios a script defines or imports",
+                       _add_library, _cmd_library)
+    cmds["show"] = ("print a motion's tree down to its atomic actions", _add_show, _cmd_show)
     here = Path(__file__).resolve().parent
     for name, module, help_text in (
         ("retarget", "mscript.retarget.command", "retarget a demonstration onto a robot (dense joint angles)"),

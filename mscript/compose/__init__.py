@@ -105,8 +105,13 @@ def _clip_key(clip: L.Clip, ctx: BuildContext, limbs: tuple[str, ...]) -> str:
         h.update(b"\0")
     h.update(Path(clip.demo).read_bytes())
     h.update(b"\0")
-    h.update(robot.profile.text if isinstance(robot.profile.text, bytes) else str(robot.profile.text).encode())
-    h.update(Path(robot.urdf_path).read_bytes())
+    digest = ctx._memo.get(("robot-digest",))
+    if digest is None:
+        r = hashlib.sha256()
+        r.update(robot.profile.text if isinstance(robot.profile.text, bytes) else str(robot.profile.text).encode())
+        r.update(Path(robot.urdf_path).read_bytes())
+        digest = ctx._memo[("robot-digest",)] = r.digest()
+    h.update(digest)
     return h.hexdigest()
 
 
