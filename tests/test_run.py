@@ -77,8 +77,14 @@ def test_cli_writes_every_format_and_the_same_bytes_twice(tmp_path: Path) -> Non
     assert len(doc["q"]) == data.shape[0]
     npz = np.load(outs[".npz"])
     assert np.allclose(npz["q"], data[:, 1:], atol=1e-8)
-    yml = outs[".yaml"].read_text()
-    assert yml.count("time_from_start") == data.shape[0] and "joint_names:" in yml
+    import yaml
+
+    msg = yaml.safe_load(outs[".yaml"].read_text())
+    assert msg["joint_names"] == list(robot.joint_names)
+    assert len(msg["points"]) == data.shape[0]
+    last = msg["points"][-1]
+    t_last = last["time_from_start"]["sec"] + last["time_from_start"]["nanosec"] * 1e-9
+    assert abs(t_last - data[-1, 0]) < 1e-6 and len(last["positions"]) == robot.n_joints
     again = tmp_path / "again.csv"
     assert run_cli(str(GREETING), "-o", str(again), "--no-collision").returncode == 0
     assert again.read_bytes() == outs[".csv"].read_bytes()
