@@ -14,7 +14,10 @@ the same wrist + elbow targets and residual, several starts on the first
 frame, warm-started after (no velocity bound). Ratios are printed against
 the targets: mean wrist <= 1.25x reference, p95 <= 1.5x, elbow <= 10 deg.
 Columns "free": our solver with the velocity bound lifted (the reference has
-none), to show how much of any gap the robot's velocity limit explains.
+none), to show how much of any gap the robot's velocity limit explains: where
+"free" meets the targets and the bounded solver does not, the gap is the
+price of the velocity limit (the bounded path is the best step-bounded one,
+to within its linearization: see docs/retargeting.md).
 """
 
 from __future__ import annotations
@@ -117,20 +120,21 @@ def main() -> int:
                     werr.append(a)
                     eerr.append(b)
                 rm, r95, re_ = stats(werr, eerr)
-                ratios.append((clip.stem, robot_name, wm / rm, w95 / r95, em))
                 line += f" | {rm:6.3f} {r95:6.3f} {re_:6.1f} {wm / rm:6.2f} {w95 / r95:6.2f}"
                 # ours with the velocity bound lifted: how much of the gap the bound explains
                 free = solve(targets, dataclasses.replace(robot, velocity=robot.velocity * 1e3), options=options)
                 fm, f95, _ = stats([free.wrist_error[s] for s in sides], [free.elbow_error[s] for s in sides])
                 line += f" | {fm:6.3f} {f95:6.3f}"
+                ratios.append((clip.stem, robot_name, wm / rm, w95 / r95, em, re_, fm / rm, f95 / r95))
             print(line, flush=True)
     if ratios:
         print()
         print("targets: mean wrist <= 1.25x reference, p95 <= 1.5x, mean elbow <= 10 deg")
-        for stem, rob, rm, r95, em in ratios:
+        print("  (free: the same solver without the velocity bound; the reference has none either)")
+        for stem, rob, rm, r95, em, rem, fm, f95 in ratios:
             flags = [n for n, bad in (("mean", rm > 1.25), ("p95", r95 > 1.5), ("elbow", em > 10)) if bad]
-            print(f"  {stem[:40]:40s} {rob:6s} mean x{rm:5.2f}  p95 x{r95:5.2f}  elbow {em:5.1f} deg  "
-                  f"{'MISS: ' + ', '.join(flags) if flags else 'ok'}")
+            print(f"  {stem[:40]:40s} {rob:6s} mean x{rm:5.2f}  p95 x{r95:5.2f}  elbow {em:5.1f} deg "
+                  f"(ref {rem:4.1f})  free x{fm:5.2f} x{f95:5.2f}  {'MISS: ' + ', '.join(flags) if flags else 'ok'}")
     print(f"\ntotal bench time {time.perf_counter() - t_start:.0f} s")
     return 0
 

@@ -219,3 +219,56 @@ def test_command_errors_are_mscript_errors(tmp_path):
         command.run(_args([str(clip), "--robot", "g2", "-o", str(tmp_path / "x.csv"), "--no-cache"]))
     with pytest.raises(MscriptError):
         command.run(_args([str(clip), "--robot", "g1", "--using", "legs", "-o", str(tmp_path / "x.csv")]))
+
+
+def test_bounded_path_beats_the_causal_clamp_on_a_fast_clip(demos):
+    """The best step-bounded path is at least as close to the ideal path as a causal rate
+    limiter (which lags), per joint, and is exactly feasible; same for the IK output."""
+    from mscript.retarget.bounded import best_bounded_path, clamp_forward, clamp_zero_phase
+    from mscript.retarget.ik import RetargetOptions, _ideal_arm
+
+    demo = next(d for c, d in demos.items() if "wave-left" in c.stem)
+    talos = load_robot("talos")                 # arm limits 2.7-4.6 rad/s: slower than the wave
+    targets = normalize(demo)
+    problem = arm_problem(talos, "left")
+    wrist, elbow = problem.targets(targets)
+    ideal, _, _ = _ideal_arm(problem, wrist, elbow, targets.times, RetargetOptions())
+    step = np.outer(np.diff(targets.times), problem.velocity)
+    assert np.any(np.abs(np.diff(ideal, axis=0)) > step)         # the clip is too fast for talos
+    lo, hi = problem.lower, problem.upper
+    causal = clamp_forward(ideal, lo, hi, step)
+    zero_phase = clamp_zero_phase(ideal, lo, hi, step)
+    best = best_bounded_path(ideal, lo, hi, step)
+    for x in (causal, zero_phase, best):
+        assert np.all(x >= lo) and np.all(x <= hi)
+        assert np.all(np.abs(np.diff(x, axis=0)) <= step)
+    err = lambda x: np.sum((x - ideal) ** 2, axis=0)  # noqa: E731
+    assert np.all(err(best) <= err(causal) + 1e-12) and np.all(err(best) <= err(zero_phase) + 1e-12)
+    assert err(best).sum() < 0.8 * err(causal).sum()
+    # and the retargeted wrist is closer than with the causal clamp of the same ideal path
+    path = solve(targets, talos, limbs=("left_arm",))
+    _check_path(path, talos, ("left_arm",))
+    from mscript.retarget.ik import _arm_errors
+    causal_err, _ = _arm_errors(problem, causal, wrist, elbow)
+    assert path.wrist_error["left"].mean() < 0.8 * causal_err.mean()
+
+
+def test_bounded_qp_matches_a_generic_solver_and_is_exactly_feasible():
+    from scipy.optimize import minimize
+    from mscript.retarget.bounded import best_bounded_path
+
+    rng = np.random.default_rng(3)
+    n, k = 30, 2
+    y = np.clip(np.cumsum(rng.normal(size=(n, k)) * 0.3, axis=0), -1.0, 1.5)
+    step = np.full((n - 1, k), 0.12)
+    lo, hi = np.array([-1.0, -0.8]), np.array([1.5, 1.5])
+    x = best_bounded_path(y, lo, hi, step)
+    assert np.all(np.abs(np.diff(x, axis=0)) <= step) and np.all(x >= lo) and np.all(x <= hi)
+    cons = [{"type": "ineq", "fun": lambda v, s=s: s * np.diff(v.reshape(n, k), axis=0).ravel() + step.ravel()}
+            for s in (1.0, -1.0)]
+    ref = minimize(lambda v: 0.5 * np.sum((v - y.ravel()) ** 2), np.clip(y, lo, hi).ravel() * 0,
+                   jac=lambda v: v - y.ravel(), constraints=cons, bounds=list(zip(np.tile(lo, n), np.tile(hi, n))),
+                   method="SLSQP", options={"maxiter": 500, "ftol": 1e-12})
+    assert 0.5 * np.sum((x - y) ** 2) <= ref.fun + 1e-7
+    # deterministic
+    assert np.array_equal(x, best_bounded_path(y, lo, hi, step))

@@ -29,7 +29,7 @@ from mscript.robots.model import Robot
 __all__ = ["Cache", "cache_key", "default_cache_dir", "save_path", "load_path"]
 
 #: Bump when the retargeting maths changes, so old cache entries are not reused.
-ALGORITHM_VERSION = "retarget-1"
+ALGORITHM_VERSION = "retarget-2"
 
 
 def default_cache_dir() -> Path:

@@ -11,14 +11,23 @@ Jacobians are cheap. Per frame the targets are
 
 A damped least-squares (Levenberg-Marquardt) step on the stacked residual
 ``[(p* - p) / L ; w (u* - u)]`` is iterated a few times, warm-started from the
-previous frame; every iterate is clipped to the joint limits and to a box of
-``velocity limit x frame time`` around the previous frame, so the result never
-leaves the limits and never jumps. The first frame, which has no previous
-one, is solved carefully from several starts.
+previous frame, every iterate clipped to the joint limits: the *ideal* path,
+which ignores the robot's velocity limits. The first frame, which has no
+previous one, is solved carefully from several starts.
+
+The output is the *best step-bounded path* (:mod:`mscript.retarget.bounded`):
+the path nearest the ideal one in the wrist/elbow residual linearized there
+(``J^T J`` per frame, with the Jacobians the ideal path's last steps used)
+subject to the joint limits and to ``|q[t+1] - q[t]| <= velocity limit x
+frame time`` per joint: a banded convex QP over the whole clip, solved by an
+interior-point method on windows around the steps the ideal path cannot take.
+Unlike a causal rate limiter it does not lag: it starts moving early and
+spreads the unavoidable error over both sides of a fast stroke.
 
 Head and torso follow the demonstrator's orientation by a linear map: the
 rotation vector of the relative rotation is projected onto the joint axes
-(least squares), clipped to the limits and to the same per-frame step bound.
+(least squares), clipped to the limits, then made step-bounded the same way
+(plain least squares per joint).
 
 Forward kinematics of the result gives the per-frame tracking errors.
 """
@@ -34,6 +43,7 @@ import numpy as np
 import pinocchio as pin
 
 from mscript.errors import MscriptError, RobotError, did_you_mean
+from mscript.retarget.bounded import best_bounded_path
 from mscript.retarget.normalize import LimbTargets
 from mscript.robots.model import Robot
 from mscript.robots.profile import LIMBS
@@ -44,6 +54,17 @@ __all__ = ["RetargetOptions", "JointPath", "ArmProblem", "arm_problem", "solve",
 BOUND_FREE, BOUND_POSITION, BOUND_VELOCITY = 0, 1, 2
 
 Progress = Callable[[int, int], None]
+
+#: ``mu`` in the bounded path's metric ``J^T J + mu I`` (see :func:`solve_arm`): how much a
+#: joint's deviation from the ideal path costs beyond what it does to the wrist and elbow.
+BOUND_REGULARIZATION = 1e-3
+
+#: Gauss-Newton rounds of the bounded path re-linearized at itself (true forward kinematics).
+RELINEARIZE = 1
+
+#: Ideal-path residual cost (``|r|^2``) above which a frame is optimized even if its steps are
+#: within the bound (the ideal path is stuck there: ~5% of the arm length or ~10 deg).
+_STUCK = 0.05 ** 2
 
 
 @dataclass(frozen=True)
@@ -308,26 +329,60 @@ def solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times: 
               options: RetargetOptions, progress: Callable[[int], None] | None = None) -> np.ndarray:
     """``(n, k)`` arm angles tracking ``(n, 3)`` wrist targets and ``(n, 3)`` unit elbow directions.
 
-    Two paths are kept. The *ideal* path follows the targets within the
-    position limits only: damped least-squares steps warm-started from its
-    previous frame (constant-velocity prediction). When its error grows large
-    (stuck against a limit, or on a poor branch) a multi-start search looks
-    for a better posture and the ideal path may jump there. The *output*
-    moves toward the ideal path but never more than ``velocity x
-    velocity_scale x dt`` per joint and frame, so it never jumps and, being
-    between two in-limit postures, never leaves the limits.
+    First the *ideal* path follows the targets within the position limits
+    only: damped least-squares steps warm-started from its previous frame
+    (constant-velocity prediction). When its error grows large (stuck
+    against a limit, or on a poor branch) a multi-start search looks for a
+    better posture and the ideal path may jump there. The *output* is the
+    best path that never moves a joint more than ``velocity x velocity_scale
+    x dt`` per frame and stays in the limits: the minimizer of the
+    linearized residual ``sum_t |r_t - J_t (q_t - ideal_t)|^2 + damping |q_t -
+    ideal_t|^2`` under those bounds (:func:`~mscript.retarget.bounded.best_bounded_path`).
     """
+    ideal, J, r = _ideal_arm(problem, wrist, elbow, times, options, progress)
+    n = len(times)
+    if n < 2:
+        return ideal
+    steps = np.outer(np.diff(times), problem.velocity * options.velocity_scale)
+    mu = BOUND_REGULARIZATION * np.eye(len(problem.joints))
+    stuck = np.einsum("tr,tr->t", r, r) > _STUCK
+
+    def hessian(idx: np.ndarray) -> np.ndarray:
+        Ji = J[idx]
+        return np.einsum("tri,trj->tij", Ji, Ji) + mu
+
+    # Gauss-Newton about the ideal path: minimize |r - J d|^2 + mu |d|^2, d = q - ideal
+    gradient = np.einsum("tri,tr->ti", J, r)
+    q = best_bounded_path(ideal, problem.lower, problem.upper, steps, hessian, gradient, also=stuck)
+    elbow_pts = problem.elbow_points(elbow)
+    for _ in range(RELINEARIZE):
+        # once more, linearized (true forward kinematics) where the bounded path left the ideal one
+        moved = np.flatnonzero(np.any(q != ideal, axis=1))
+        if not moved.size:
+            break
+        for t in moved:
+            r[t], J[t] = problem.residual_and_jacobian(q[t], wrist[t], elbow_pts[t], options.elbow_weight)
+        gradient = np.einsum("tri,tr->ti", J, r + np.einsum("tri,ti->tr", J, q - ideal))
+        q = best_bounded_path(ideal, problem.lower, problem.upper, steps, hessian, gradient, also=stuck)
+    return q
+
+
+def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times: np.ndarray,
+               options: RetargetOptions, progress: Callable[[int], None] | None = None,
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ideal (position-limited, not step-bounded) path ``(n, k)``, with per frame the
+    Jacobian ``(n, 6, k)`` of its last step and the residual ``(n, 6)`` that step predicts."""
     n = len(times)
     k = len(problem.joints)
     out = np.empty((n, k))
+    Js = np.empty((n, 6, k))
+    rs = np.empty((n, 6))
     if n == 0:
-        return out
+        return out, Js, rs
     elbow_pts = problem.elbow_points(elbow)
     m, d = problem.model, problem.data
     _, fe, fw = problem.frames
     lower, upper = problem.lower, problem.upper
-    vstep = problem.velocity * options.velocity_scale
-    steps = np.outer(np.diff(times), vstep)
     w = options.elbow_weight
     inv_len = 1.0 / problem.length
     we = w / problem.upper_length
@@ -349,15 +404,17 @@ def solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times: 
     recover_starts = starts[: 1 + min(options.first_frame_starts, 2)]
     ideal, _ = _global(problem, starts, wrist[0], elbow_pts[0], options, options.first_frame_iterations)
     out[0] = ideal
+    rs[0], Js[0] = problem.residual_and_jacobian(ideal, wrist[0], elbow_pts[0], w)
     ideal_prev = ideal
-    q_out = ideal
     threshold = 0.05 ** 2        # residual cost that triggers a search: ~5% of arm length or ~10 deg
     cooldown, next_search = 8, 0
     for t in range(1, n):
         qi = (ideal + ideal - ideal_prev).clip(lower, upper)
         pt, et = wrist[t], elbow_pts[t]
         cost = 0.0
+        q0 = qi
         for _ in range(iterations):
+            q0 = qi
             cJJ(m, d, qi)
             uFP(m, d)
             J[:3] = gFJ(m, d, fw, LWA)[:3]
@@ -377,21 +434,22 @@ def solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times: 
             qi = (qi + dq).clip(lower, upper)
             if abs(dq).max() < tol:
                 break
+        Js[t] = J
+        rs[t] = r - dot(J, qi - q0)      # the residual the last (clipped) step predicts at qi
         if cost > threshold and t >= next_search:
             cand, c2 = _global(problem, np.vstack([qi[None], recover_starts]), pt, et, options, 10)
             if c2 < 0.5 * cost:
                 qi, ideal = cand, cand       # jump the ideal path; reset its velocity
+                rs[t], Js[t] = problem.residual_and_jacobian(qi, pt, et, w)
                 cooldown = 8
             else:
                 cooldown = min(cooldown * 2, 64)
             next_search = t + cooldown
         ideal_prev, ideal = ideal, qi
-        step = steps[t - 1]
-        q_out = qi.clip(q_out - step, q_out + step)
-        out[t] = q_out
+        out[t] = qi
         if progress is not None and not t % 64:
             progress(t)
-    return out
+    return out, Js, rs
 
 
 def _arm_errors(problem: ArmProblem, q: np.ndarray, wrist: np.ndarray, elbow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -444,17 +502,13 @@ def _orientation_angles(robot: Robot, joints: Sequence[int], R: np.ndarray) -> n
     return np.asarray(robot.standing_q)[list(joints)] + w @ np.linalg.pinv(A).T
 
 
-def _rate_limit(target: np.ndarray, lower: np.ndarray, upper: np.ndarray, step: np.ndarray) -> np.ndarray:
-    """Clip ``(n, k)`` targets to limits, then to ``|q[t] - q[t-1]| <= step[t-1]`` ``(n-1, k)``, in time order."""
+def _bounded(target: np.ndarray, lower: np.ndarray, upper: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """The path nearest ``(n, k)`` targets (least squares per joint) in the limits with
+    ``|q[t] - q[t-1]| <= step[t-1]`` ``(n-1, k)``."""
     target = np.clip(target, lower, upper)
-    out = np.empty_like(target)
-    if len(target) == 0:
-        return out
-    q = out[0] = target[0]
-    lo_all = step * -1.0
-    for t in range(1, len(target)):
-        q = out[t] = np.minimum(np.maximum(target[t], q + lo_all[t - 1]), q + step[t - 1])
-    return out
+    if len(target) < 2:
+        return target
+    return best_bounded_path(target, lower, upper, step)
 
 
 # --------------------------------------------------------------------------- solve
@@ -505,17 +559,17 @@ def solve(targets: LimbTargets, robot: Robot, limbs: Sequence[str] = LIMBS,
         idx = list(joints)
         raw = _orientation_angles(robot, joints, R)
         step = np.outer(dts, robot.velocity[idx] * options.velocity_scale)
-        q[:, idx] = _rate_limit(raw, robot.lower[idx], robot.upper[idx], step)
+        q[:, idx] = _bounded(raw, robot.lower[idx], robot.upper[idx], step)
 
     driven = sorted(i for l in limbs for i in robot.limbs[l])
     if driven and n:
         qd = q[:, driven]
         lo, hi = robot.lower[driven], robot.upper[driven]
-        at_pos = (qd <= lo + 1e-9) | (qd >= hi - 1e-9)
+        at_pos = (qd <= lo + 1e-7) | (qd >= hi - 1e-7)     # the QP stops ~1e-9 short of a bound
         at_vel = np.zeros_like(at_pos)
         if n > 1:
             step = np.outer(dts, robot.velocity[driven] * options.velocity_scale)
-            at_vel[1:] = np.abs(np.diff(qd, axis=0)) >= step - 1e-9
+            at_vel[1:] = np.abs(np.diff(qd, axis=0)) >= step * (1 - 1e-6)
         bound[:, driven] = np.where(at_pos, BOUND_POSITION, np.where(at_vel, BOUND_VELOCITY, BOUND_FREE))
     if progress is not None:
         progress(total, total)

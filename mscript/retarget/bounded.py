@@ -1,0 +1,308 @@
+"""The best step-bounded joint path: a banded convex QP, solved by interior point.
+
+Given an *ideal* path ``y`` ``(n, k)`` (what the IK does with no velocity
+limit) find the path ``x = y + d`` minimizing
+
+    sum_t  1/2 d_t^T H_t d_t - g_t^T d_t
+
+subject to ``lower <= x_t <= upper`` and ``|x_{t+1} - x_t| <= step_t`` for
+every joint. ``H_t`` is either a ``(k,)`` diagonal per frame (identity: the
+plain least-squares projection of each joint's path, separable per joint) or
+a ``(k, k)`` positive definite block (``J^T J + mu I``: the wrist/elbow
+residual linearized at the ideal path, which couples the joints of a frame,
+so that the error goes to the joints that matter least for the wrist).
+
+The constraint matrix only couples consecutive frames, so each Newton step of
+a Mehrotra predictor-corrector primal-dual interior point method is one
+banded Cholesky solve (tridiagonal per joint for diagonal ``H``; bandwidth k
+in frame-major order otherwise): O(n k^3) per step, ~10-20 steps, all joints
+and frames as arrays.
+
+Only frames near a step the ideal path cannot take are optimized
+(:func:`best_bounded_path` grows windows around them until each is
+reachable and its ends are free); elsewhere the ideal path is kept, which is
+what the optimum does too once the bound is slack long enough.
+
+Whatever the solver returns is finally made *exactly* feasible: clipped to
+the limits and, should any step still exceed the bound (solver tolerance),
+forward-clamped; the QP itself uses the bound shrunk by a relative 1e-9.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import cho_solve_banded, cholesky_banded
+from scipy.linalg.lapack import dpttrf, dpttrs
+
+__all__ = ["bounded_qp", "best_bounded_path", "clamp_forward", "clamp_zero_phase", "MARGIN"]
+
+#: The QP's step bound is ``step * (1 - MARGIN)``: a safety margin against round-off.
+MARGIN = 1e-9
+
+#: Frames a window around a too-fast step starts with on each side.
+WINDOW = 6
+
+#: How many times a window whose end is held by the fixed frame beyond it is grown and re-solved.
+REGROW = 1
+
+
+def clamp_forward(x: np.ndarray, lower, upper, step: np.ndarray) -> np.ndarray:
+    """Causal rate limiter: clip ``(n, k)`` to the limits, then each step to ``|x[t] - x[t-1]| <= step[t-1]``.
+
+    Exactly feasible: each frame lies between the previous (in-limit) frame
+    and its own in-limit target, and steps at most ``step * (1 - MARGIN)``.
+    Lags wherever ``x`` is faster than the bound.
+    """
+    x = np.clip(x, lower, upper)
+    out = np.empty_like(x)
+    if len(x) == 0:
+        return out
+    q = out[0] = x[0]
+    step = step * (1.0 - MARGIN)        # so that round-off in q +- step cannot exceed the bound
+    neg = -step
+    for t in range(1, len(x)):
+        q = out[t] = np.minimum(np.maximum(x[t], q + neg[t - 1]), q + step[t - 1])
+    return out
+
+
+def clamp_zero_phase(x: np.ndarray, lower, upper, step: np.ndarray) -> np.ndarray:
+    """Mean of the forward and the backward rate-limited paths: feasible, as a convex combination of two."""
+    f = clamp_forward(x, lower, upper, step)
+    b = clamp_forward(x[::-1], lower, upper, step[::-1])[::-1]
+    return 0.5 * (f + b)
+
+
+_SGN = np.array([1.0, -1.0])[:, None, None]
+
+
+def _gt(vp: np.ndarray, vq: np.ndarray) -> np.ndarray:
+    """``G^T [vp; vq]`` for ``G = [D; -D; I; -I]`` (D: forward differences in time)."""
+    w = vp[0] - vp[1]
+    out = vq[0] - vq[1]
+    out[1:] += w
+    out[:-1] -= w
+    return out
+
+
+def _max_step(s: np.ndarray, ds: np.ndarray) -> float:
+    r = float(np.max(-ds / s)) if s.size else 0.0
+    return 1.0 if r <= 1.0 else 1.0 / r
+
+
+def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+               step: np.ndarray, *, tol: float = 1e-10, max_iter: int = 50) -> np.ndarray:
+    """``d`` minimizing ``sum 1/2 d_t^T H_t d_t - g_t^T d_t`` with ``x = y + d`` in the limits and step bound.
+
+    Args:
+        H: ``(n, k)`` positive diagonals or ``(n, k, k)`` positive definite blocks.
+        g: ``(n, k)`` linear term (zeros: the H-weighted projection of ``y``).
+        y: ``(n, k)`` reference path.
+        lower, upper: position limits, broadcastable to ``(n, k)`` (per-frame boxes allowed).
+        step: ``(n - 1, k)`` step bounds, > 0.
+    Returns:
+        ``(n, k)`` the (approximately optimal, approximately feasible) offset ``d``.
+    """
+    n, k = y.shape
+    lower = np.broadcast_to(lower, (n, k))
+    upper = np.broadcast_to(upper, (n, k))
+    diag = H.ndim == 2
+    N = n * k
+    dy = y[1:] - y[:-1]
+    hp = np.stack((step - dy, step + dy))                  # D d <= step - D y ; -D d <= step + D y
+    hq = np.stack((upper - y, y - lower))                  # d <= upper - y ; -d <= y - lower
+    d = np.clip(y, lower, upper) - y
+    scale = 0.1 * max(float(np.max(step)) if step.size else 0.1, 1e-9)
+    dd = d[1:] - d[:-1]
+    sp = np.maximum(hp - dd * _SGN, scale)
+    sq = np.maximum(hq - d * _SGN, scale)
+    zp = np.full_like(sp, 1.0)
+    zq = np.full_like(sq, 1.0)
+    m = sp.size + sq.size
+    if diag:
+        Hd = H
+        hmul = lambda v: Hd * v  # noqa: E731
+    else:
+        Hband = np.zeros((k, n, k))                         # Hband[o, t, j] = H_t[j + o, j]
+        for o in range(k):
+            Hband[o, :, : k - o] = np.diagonal(H, offset=-o, axis1=1, axis2=2)
+        ab = np.zeros((k + 1, N))
+        ab[1:k] = Hband[1:].reshape(k - 1, N)
+        hmul = lambda v: np.einsum("tij,tj->ti", H, v)  # noqa: E731
+        off = np.zeros((n, k))
+    for _ in range(max_iter):
+        rd = hmul(d) - g + _gt(zp, zq)
+        dd = d[1:] - d[:-1]
+        rpp = dd * _SGN + sp - hp
+        rpq = d * _SGN + sq - hq
+        mu = (np.vdot(sp, zp) + np.vdot(sq, zq)) / m
+        if mu < tol * 1e-2 and max(np.abs(rpq).max(), np.abs(rpp).max() if rpp.size else 0.0) < tol \
+                and np.abs(rd).max() < tol:
+            break
+        wp, wq = zp / sp, zq / sq
+        a = wp[0] + wp[1]
+        dia = wq[0] + wq[1]
+        dia[1:] += a
+        dia[:-1] += a
+        try:
+            if diag:
+                dia += Hd
+                e = np.zeros((k, n))
+                e[:, :-1] = -a.T
+                fd, fe, info = dpttrf(dia.T.reshape(N), e.reshape(N)[:-1])
+                if info != 0:
+                    break
+                solve = lambda r: dpttrs(fd, fe, r.T.reshape(N))[0].reshape(k, n).T  # noqa: E731
+            else:
+                ab[0] = (dia + Hband[0]).reshape(N)
+                off[:-1] = -a
+                ab[k] = off.reshape(N)
+                L = cholesky_banded(ab, lower=True, check_finite=False)
+                solve = lambda r: cho_solve_banded((L, True), r.reshape(N), check_finite=False).reshape(n, k)  # noqa: E731
+        except np.linalg.LinAlgError:
+            break
+
+        def newton(rcp, rcq):
+            rhs = -rd - _gt((zp * rpp - rcp) / sp, (zq * rpq - rcq) / sq)
+            dx = solve(rhs)
+            ddx = dx[1:] - dx[:-1]
+            dsp = -rpp - ddx * _SGN
+            dsq = -rpq - dx * _SGN
+            return dx, dsp, dsq, (-rcp - zp * dsp) / sp, (-rcq - zq * dsq) / sq
+
+        # predictor (affine scaling), then Mehrotra's corrector
+        _, dsp, dsq, dzp, dzq = newton(sp * zp, sq * zq)
+        ap = min(_max_step(sp, dsp), _max_step(sq, dsq))
+        ad = min(_max_step(zp, dzp), _max_step(zq, dzq))
+        mu_aff = (np.vdot(sp + ap * dsp, zp + ad * dzp) + np.vdot(sq + ap * dsq, zq + ad * dzq)) / m
+        sm = (mu_aff / mu) ** 3 * mu
+        dx, dsp, dsq, dzp, dzq = newton(sp * zp + dsp * dzp - sm, sq * zq + dsq * dzq - sm)
+        ap = min(1.0, 0.995 * min(_max_step(sp, dsp), _max_step(sq, dsq)))
+        ad = min(1.0, 0.995 * min(_max_step(zp, dzp), _max_step(zq, dzq)))
+        d = d + ap * dx
+        sp = sp + ap * dsp
+        sq = sq + ap * dsq
+        zp = zp + ad * dzp
+        zq = zq + ad * dzq
+    return d
+
+
+def _runs(mask: np.ndarray) -> np.ndarray:
+    """``(r, 2)`` [start, stop) of the True runs of a 1-D bool array."""
+    edges = np.diff(np.concatenate(([0], mask.view(np.int8), [0])))
+    return np.stack((np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)), axis=1)
+
+
+def best_bounded_path(y: np.ndarray, lower: np.ndarray, upper: np.ndarray, step: np.ndarray,
+                      hessian=None, gradient: np.ndarray | None = None, *, also: np.ndarray | None = None,
+                      margin: int | None = None,
+                      tol: float = 1e-7) -> np.ndarray:
+    """The bounded path closest to ``y`` ``(n, k)`` in the metric ``H`` (see the module docstring).
+
+    Args:
+        y: ``(n, k)`` ideal path (frames outside ``[lower, upper]`` are first clipped, where not optimized).
+        lower, upper: ``(k,)`` position limits.
+        step: ``(n - 1, k)`` per-frame step bounds, > 0.
+        hessian: None (identity: plain per-joint least squares), or a function
+            ``frames -> (m, k)`` diagonals or ``(m, k, k)`` blocks for those frames
+            (called only for the frames being optimized).
+        gradient: ``(n, k)`` linear term, or None for zero.
+        also: ``(n,)`` bool, frames to optimize besides those next to a too-fast step
+            (where ``gradient`` says the ideal path itself can be improved on).
+        margin: frames added on each side of a too-fast step at first.
+    Returns:
+        ``(n, k)`` path with ``lower <= x <= upper`` and ``|x[t+1] - x[t]| <= step[t]`` exactly.
+    """
+    y = np.asarray(y, dtype=float)
+    n, k = y.shape
+    lower = np.asarray(lower, dtype=float)
+    upper = np.asarray(upper, dtype=float)
+    x = np.clip(y, lower, upper)
+    if n < 2:
+        return x
+    step = np.asarray(step, dtype=float)
+    inner = step * (1.0 - MARGIN)
+    too_fast = np.any(np.abs(np.diff(x, axis=0)) > inner, axis=1)
+    if np.any(too_fast) or (also is not None and np.any(also)):
+        cum = np.concatenate((np.zeros((1, k)), np.cumsum(inner, axis=0)))  # reach from frame 0
+        seed = np.zeros(n, dtype=bool)
+        seed[:-1] |= too_fast
+        seed[1:] |= too_fast
+        if also is not None:
+            seed |= also
+        grow = WINDOW if margin is None else margin
+        while True:
+            mask = _dilate(seed, grow)
+            runs = _runs(mask)
+            # each run must be able to get from the fixed frame before it to the fixed frame after it
+            a = np.maximum(runs[:, 0] - 1, 0)
+            b = np.minimum(runs[:, 1], n - 1)
+            ok = np.all(np.abs(x[b] - x[a]) <= cum[b] - cum[a], axis=1) | (runs[:, 0] == 0) | (runs[:, 1] == n)
+            if np.all(ok):
+                break
+            for r0, r1 in runs[~ok]:
+                seed[r0:r1] = True
+            grow *= 2
+        xs = _solve_windows(x, y, lower, upper, inner, runs, mask, hessian, gradient, tol)
+        # a window whose end is held by the fixed frame beyond it was too short: grow it, keep the rest
+        for _ in range(REGROW):
+            held = _held_ends(xs, inner, runs, n)
+            if not np.any(held):
+                break
+            grow *= 2
+            seed = np.zeros(n, dtype=bool)
+            for r0, r1 in runs[held]:
+                seed[r0:r1] = True
+            mask = _dilate(seed, grow)
+            runs = _runs(mask)
+            xs = _solve_windows(xs, y, lower, upper, inner, runs, mask, hessian, gradient, tol)
+        x = xs
+    # exact feasibility, whatever the solver's tolerance
+    x = np.clip(x, lower, upper)
+    if np.any(np.abs(np.diff(x, axis=0)) > step):
+        x = clamp_forward(x, lower, upper, step)
+    return x
+
+
+def _dilate(seed: np.ndarray, grow: int) -> np.ndarray:
+    mask = seed.copy()
+    for s in range(1, min(grow, len(seed)) + 1):
+        mask[s:] |= seed[:-s]
+        mask[:-s] |= seed[s:]
+    return mask
+
+
+def _held_ends(xs: np.ndarray, inner: np.ndarray, runs: np.ndarray, n: int) -> np.ndarray:
+    """Which runs have an end whose step to the fixed frame beyond is (nearly) at the bound."""
+    held = np.zeros(len(runs), dtype=bool)
+    for i, (r0, r1) in enumerate(runs):
+        if r0 > 0 and np.any(np.abs(xs[r0] - xs[r0 - 1]) > inner[r0 - 1] * (1 - 1e-6)):
+            held[i] = True
+        if r1 < n and np.any(np.abs(xs[r1] - xs[r1 - 1]) > inner[r1 - 1] * (1 - 1e-6)):
+            held[i] = True
+    return held
+
+
+def _solve_windows(x, ref, lower, upper, inner, runs, mask, hessian, gradient, tol):
+    """Optimize the frames in ``mask`` (one compressed QP, objective about ``ref``), the others fixed at ``x``."""
+    n, k = x.shape
+    idx = np.flatnonzero(mask)
+    y = ref[idx]
+    lo = np.broadcast_to(lower, y.shape).copy()
+    hi = np.broadcast_to(upper, y.shape).copy()
+    pos = np.cumsum(mask) - 1                               # frame -> row in the compressed problem
+    for r0, r1 in runs:
+        if r0 > 0:                                           # reachable from the fixed frame before
+            lo[pos[r0]] = np.maximum(lo[pos[r0]], x[r0 - 1] - inner[r0 - 1])
+            hi[pos[r0]] = np.minimum(hi[pos[r0]], x[r0 - 1] + inner[r0 - 1])
+        if r1 < n:                                           # and reaching the fixed frame after
+            lo[pos[r1 - 1]] = np.maximum(lo[pos[r1 - 1]], x[r1] - inner[r1 - 1])
+            hi[pos[r1 - 1]] = np.minimum(hi[pos[r1 - 1]], x[r1] + inner[r1 - 1])
+    # steps inside a run are bounded; between runs (not adjacent frames) never binding
+    adjacent = np.diff(idx) == 1
+    st = np.where(adjacent[:, None], inner[np.minimum(idx[:-1], n - 2)], (upper - lower) * 2 + 1.0)
+    H = np.ones_like(y) if hessian is None else hessian(idx)
+    g = np.zeros_like(y) if gradient is None else gradient[idx]
+    d = bounded_qp(H, g, y, lo, hi, st, tol=tol)
+    xs = x.copy()
+    xs[idx] = np.clip(y + d, lo, hi)
+    return xs
