@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mscript.errors import MscriptError
-from mscript.models import GaussianART, generate, generate_motion, learn, resolve_seed
+from mscript.models import GaussianART, generate, generate_motion, learn, merge_repeats, resolve_seed, verbatim_run
 from mscript.models.command import add_arguments, graph_figure, run
 
 D = 6
@@ -171,9 +171,10 @@ def test_durations_reach_the_requested_one() -> None:
     for duration in (0.1, 3.0, 60.0):
         times, q, ids = generate(m, duration, 5)
         assert times[0] == 0.0 and np.all(np.diff(times) > 0)
-        assert times[-1] >= duration and (len(times) == 1 or times[-2] < duration)
+        assert times[-1] >= duration and (len(times) <= 2 or times[-3] < duration)  # the last visit: 1-2 keys
         assert len(times) == len(q) == len(ids)
-        assert set(np.diff(times).round(12)) <= set(m.all_intervals.round(12))
+        # Intervals: observed ones, or longer when the drawn postures are further apart than that allows.
+        assert np.all(np.diff(times) >= m.all_intervals.min() - 1e-12)
 
 
 def test_postures_inside_joint_limits_and_demonstrated_range() -> None:
@@ -205,23 +206,25 @@ def test_dead_end_is_left() -> None:
         else:  # the live cluster whose mean is nearest to C's
             near = int(np.argmin([np.sum((C - A) ** 2), np.sum((C - B) ** 2)]))
             assert m.walk[2, near] == 1.0
-        times, q, ids = generate(m, 20.0, 0)
-        assert times[-1] >= 20.0 and len(ids) > 10
-        assert np.all(ids[1:][ids[:-1] == 2] != 2)
+        g = generate_motion(m, 20.0, 0)
+        assert g.times[-1] >= 20.0 and len(g.visits) > 10
+        assert np.all(g.visits[1:][g.visits[:-1] == 2] != 2)
 
 
 def test_end_of_source_trap_is_left() -> None:
     # The source ends with a pose that only repeats itself: the walk must not stay there for ever.
+    # Merged, CCCC is one visit with a dwell: C is a dead end and is always left.
     m = learn([source("ABABACCCC")], **SETTINGS)
-    assert m.dead_ends.size == 0 and m.counts[2].tolist() == [0, 0, 3]
-    assert m.walk[2, 2] == pytest.approx(0.75) and m.walk[2, 0] == pytest.approx(0.25)
-    _, _, ids = generate(m, 300.0, 1)
-    assert np.count_nonzero(ids == 0) > 0.2 * len(ids)
+    assert m.sequences[0].tolist() == [0, 1, 0, 1, 0, 2]
+    assert m.dead_ends.tolist() == [2] and m.counts[2].tolist() == [0, 0, 0]
+    assert m.dwells[2].tolist() == [1.5] and m.walk[2, 0] == pytest.approx(1.0)
+    g = generate_motion(m, 300.0, 1)
+    assert np.count_nonzero(g.visits == 0) > 0.2 * len(g.visits)
 
 
 def test_transition_frequencies_match_the_graph() -> None:
     m = learn([long_source(300)], **SETTINGS)
-    _, _, ids = generate(m, 3000.0, 11)
+    ids = generate_motion(m, 3000.0, 11, max_verbatim=None).visits
     counts = np.zeros((m.k, m.k))
     np.add.at(counts, (ids[:-1], ids[1:]), 1)
     rows = counts.sum(axis=1)
@@ -264,3 +267,91 @@ def test_graph_command_on_a_demo(tmp_path, shared_demos) -> None:
         run(parser.parse_args(["boxing.motion", "boxing", "-o", str(out)]))
     with pytest.raises(MscriptError, match="--robot"):
         run(parser.parse_args([str(shared_demos / "bandai1" / "dataset-1_punch_normal_001.bvh"), "-o", str(out)]))
+
+
+# --- merged repeats, the verbatim limit, real clips and the stdlib ---------
+
+
+def test_repeats_merged_into_visits_by_hand() -> None:
+    # A A B B B A C C: key frames 0..7 at 0.5 s; visits A(0-1) B(2-4) A(5) C(6-7).
+    m = learn([source("AABBBACC")], **SETTINGS)
+    a, b, c = 0, 1, 2
+    assert m.keyframe_sequences[0].tolist() == [a, a, b, b, b, a, c, c]
+    assert m.sequences[0].tolist() == [a, b, a, c]
+    assert m.counts.tolist() == [[0, 1, 1], [1, 0, 0], [0, 0, 0]]
+    np.testing.assert_allclose(m.transitions, [[0, 0.5, 0.5], [1, 0, 0], [0, 0, 0]])
+    assert np.trace(m.counts) == 0
+    assert m.dwells[a].tolist() == [0.5, 0.0] and m.dwells[b].tolist() == [1.0] and m.dwells[c].tolist() == [0.5]
+    # Interval: from the last key frame of a visit to the first of the next.
+    assert m.intervals[(a, b)].tolist() == [0.5] and m.intervals[(b, a)].tolist() == [0.5]
+    assert m.populations.tolist() == [3, 3, 2] and m.visits.tolist() == [2, 1, 1]
+    assert m.dead_ends.tolist() == [c] and m.walk[c, a] == 1.0
+    st, first, last = merge_repeats(np.array([3, 3, 1]))
+    assert st.tolist() == [3, 1] and first.tolist() == [0, 2] and last.tolist() == [1, 2]
+
+
+def test_same_seed_identical_different_seeds_differ_with_visits() -> None:
+    m = learn([long_source(200)], **SETTINGS)
+    a, b = generate_motion(m, 40.0, 99), generate_motion(m, 40.0, 99)
+    for f in ("times", "postures", "cluster_ids", "visits"):
+        assert getattr(a, f).tobytes() == getattr(b, f).tobytes()
+    others = [generate_motion(m, 40.0, s) for s in (1, 2, 3)]
+    assert len({tuple(g.visits.tolist()) for g in others + [a]}) == 4
+
+
+def test_verbatim_limit_on_a_hand_made_cycle() -> None:
+    # A strict cycle A B C A B C ...: without the limit the walk copies it for ever.
+    m = learn([source("ABC" * 10 + "ACB" * 2)], **SETTINGS)
+    free = generate_motion(m, 60.0, 0, max_verbatim=None)
+    assert verbatim_run(free.visits, m.sequences) > 5
+    g = generate_motion(m, 60.0, 0)
+    assert verbatim_run(g.visits, m.sequences) <= 5 and g.times[-1] >= 60.0
+
+
+@pytest.fixture(scope="module")
+def punch_keys(shared_demos):
+    from mscript.demos import read_demo
+    from mscript.keyframes.motion import extract_keyframes
+    from mscript.retarget import Cache, retarget
+    from mscript.robots import load_robot
+
+    robot = load_robot("g1")
+    path = retarget(read_demo(shared_demos / "bandai1" / "dataset-1_punch_normal_001.bvh"), robot,
+                    cache=Cache.default())
+    return extract_keyframes(path), robot
+
+
+def test_verbatim_and_range_on_a_real_clip(punch_keys) -> None:
+    keys, robot = punch_keys
+    m = learn([keys], lower=robot.lower, upper=robot.upper)
+    assert 3 <= m.k <= 8 and np.trace(m.counts) == 0
+    lo = np.maximum(np.asarray(keys.q).min(axis=0), robot.lower)
+    hi = np.minimum(np.asarray(keys.q).max(axis=0), robot.upper)
+    for seed in range(10):
+        g = generate_motion(m, 60.0, seed)
+        assert verbatim_run(g.visits, m.sequences) <= 5
+        assert np.all(g.postures >= lo) and np.all(g.postures <= hi)
+        assert np.all(g.visits[1:] != g.visits[:-1])
+
+
+def test_vigilance_means_the_same_in_any_dimension() -> None:
+    # The same 2-cluster data embedded in 2 and in 20 dimensions gives the same clusters.
+    rng = np.random.default_rng(1)
+    base = np.r_[np.zeros(20), np.ones(20)][:, None] + 0.05 * rng.standard_normal((40, 1))
+    small = np.repeat(base, 2, axis=1) + 0.01 * rng.standard_normal((40, 2))
+    big = np.repeat(base, 20, axis=1) + 0.01 * rng.standard_normal((40, 20))
+    for vig in (0.5, 0.75):
+        a, b = GaussianART(vig, 0.3, 0.3).fit(small), GaussianART(vig, 0.3, 0.3).fit(big)
+        assert a.k == b.k == 2
+
+
+@pytest.mark.parametrize("script", ["boxing", "dance"])
+def test_stdlib_stochastic_scripts_run_end_to_end(script) -> None:
+    import mscript
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "stdlib_motions" / f"{script}.motion"
+    interp = mscript.Interpreter()
+    traj = interp.run_file(path)
+    assert interp.last_report is not None and interp.last_report.ok
+    assert traj.duration >= (60.0 if script == "boxing" else 45.0)

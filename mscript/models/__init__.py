@@ -14,8 +14,10 @@
 """
 
 from mscript.models.gaussian_art import Clusters, GaussianART
-from mscript.models.stochastic import (DEAD_END_POLICIES, DEFAULT_GAMMA, DEFAULT_VIGILANCE, Generated,
+from mscript.models.stochastic import (DEAD_END_POLICIES, DEFAULT_GAMMA, DEFAULT_MAX_VERBATIM, DEFAULT_VIGILANCE,
+                                       Generated, merge_repeats, verbatim_run,
                                        StochasticModel, generate, generate_motion, learn, resolve_seed)
 
 __all__ = ["GaussianART", "Clusters", "StochasticModel", "Generated", "learn", "generate", "generate_motion",
-           "resolve_seed", "DEFAULT_VIGILANCE", "DEFAULT_GAMMA", "DEAD_END_POLICIES"]
+           "resolve_seed", "merge_repeats", "verbatim_run", "DEFAULT_VIGILANCE", "DEFAULT_GAMMA",
+           "DEFAULT_MAX_VERBATIM", "DEAD_END_POLICIES"]

@@ -44,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vigilance", type=float, default=DEFAULT_VIGILANCE,
                         help=f"Gaussian ART vigilance for a demo file (default {DEFAULT_VIGILANCE})")
     parser.add_argument("--gamma", type=float, default=DEFAULT_GAMMA,
-                        help=f"initial cluster standard deviation, rad (default {DEFAULT_GAMMA})")
+                        help=f"initial cluster standard deviation, in spreads of each joint (default {DEFAULT_GAMMA})")
     parser.add_argument("-o", "--output", required=True, metavar="OUT.png", help="image to write (.png, .svg, .pdf)")
     parser.add_argument("--no-cache", action="store_true", help="retarget afresh")
 
@@ -157,7 +157,7 @@ def run(args: argparse.Namespace, stdout: TextIO | None = None) -> int:
     model = model_from_demo(file, args.robot, args.using, vigilance=args.vigilance, gamma=args.gamma,
                             cache=not getattr(args, "no_cache", False))
     out = graph_figure(model, args.output, title=f"{file.name} on {args.robot}: {model.k} clusters "
-                                                 f"(vigilance {model.vigilance:g}, gamma {model.gamma:g} rad)")
+                                                 f"(vigilance {model.vigilance:g}, gamma {model.gamma:g} spreads)")
     print(f"{model.k} clusters, {int(model.counts.sum())} transitions, dead ends: "
           f"{', '.join(map(str, model.dead_ends)) or 'none'}", file=stdout)
     print(f"wrote {out}", file=stdout)

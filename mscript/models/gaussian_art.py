@@ -11,8 +11,14 @@ learned). One pass over the samples, in their order:
   ``z_ji = (x_i - mu_ji) / sigma_ji``: the Gaussian likelihood of ``x``
   (the ``(2 pi)^(d/2)`` is common to all categories and dropped) weighted by
   the category's prior, its count (computed as a logarithm);
-* **match**: ``m_j(x) = exp(-1/2 sum_i z_ji^2)``, the unnormalised Gaussian,
-  which must reach the vigilance ``rho``; categories are searched in order of
+* **match**: ``m_j(x) = exp(-1/(2d) sum_i z_ji^2)``, the *per-dimension
+  geometric mean* of the unnormalised Gaussian ``exp(-1/2 sum_i z_ji^2)``
+  (its ``d``-th root), which must reach the vigilance ``rho``. Normalised so,
+  a vigilance means the same in any dimension: ``rho`` accepts a sample whose
+  mean squared z-score over the dimensions is at most ``-2 ln rho``
+  (``rho = 0.75``: RMS z <= 0.76), whether 3 or 30 joints move.
+  (Williamson's match is the plain Gaussian, whose useful vigilance shrinks
+  like ``exp(-d/2)``.) Categories are searched in order of
   decreasing choice and the first that matches learns ``x``, i.e. ``x`` goes to
   the category with the largest choice among those with ``m_j >= rho``
   (ties: the lowest index);
@@ -86,16 +92,20 @@ class Clusters:
         """``(k, d)`` standard deviations."""
         return np.sqrt(self.variances)
 
-    def log_match(self, x: np.ndarray) -> np.ndarray:
-        """``(m, k)`` log of the match ``-1/2 sum_i z^2`` of samples ``x`` ``(m, d)``."""
+    def log_likelihood(self, x: np.ndarray) -> np.ndarray:
+        """``(m, k)`` ``-1/2 sum_i z^2`` of samples ``x`` ``(m, d)`` (the log of the unnormalised Gaussian)."""
         x = np.atleast_2d(np.asarray(x, dtype=float))
         z2 = (x[:, None, :] - self.means[None]) ** 2 / self.variances[None]
         return -0.5 * z2.sum(axis=2)
 
+    def log_match(self, x: np.ndarray) -> np.ndarray:
+        """``(m, k)`` log of the match ``-1/(2d) sum_i z^2`` (per-dimension geometric mean)."""
+        return self.log_likelihood(x) / max(self.d, 1)
+
     def log_choice(self, x: np.ndarray) -> np.ndarray:
         """``(m, k)`` log of the choice function (count-weighted likelihood, constant dropped)."""
         return (np.log(self.counts)[None] - 0.5 * np.log(self.variances).sum(axis=1)[None]
-                + self.log_match(x))
+                + self.log_likelihood(x))
 
     def predict(self, x: np.ndarray, vigilance: float = 0.0) -> np.ndarray:
         """``(m,)`` the category with the largest choice among those matching at ``vigilance``; -1 if none."""
@@ -111,7 +121,8 @@ class GaussianART:
 
     Attributes:
         vigilance: ``rho`` in ``(0, 1]``: a sample joins a category only if
-            ``exp(-1/2 sum z^2) >= rho``. Higher gives more categories.
+            ``exp(-1/(2d) sum z^2) >= rho`` (mean squared z-score at most
+            ``-2 ln rho``). Higher gives more categories.
         gamma: initial standard deviation ``gamma > 0`` of a new category, in
             the units of the samples (the same in every dimension).
         sigma_min: floor on every learned standard deviation (units of the
@@ -139,7 +150,7 @@ class GaussianART:
         if not np.all(np.isfinite(x)):
             raise MscriptError("Gaussian ART samples must be finite")
         n, d = x.shape
-        log_rho = np.log(self.vigilance)
+        log_rho = np.log(self.vigilance) * d  # the match's d-th root against rho
         var0 = self.gamma ** 2
         var_min = self.sigma_min ** 2
         # Preallocated category arrays; the first k rows are in use.
@@ -154,10 +165,10 @@ class GaussianART:
             j = -1
             if k:
                 z2 = ((xt - mu[:k]) ** 2 / var[:k]).sum(axis=1)
-                log_match = -0.5 * z2
-                ok = log_match >= log_rho
+                log_lik = -0.5 * z2
+                ok = log_lik >= log_rho
                 if ok.any():
-                    choice = np.where(ok, np.log(count[:k]) - log_det[:k] + log_match, -np.inf)
+                    choice = np.where(ok, np.log(count[:k]) - log_det[:k] + log_lik, -np.inf)
                     j = int(np.argmax(choice))
             if j < 0:
                 j = k

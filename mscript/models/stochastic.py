@@ -6,61 +6,76 @@ sequence: key times and key postures of one demo or action):
 1. all key postures are clustered by posture with Gaussian ART
    (:mod:`mscript.models.gaussian_art`), sources in the order given, key
    frames in time order;
-2. each source's key-frame sequence is rewritten as a cluster sequence;
-3. transitions between consecutive key frames of a source are counted into a
-   ``(k, k)`` matrix and normalised per row: the weighted directed graph of
-   paper figure 11. Each edge keeps every interval (seconds between the two
-   key frames) it was observed with. The start distribution counts the
-   cluster of each source's first key frame.
+2. each source's key-frame sequence is rewritten as a cluster sequence, and
+   **consecutive repeats are merged**: a run of key frames in one cluster is
+   one *visit* of that cluster's state, with a *dwell* (seconds from the
+   run's first key frame to its last) and a *move* (the run's last key
+   posture minus its first: how the posture drifts while it dwells);
+3. transitions between consecutive visits (never a cluster to itself) are
+   counted into a ``(k, k)`` matrix and normalised per row: the weighted
+   directed graph of paper figure 11. Each edge keeps every interval
+   (seconds from the last key frame of one visit to the first of the next)
+   it was observed with. The start distribution counts each source's first
+   cluster.
 
 Generation (:func:`generate`, paper 6.2): a start cluster, then each next
-cluster drawn from the current one's outgoing transition probabilities;
-every key posture drawn from its cluster's Gaussian, kept inside the joint
-limits and the demonstrated range of every joint; every interval drawn
-uniformly from the intervals observed on that edge; until the requested
-duration is reached.
+cluster drawn from the current one's outgoing transition probabilities
+(with a limit on verbatim copies of the sources, below); per visit one
+observed run of that cluster is drawn (its dwell and move), its entry posture
+from the cluster's Gaussian and its exit posture = entry + move (a visit
+with dwell 0 is one key frame), all kept inside the joint limits and the
+demonstrated range of every joint; every interval drawn uniformly from the
+intervals observed on that edge; until the requested duration is reached.
 
-**Posture features.** Gaussian ART sees the *moving* joints only (those
-whose demonstrated range over all key frames exceeds ``1e-9`` rad; the others
-are constant and are generated at their one value), in plain radians: no
-per-joint scaling, so a radian of shoulder and a radian of waist weigh the
-same and the large joints that shape a posture dominate, as they do to the
-eye. ``gamma`` is then the initial standard deviation of a new cluster in
-radians per joint, and a new cluster accepts a posture at a Euclidean
-joint-space distance of at most ``gamma * sqrt(-2 ln vigilance)``.
-The match ``exp(-1/2 sum z^2)`` of a learned cluster sums over all
-``d_active`` moving joints, so a typical member scores about
-``exp(-d_active / 2)``: the vigilance must be small when many joints move
-(the default suits the 10-20 moving joints of an upper-body motion).
-The defaults (``DEFAULT_GAMMA = 1.5`` rad, ``DEFAULT_VIGILANCE = 0.01``)
-come from ``bench/bench_stochastic.py`` on the Bandai dance and punch clips
-retargeted to g1 (about 15 clusters for the 63 s dance).
+**Posture features and scale.** Gaussian ART sees the joints that *shape*
+the motion, each in units of its own demonstrated spread: a joint's spread
+``s_i`` is the standard deviation of its key-frame values over all sources;
+the feature joints are those with ``s_i >= FEATURE_FRACTION * max s``
+(breathing, a few degrees of head or waist: not features; they are still
+generated, from each cluster's members); a feature is ``(q_i - mean_i) / s_i``.
+``gamma`` is thus the initial standard deviation of a new cluster in
+spreads, and ``sigma_min`` (default ``SIGMA_FLOOR * gamma``) floors every
+learned one, so a cluster never narrows to a single posture and keeps
+accepting postures within ``sigma_min * sqrt(-2 ln vigilance)`` spreads (RMS
+over the features). The match is the per-joint geometric mean (see
+:mod:`~mscript.models.gaussian_art`), so the vigilance means the same on
+every robot and every motion: ``0.75`` accepts a posture whose RMS z-score
+over the feature joints is at most 0.76. The defaults (``DEFAULT_GAMMA =
+2.5`` spreads, ``SIGMA_FLOOR = 0.5``, ``DEFAULT_VIGILANCE = 0.75``) come from
+``bench/bench_stochastic.py`` and the stdlib scripts on the four robots.
 
-**Source ends and dead ends.** A source's last key frame has no successor:
+**Generation distribution.** The ART Gaussian (floored, in spreads) decides
+membership; a key posture is drawn from the cluster's *members*: mean and
+standard deviation of the key postures it learned, per joint, in radians
+(:attr:`StochasticModel.means`, :attr:`StochasticModel.stds`).
+
+**Verbatim limit.** A first-order walk on a graph with few branches copies
+the source. ``max_verbatim`` (default 5) bounds the longest run of the
+generated *merged* cluster sequence that occurs, in order, in a source's
+merged sequence: a next cluster that would make it longer is excluded from
+that step's draw (the others renormalised); if every learned edge is
+excluded the walk jumps (as at a source end).
+
+**Source ends and dead ends.** A source's last visit has no successor:
 the source *ended* there. Each end is counted as an observation like a
 transition (``ends[c]`` per cluster), and where it was observed the walk may
 *jump*: from cluster ``c`` it follows a learned edge with probability
 ``out_c / (out_c + ends_c)`` and jumps with probability
 ``ends_c / (out_c + ends_c)`` (``out_c`` = learned transitions leaving ``c``).
-A *dead end* (a cluster with no outgoing transition: only sources' last key
-frames lie in it) therefore always jumps, and an end-of-source trap (the
-closing pose with only self-transitions, or a loop of clusters that is only
-seen at the end) is left as often as the source was seen to leave it. Where
-to:
+A *dead end* (a cluster with no outgoing transition) therefore always
+jumps. Where to:
 
 * ``dead_end="restart"`` (the default): to the start distribution restricted
-  to clusters with outgoing transitions, i.e. the dance begins again. Every
-  cluster lies on some source's path from its start to its end, so the walk
-  can reach every cluster again and never gets stuck.
+  to clusters with outgoing transitions, other than ``c`` itself when
+  another exists (the dance begins again).
 * ``dead_end="nearest"``: to the cluster with the closest mean posture (RMS
   joint angle) among the other clusters with outgoing transitions (none:
-  as "restart"): the smallest posture change, but the walk may then stay
-  among the clusters near the end of the source.
+  as "restart").
 
 A jump's interval is drawn from all intervals observed in the sources.
-:attr:`StochasticModel.walk` is the transition matrix generation samples:
-``(counts + ends * jumps) / (out + ends)`` per row; it equals
-:attr:`StochasticModel.transitions` on every row without an end.
+:attr:`StochasticModel.walk` is the transition matrix generation samples
+(before the verbatim limit): ``(counts + ends * jumps) / (out + ends)`` per
+row; it equals :attr:`StochasticModel.transitions` on every row without an end.
 
 **Seeds.** Every random draw comes from ``numpy.random.Generator(PCG64(seed))``;
 the same model, seed, duration and limits give the same arrays bit for bit.
@@ -81,18 +96,32 @@ from mscript.errors import MscriptError
 from mscript.models.gaussian_art import Clusters, GaussianART
 
 __all__ = [
-    "StochasticModel", "Generated", "learn", "generate", "generate_motion", "resolve_seed",
-    "DEFAULT_VIGILANCE", "DEFAULT_GAMMA", "DEAD_END_POLICIES",
+    "StochasticModel", "Generated", "learn", "generate", "generate_motion", "resolve_seed", "merge_repeats",
+    "verbatim_run", "DEFAULT_VIGILANCE", "DEFAULT_GAMMA", "DEFAULT_MAX_VERBATIM", "DEAD_END_POLICIES",
 ]
 
-#: Default Gaussian ART vigilance (scripts may set their own).
-DEFAULT_VIGILANCE = 0.01
-#: Default initial standard deviation of a new cluster, rad per joint.
-DEFAULT_GAMMA = 1.5
+#: Default Gaussian ART vigilance (scripts may set their own), per-joint geometric-mean match.
+DEFAULT_VIGILANCE = 0.75
+#: Default initial standard deviation of a new cluster, in spreads (per joint).
+DEFAULT_GAMMA = 2.5
+#: Default floor on learned standard deviations, as a fraction of gamma.
+SIGMA_FLOOR = 0.5
+#: Feature joints: spread at least this fraction of the largest spread.
+FEATURE_FRACTION = 0.2
+#: Default bound on verbatim copies of a source's merged cluster sequence.
+DEFAULT_MAX_VERBATIM = 5
 #: Where a walk jumps at a source's end (and so from a dead end); the first is the default.
 DEAD_END_POLICIES = ("restart", "nearest")
 #: Joints whose demonstrated range is at most this (rad) are constant.
 CONSTANT_RANGE = 1e-9
+#: Most backtracking steps of one generation under the verbatim limit (then copying is allowed).
+MAX_BACKTRACKS = 10000
+#: Generated entry posture = a demonstrated entry + this fraction of the cluster's std times N(0, 1).
+NOISE_FRACTION = 0.3
+#: rad: generated key postures stay this far inside the joint limits (when the demonstrated range allows).
+LIMIT_MARGIN = 0.01
+#: Quantile of the demonstrated joint speeds between key frames that bounds a generated move.
+SPEED_QUANTILE = 0.9
 #: Redraws of an out-of-range joint value before it is clipped.
 RESAMPLE_ROUNDS = 8
 
@@ -103,6 +132,38 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def merge_repeats(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(states, first, last)``: ``labels`` with consecutive repeats merged, and each run's
+    first and last index in ``labels``.
+
+    >>> [a.tolist() for a in merge_repeats(np.array([0, 0, 1, 1, 1, 0, 2]))]
+    [[0, 1, 0, 2], [0, 2, 5, 6], [1, 4, 5, 6]]
+    """
+    labels = np.asarray(labels)
+    if len(labels) == 0:
+        e = np.zeros(0, dtype=np.int64)
+        return labels.copy(), e, e
+    first = np.flatnonzero(np.r_[True, labels[1:] != labels[:-1]])
+    last = np.r_[first[1:] - 1, len(labels) - 1]
+    return labels[first], first, last
+
+
+def verbatim_run(generated: np.ndarray, sources: Sequence[np.ndarray]) -> int:
+    """The longest run of consecutive entries of ``generated`` that occurs, in order, in one of
+    ``sources`` (longest common substring), e.g. on merged cluster sequences."""
+    best = 0
+    generated = np.asarray(generated)
+    for src in sources:
+        src = np.asarray(src)
+        prev = np.zeros(len(src) + 1, dtype=np.int64)
+        for x in generated:
+            cur = np.zeros_like(prev)
+            cur[1:] = np.where(src == x, prev[:-1] + 1, 0)
+            best = max(best, int(cur.max()))
+            prev = cur
+    return best
+
+
 @dataclass(frozen=True, eq=False)
 class StochasticModel:
     """A learned stochastic motion model. Arrays are read-only.
@@ -110,28 +171,38 @@ class StochasticModel:
     ``k`` clusters, ``d`` joints, ``n`` key frames over all sources.
 
     Attributes:
-        clusters: the Gaussian ART result over the active joints (radians);
-            ``labels`` ``(n,)`` over all key frames, sources concatenated.
-        means: ``(k, d)`` cluster mean postures, rad (constant joints: their value).
-        stds: ``(k, d)`` cluster standard deviations, rad (constant joints: 0).
-        counts: ``(k, k)`` int, transitions observed from cluster ``i`` to ``j``.
+        clusters: the Gaussian ART result over the feature joints, in spreads
+            (``(q - center) / scale``); ``labels`` ``(n,)`` over all key
+            frames, sources concatenated.
+        means: ``(k, d)`` rad, the mean of each cluster's member key postures.
+        stds: ``(k, d)`` rad, their standard deviation (a one-member cluster: 0).
+        counts: ``(k, k)`` int, transitions observed between consecutive
+            visits (merged repeats), from cluster ``i`` to ``j != i``.
         transitions: ``(k, k)`` learned probabilities ``counts / row sums``;
-            a dead end's row is all zeros.
-        ends: ``(k,)`` int, sources whose last key frame lies in each cluster.
+            a dead end's row is all zeros; the diagonal is 0.
+        ends: ``(k,)`` int, sources whose last visit lies in each cluster.
         jumps: ``(k, k)`` where the walk jumps to from each cluster at a
             source end (the dead-end policy); rows sum to 1.
         walk: ``(k, k)`` what generation samples,
             ``(counts + ends[:, None] * jumps) / (out + ends)[:, None]``; rows sum to 1.
         start: ``(k,)`` probability that a source starts in each cluster.
-        intervals: ``(i, j)`` -> ``(m,)`` seconds between consecutive key frames
-            observed on that edge, in the order seen.
-        sequences: per source, ``(k_i,)`` int, its key frames' clusters.
-        demo_min, demo_max: ``(d,)`` rad, the demonstrated range of every
-            joint over all key frames.
+        intervals: ``(i, j)`` -> ``(m,)`` seconds from the last key frame of a
+            visit of ``i`` to the first of the next visit, of ``j``, in the order seen.
+        dwells: ``c`` -> ``(r,)`` seconds, the dwell of every observed visit of
+            ``c`` (0: a single key frame), in order.
+        moves: ``c`` -> ``(r, d)`` rad, each visit's last minus first key posture.
+        entries: ``c`` -> ``(r, d)`` rad, each visit's first key posture.
+        sequences: per source, ``(v_i,)`` int, its merged cluster sequence (one entry per visit).
+        keyframe_sequences: per source, ``(k_i,)`` int, the cluster of every key frame.
+        demo_min, demo_max: ``(d,)`` rad, the demonstrated range of every joint.
         lower, upper: ``(d,)`` rad, the joint limits given to :func:`learn`
             (``-inf`` / ``inf`` when not given).
-        active: ``(d,)`` bool, the joints that move (the clustering features).
-        vigilance, gamma: the Gaussian ART settings (gamma in rad).
+        active: ``(d,)`` bool, the joints that move.
+        features: ``(d,)`` bool, the joints Gaussian ART clusters on.
+        center, scale: ``(d,)`` rad, feature ``= (q - center) / scale`` (scale: each joint's spread).
+        speed: ``(d,)`` rad/s, each joint's demonstrated speed between key frames
+            (:data:`SPEED_QUANTILE` of ``|dq| / dt``; inf for a constant joint).
+        vigilance, gamma, sigma_min: the Gaussian ART settings (gamma, sigma_min in spreads).
         dead_end: the dead-end policy, one of :data:`DEAD_END_POLICIES`.
         joint_names: ``(d,)`` names, when the sources had them, else ``()``.
     """
@@ -146,14 +217,23 @@ class StochasticModel:
     walk: np.ndarray
     start: np.ndarray
     intervals: Mapping[tuple[int, int], np.ndarray]
+    dwells: Mapping[int, np.ndarray]
+    moves: Mapping[int, np.ndarray]
+    entries: Mapping[int, np.ndarray]
     sequences: tuple[np.ndarray, ...]
+    keyframe_sequences: tuple[np.ndarray, ...]
     demo_min: np.ndarray
     demo_max: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
     active: np.ndarray
+    features: np.ndarray
+    center: np.ndarray
+    scale: np.ndarray
+    speed: np.ndarray
     vigilance: float
     gamma: float
+    sigma_min: float
     dead_end: str
     joint_names: tuple[str, ...] = ()
 
@@ -173,13 +253,18 @@ class StochasticModel:
         return self.clusters.counts
 
     @property
+    def visits(self) -> np.ndarray:
+        """``(k,)`` int, visits (runs of key frames) per cluster."""
+        return np.bincount(np.concatenate(self.sequences), minlength=self.k)
+
+    @property
     def dead_ends(self) -> np.ndarray:
         """``(m,)`` int, the clusters with no outgoing transition."""
         return np.flatnonzero(self.counts.sum(axis=1) == 0)
 
     @property
     def all_intervals(self) -> np.ndarray:
-        """``(n - n_sources,)`` every observed interval, seconds (edges in row-major order)."""
+        """Every observed interval between visits, seconds (edges in row-major order)."""
         parts = [self.intervals[e] for e in sorted(self.intervals)]
         return np.concatenate(parts) if parts else np.zeros(0)
 
@@ -195,15 +280,19 @@ class Generated:
 
     Attributes:
         times: ``(m,)`` seconds, ``times[0] == 0``, strictly increasing,
-            ``times[-1] >= duration`` and ``times[-2] < duration``.
+            ``times[-1] >= duration`` (the last visit is the first to reach it;
+            its entry and, when it dwells, its exit key frame).
         postures: ``(m, d)`` rad, key postures.
-        cluster_ids: ``(m,)`` int, the cluster each key posture was drawn from.
+        cluster_ids: ``(m,)`` int, the cluster each key posture was drawn from
+            (a visit with a dwell gives two key frames of its cluster).
+        visits: ``(v,)`` int, the merged cluster sequence (one entry per visit).
         seed: the seed used (an int, also when a fresh one was chosen).
     """
 
     times: np.ndarray
     postures: np.ndarray
     cluster_ids: np.ndarray
+    visits: np.ndarray
     seed: int
 
 
@@ -243,7 +332,7 @@ def _limits(value: np.ndarray | None, d: int, fill: float, what: str) -> np.ndar
 
 
 def learn(sequences: Sequence[Any], vigilance: float = DEFAULT_VIGILANCE, *,
-          gamma: float = DEFAULT_GAMMA, sigma_min: float = 0.0,
+          gamma: float = DEFAULT_GAMMA, sigma_min: float | None = None,
           lower: np.ndarray | None = None, upper: np.ndarray | None = None,
           dead_end: str = "restart", joint_names: Sequence[str] | None = None) -> StochasticModel:
     """Learn a stochastic motion model from key-frame sequences.
@@ -252,9 +341,12 @@ def learn(sequences: Sequence[Any], vigilance: float = DEFAULT_VIGILANCE, *,
         sequences: the sources, each ``(key_times (k_i,) s, key_postures (k_i, d) rad)``
             or an object with ``times``, ``q`` (and optionally ``joint_names``),
             such as a ``KeyframeMotion``; all with the same ``d``.
-        vigilance: Gaussian ART vigilance in ``(0, 1]``; higher, more clusters.
-        gamma: initial standard deviation of a new cluster, rad per joint.
-        sigma_min: floor on cluster standard deviations, rad (``<= gamma``).
+        vigilance: Gaussian ART vigilance in ``(0, 1]`` (per-joint geometric
+            mean of the match); higher, more clusters.
+        gamma: initial standard deviation of a new cluster, in spreads
+            (each feature joint's standard deviation over the key frames).
+        sigma_min: floor on learned standard deviations, in spreads
+            (``<= gamma``); None: ``SIGMA_FLOOR * gamma``.
         lower, upper: ``(d,)`` joint limits, rad; None: unbounded (generation
             still stays inside the demonstrated range).
         dead_end: where a walk jumps at a source's end and from a dead end,
@@ -280,57 +372,97 @@ def learn(sequences: Sequence[Any], vigilance: float = DEFAULT_VIGILANCE, *,
     names = tuple(joint_names) if joint_names is not None else next((n for _, _, n in sources if n), ())
     if names and len(names) != d:
         raise MscriptError(f"{len(names)} joint names for {d} joints")
-    art = GaussianART(vigilance=vigilance, gamma=gamma, sigma_min=sigma_min)  # validates settings
+    if sigma_min is None and np.isfinite(gamma) and gamma > 0:
+        sigma_min = SIGMA_FLOOR * float(gamma)
+    art = GaussianART(vigilance=vigilance, gamma=gamma, sigma_min=sigma_min or 0.0)  # validates settings
 
     q_all = np.concatenate([q for _, q, _ in sources])
+    n = len(q_all)
     demo_min, demo_max = q_all.min(axis=0), q_all.max(axis=0)
     active = (demo_max - demo_min) > CONSTANT_RANGE
-    d_active = int(active.sum())
-    if d_active:
-        clusters = art.fit(q_all[:, active])
+    center = q_all.mean(axis=0)
+    spread = q_all.std(axis=0)
+    features = active & (spread >= FEATURE_FRACTION * spread.max()) if active.any() else active
+    scale = np.where(features, spread, 1.0)
+    if features.any():
+        clusters = art.fit((q_all[:, features] - center[features]) / scale[features])
     else:  # nothing moves: one cluster holds every key frame
-        n = len(q_all)
         clusters = Clusters(_readonly(np.zeros((1, 0))), _readonly(np.zeros((1, 0))),
                             _readonly(np.array([n])), _readonly(np.zeros(n, dtype=np.int64)))
     k = clusters.k
-
-    means = np.repeat(demo_min[None], k, axis=0)
-    stds = np.zeros((k, d))
-    means[:, active] = clusters.means
-    stds[:, active] = clusters.stds
-
-    # Rewrite each source as a cluster sequence; count transitions and intervals.
     labels = clusters.labels
+
+    # The generation Gaussians: members' mean and standard deviation, per joint, rad.
+    pop = np.bincount(labels, minlength=k).astype(float)
+    sums = np.zeros((k, d))
+    np.add.at(sums, labels, q_all)
+    means = sums / pop[:, None]
+    sq = np.zeros((k, d))
+    np.add.at(sq, labels, (q_all - means[labels]) ** 2)
+    stds = np.sqrt(sq / pop[:, None])
+    means[:, ~active] = demo_min[~active]
+    stds[:, ~active] = 0.0
+
+    # Each source as a merged cluster sequence: visits, dwells, moves; transitions and intervals.
     bounds = np.cumsum([0] + [len(t) for t, _, _ in sources])
-    seqs = tuple(_readonly(labels[a:b]) for a, b in zip(bounds[:-1], bounds[1:]))
-    src = np.concatenate([s[:-1] for s in seqs])
-    dst = np.concatenate([s[1:] for s in seqs])
-    dt = np.concatenate([np.diff(t) for t, _, _ in sources])
+    key_seqs, seqs = [], []
+    src_l, dst_l, dt_l = [], [], []
+    dwell_l: list[list[float]] = [[] for _ in range(k)]
+    move_l: list[list[np.ndarray]] = [[] for _ in range(k)]
+    entry_l: list[list[np.ndarray]] = [[] for _ in range(k)]
+    for (times, q, _), a, b in zip(sources, bounds[:-1], bounds[1:]):
+        lab = labels[a:b]
+        key_seqs.append(_readonly(lab))
+        states, first, last = merge_repeats(lab)
+        seqs.append(_readonly(states))
+        for c, f, l in zip(states, first, last):
+            dwell_l[int(c)].append(float(times[l] - times[f]))
+            move_l[int(c)].append(q[l] - q[f])
+            entry_l[int(c)].append(q[f])
+        src_l.append(states[:-1])
+        dst_l.append(states[1:])
+        dt_l.append(times[first[1:]] - times[last[:-1]])
+    src = np.concatenate(src_l).astype(np.int64)
+    dst = np.concatenate(dst_l).astype(np.int64)
+    dt = np.concatenate(dt_l)
     counts = np.zeros((k, k), dtype=np.int64)
     np.add.at(counts, (src, dst), 1)
     edge = src * k + dst
     order = np.argsort(edge, kind="stable")
-    uniq, first = np.unique(edge[order], return_index=True)
-    pieces = np.split(dt[order], first[1:])
+    uniq, first_e = np.unique(edge[order], return_index=True)
+    pieces = np.split(dt[order], first_e[1:]) if len(edge) else []
     intervals = MappingProxyType({(int(e // k), int(e % k)): _readonly(p) for e, p in zip(uniq, pieces)})
+    dwells = MappingProxyType({c: _readonly(np.asarray(dwell_l[c])) for c in range(k)})
+    moves = MappingProxyType({c: _readonly(np.asarray(move_l[c]).reshape(-1, d)) for c in range(k)})
+    entries = MappingProxyType({c: _readonly(np.asarray(entry_l[c]).reshape(-1, d)) for c in range(k)})
+
+    vel = [np.abs(np.diff(q, axis=0)) / np.diff(t)[:, None] for t, q, _ in sources if len(t) > 1]
+    speed = np.quantile(np.concatenate(vel), SPEED_QUANTILE, axis=0)
+    speed = np.where(active & (speed > 0), speed, np.inf)
 
     out = counts.sum(axis=1)
     transitions = np.divide(counts, out[:, None], out=np.zeros((k, k)), where=out[:, None] > 0)
     start = np.bincount([int(s[0]) for s in seqs], minlength=k) / len(seqs)
     ends = np.bincount([int(s[-1]) for s in seqs], minlength=k)
-    jumps = _jumps(out > 0, start, means[:, active], dead_end)
+    if out.sum() == 0:  # every source stays in one cluster: a pose held; nothing to walk
+        raise MscriptError("the sources' key frames all fall into one posture cluster: no transition to learn",
+                           hint="raise the vigilance, or learn from a motion with more than one posture")
+    jumps = _jumps(out > 0, start, means[:, active], dead_end, transitions)
     walk = (counts + ends[:, None] * jumps) / (out + ends)[:, None]
 
     return StochasticModel(
         clusters=clusters, means=_readonly(means), stds=_readonly(stds), counts=_readonly(counts),
-        transitions=_readonly(transitions), ends=_readonly(ends), jumps=_readonly(jumps), walk=_readonly(walk), start=_readonly(start),
-        intervals=intervals, sequences=seqs, demo_min=_readonly(demo_min), demo_max=_readonly(demo_max),
+        transitions=_readonly(transitions), ends=_readonly(ends), jumps=_readonly(jumps), walk=_readonly(walk),
+        start=_readonly(start), intervals=intervals, dwells=dwells, moves=moves, entries=entries, sequences=tuple(seqs),
+        keyframe_sequences=tuple(key_seqs), demo_min=_readonly(demo_min), demo_max=_readonly(demo_max),
         lower=_readonly(_limits(lower, d, -np.inf, "lower")), upper=_readonly(_limits(upper, d, np.inf, "upper")),
-        active=_readonly(active), vigilance=float(vigilance), gamma=float(gamma),
+        active=_readonly(active), features=_readonly(features), center=_readonly(center),
+        scale=_readonly(scale), speed=_readonly(speed), vigilance=float(vigilance), gamma=float(gamma), sigma_min=float(art.sigma_min),
         dead_end=dead_end, joint_names=names)
 
 
-def _jumps(live: np.ndarray, start: np.ndarray, means: np.ndarray, policy: str) -> np.ndarray:
+def _jumps(live: np.ndarray, start: np.ndarray, means: np.ndarray, policy: str,
+           transitions: np.ndarray) -> np.ndarray:
     """``(k, k)`` per cluster, where a walk jumps at a source's end.
 
     ``live``: ``(k,)`` bool, clusters with learned outgoing transitions;
@@ -338,8 +470,17 @@ def _jumps(live: np.ndarray, start: np.ndarray, means: np.ndarray, policy: str) 
     """
     k = len(live)
     restart = start * live
-    restart = restart / restart.sum()  # some source has two key frames, so its start is live
+    if restart.sum() == 0:  # no source starts in a live cluster: any live cluster
+        restart = live.astype(float)
     jumps = np.repeat(restart[None], k, axis=0)
+    for c in range(k):  # not back into the cluster it leaves: without another start, where c leads
+        row = jumps[c].copy()
+        row[c] = 0.0
+        if row.sum() == 0:
+            row = transitions[c].copy() if live[c] else live * (np.arange(k) != c)
+        if row.sum() > 0:
+            jumps[c] = row
+    jumps /= jumps.sum(axis=1, keepdims=True)
     if policy == "nearest":
         dist = ((means[:, None] - means[None]) ** 2).sum(axis=2)
         dist[:, ~live] = np.inf
@@ -374,7 +515,7 @@ def _pick(cum: np.ndarray, x: float) -> int:
 
 def generate_motion(model: StochasticModel, duration_s: float, seed: int | None = None,
                     lower: np.ndarray | None = None, upper: np.ndarray | None = None, *,
-                    start: int | None = None) -> Generated:
+                    start: int | None = None, max_verbatim: int | None = DEFAULT_MAX_VERBATIM) -> Generated:
     """Walk the model's graph for ``duration_s`` seconds (paper 6.2).
 
     Args:
@@ -384,18 +525,22 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
         seed: for ``Generator(PCG64(seed))``; None: a fresh one (in the result).
         lower, upper: ``(d,)`` joint limits, rad; default: the model's.
             Postures stay inside them and inside the demonstrated range.
-        start: the first cluster; None: drawn from the start distribution
-            (``model.sequences[0][0]`` is the first key frame's cluster).
+        start: the first cluster; None: drawn from the start distribution.
+        max_verbatim: the longest run of the merged cluster sequence allowed
+            to copy a source's (see the module docs); None: no limit.
 
-    Draws, in this order: the start cluster (one uniform, unless given),
-    then per step one uniform for the next cluster and one for the interval;
-    then all postures as one ``(m, d)`` standard-normal block; then, for up
-    to :data:`RESAMPLE_ROUNDS` rounds, a redraw of every joint value outside
-    its bounds; values still outside are clipped.
+    Draws, in this order: the start cluster (one uniform, unless given) and
+    its visit's run (one uniform); then per step three uniforms: the next
+    cluster, the interval, the run of the next visit; then the entry
+    postures as one ``(v, d)`` standard-normal block; then, for up to
+    :data:`RESAMPLE_ROUNDS` rounds, a redraw of every entry value outside its
+    bounds; values still outside (and exit postures) are clipped.
     """
     duration_s = float(duration_s)
     if not (duration_s > 0 and np.isfinite(duration_s)):
         raise MscriptError(f"the duration of a generated motion must be positive, got {duration_s} s")
+    if max_verbatim is not None and int(max_verbatim) < 1:
+        raise MscriptError(f"max_verbatim must be at least 1 (or None), got {max_verbatim}")
     seed = resolve_seed(seed)
     d, k = model.d, model.k
     lim_lo = model.lower if lower is None else _limits(lower, d, -np.inf, "lower")
@@ -408,46 +553,70 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
                            f"lies outside the joint limits [{lim_lo[j]:.4f}, {lim_hi[j]:.4f}] rad")
     if start is not None and not (0 <= int(start) < k):
         raise MscriptError(f"start cluster {start} is not one of the model's {k} clusters")
+    # Keep LIMIT_MARGIN inside the joint limits (where the range allows): the timing stage's curve
+    # through the key postures needs a little room.
+    lo = np.where(lim_lo + LIMIT_MARGIN <= hi, np.maximum(lo, lim_lo + LIMIT_MARGIN), lo)
+    hi = np.where(lim_hi - LIMIT_MARGIN >= lo, np.minimum(hi, lim_hi - LIMIT_MARGIN), hi)
 
-    # Intervals of all edges in one flat array, pooled list first (for jumps).
     pooled = model.all_intervals
-    offset = np.zeros((k, k), dtype=np.int64)
-    length = np.zeros((k, k), dtype=np.int64)
-    flat = [pooled]
-    at = len(pooled)
-    for (i, j), v in sorted(model.intervals.items()):
-        offset[i, j], length[i, j] = at, len(v)
-        flat.append(v)
-        at += len(v)
-    flat_intervals = np.concatenate(flat)
-    out = model.counts.sum(axis=1)
-    cum_counts = np.cumsum(model.counts, axis=1)
-    cum_jumps = np.cumsum(model.jumps, axis=1)
-    total = out + model.ends
-    start_cum = np.cumsum(model.start)
+    if len(pooled) == 0:
+        pooled = np.array([float(np.median(np.concatenate([model.dwells[c] for c in range(k)]))) or 0.5])
+    walk = np.asarray(model.walk)
+    n_runs = np.array([len(model.dwells[c]) for c in range(k)])
+    # The sources' merged sequences, one array with -1 between sources, for the verbatim limit.
+    src = np.concatenate([np.r_[s, -1] for s in model.sequences]).astype(np.int64)
+    limit = None if max_verbatim is None else int(max_verbatim)
 
     rng = np.random.Generator(np.random.PCG64(seed))
-    c = int(start) if start is not None else _pick(start_cum, rng.random())
-    ids = [c]
-    times = [0.0]
-    t = 0.0
-    while t < duration_s:
-        u = rng.random(2)
-        x = u[0] * total[c]
-        if x < out[c]:  # a learned edge, with one of its intervals
-            nxt = _pick(cum_counts[c], x)
-            n_int = length[c, nxt]
-            dt = flat_intervals[offset[c, nxt] + min(int(u[1] * n_int), n_int - 1)]
-        else:  # a jump at a source's end, with any observed interval
-            nxt = _pick(cum_jumps[c], (x - out[c]) / model.ends[c])
-            dt = pooled[min(int(u[1] * len(pooled)), len(pooled) - 1)]
-        t += float(dt)
-        c = nxt
-        ids.append(c)
-        times.append(t)
-    ids_a = np.asarray(ids, dtype=np.int64)
+    c = int(start) if start is not None else _pick(np.cumsum(model.start), rng.random())
+    visits = [c]
+    runs = [min(int(rng.random() * n_runs[c]), n_runs[c] - 1)]
+    gaps = [0.0]  # interval before each visit (0 before the first)
+    ends_at = [float(model.dwells[c][runs[0]])]  # time at the end of each visit
+    matches = [(src == c).astype(np.int64)]  # per visit: length of the copied run ending at each source position
+    bans = [np.zeros(k, dtype=bool)]  # per visit: successors excluded by backtracking
+    backtracks = 0
+    while ends_at[-1] < duration_s:
+        u = rng.random(3)
+        c = visits[-1]
+        p = walk[c]
+        if limit is not None:
+            cand = np.r_[0, matches[-1][:-1]] + 1
+            ext = np.zeros(k, dtype=np.int64)  # the copied run's length if the next visit were j
+            np.maximum.at(ext, src[src >= 0], cand[src >= 0])
+            banned = (ext > limit) | bans[-1]
+            if banned.any():
+                p = p * ~banned
+                if p.sum() == 0:  # every learned edge copies: jump instead
+                    p = model.jumps[c] * ~banned
+                if p.sum() == 0:
+                    if len(visits) > 1 and backtracks < MAX_BACKTRACKS:
+                        # A corner: every way on copies the source. Undo the last visit, exclude it, redraw.
+                        backtracks += 1
+                        bad = visits.pop()
+                        for stack in (runs, gaps, ends_at, matches, bans):
+                            stack.pop()
+                        bans[-1] = bans[-1].copy()
+                        bans[-1][bad] = True
+                        continue
+                    p = walk[c]  # out of backtracks: copying allowed for this step
+        nxt = _pick(np.cumsum(p / p.sum()), u[0])
+        edge = model.intervals.get((c, nxt))
+        ivals = edge if edge is not None else pooled
+        gap = float(ivals[min(int(u[1] * len(ivals)), len(ivals) - 1)])
+        run = min(int(u[2] * n_runs[nxt]), n_runs[nxt] - 1)
+        visits.append(nxt)
+        runs.append(run)
+        gaps.append(gap)
+        ends_at.append(ends_at[-1] + gap + float(model.dwells[nxt][run]))
+        matches.append(np.where(src == nxt, np.r_[0, matches[-1][:-1]] + 1, 0) if limit is not None else matches[-1])
+        bans.append(np.zeros(k, dtype=bool))
+    v = np.asarray(visits, dtype=np.int64)
 
-    mean, std = model.means[ids_a], model.stds[ids_a]
+    # Entry postures: the drawn run's demonstrated entry, varied by NOISE_FRACTION of the cluster's
+    # standard deviation (a kernel estimate of the cluster's distribution: joints stay coordinated).
+    mean = np.array([model.entries[c][r] for c, r in zip(v, runs)])
+    std = NOISE_FRACTION * model.stds[v]
     q = mean + std * rng.standard_normal(mean.shape)
     for _ in range(RESAMPLE_ROUNDS):
         bad = (q < lo) | (q > hi)
@@ -456,16 +625,39 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
             break
         q[bad] = mean[bad] + std[bad] * rng.standard_normal(n_bad)
     q = np.clip(q, lo, hi)
-    return Generated(times=_readonly(np.asarray(times)), postures=_readonly(q),
-                     cluster_ids=_readonly(ids_a), seed=seed)
+
+    # Key frames: each visit's entry, and its exit (entry + the run's move) when it dwells.
+    # An interval is at least what the move between the two postures takes at the demonstrated speed.
+    times_l, q_l, ids_l = [], [], []
+    t = 0.0
+    used = 0
+    for i, (c, r) in enumerate(zip(v, runs)):
+        if i:
+            if times_l[-1] >= duration_s:  # stretched past the duration: the rest is not needed
+                break
+            t += max(gaps[i], float(np.max(np.abs(q[i] - q_l[-1]) / model.speed)))
+        times_l.append(t)
+        q_l.append(q[i])
+        ids_l.append(c)
+        dwell = float(model.dwells[c][r])
+        if dwell > 0:
+            t += dwell
+            times_l.append(t)
+            q_l.append(np.clip(q[i] + model.moves[c][r], lo, hi))
+            ids_l.append(c)
+        used = i + 1
+    v = v[:used]
+    return Generated(times=_readonly(np.asarray(times_l)), postures=_readonly(np.asarray(q_l)),
+                     cluster_ids=_readonly(np.asarray(ids_l, dtype=np.int64)), visits=_readonly(v), seed=seed)
 
 
 def generate(model: StochasticModel, duration_s: float, seed: int | None = None,
              lower: np.ndarray | None = None, upper: np.ndarray | None = None, *,
-             start: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+             start: int | None = None,
+             max_verbatim: int | None = DEFAULT_MAX_VERBATIM) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(times (m,) s, postures (m, d) rad, cluster_ids (m,))``: :func:`generate_motion` without the seed.
 
     Pass an int seed (from :func:`resolve_seed`) to be able to print and repeat it.
     """
-    g = generate_motion(model, duration_s, seed, lower, upper, start=start)
+    g = generate_motion(model, duration_s, seed, lower, upper, start=start, max_verbatim=max_verbatim)
     return g.times, g.postures, g.cluster_ids
