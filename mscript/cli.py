@@ -375,6 +375,7 @@ def _subcommands() -> dict[str, tuple[str, Callable, Callable]]:
         ("keyframes", "mscript.keyframes.command", "extract the key frames of a demonstration (paper 4.1)"),
         ("graph", "mscript.models.command", "draw the transition graph of a stochastic model (paper figure 11)"),
         ("view", "mscript.view.command", "play a motion on the robot's 3-D model in a browser (self-contained HTML)"),
+        ("repl", "mscript.repl.command", "compose motions live: check, play and view as you type"),
     ):
         if (here / Path(*module.split(".")[1:])).with_suffix(".py").is_file():
             add, run = _external(module)
