@@ -374,6 +374,8 @@ def _subcommands() -> dict[str, tuple[str, Callable, Callable]]:
         ("retarget", "mscript.retarget.command", "retarget a demonstration onto a robot (dense joint angles)"),
         ("keyframes", "mscript.keyframes.command", "extract the key frames of a demonstration (paper 4.1)"),
         ("graph", "mscript.models.command", "draw the transition graph of a stochastic model (paper figure 11)"),
+        ("plot", "mscript.plot.command",
+         "draw joint angles with key frames, or wrist paths with edited variants (paper figures 5-7, 14, 16-18)"),
         ("view", "mscript.view.command", "play a motion on the robot's 3-D model in a browser (self-contained HTML)"),
         ("repl", "mscript.repl.command", "compose motions live: check, play and view as you type"),
     ):

@@ -134,3 +134,124 @@ def test_frames_follow_the_kinematics():
     s, e, w = (data.oMf[robot.frame_ids[f"left_{r}"]].translation for r in ("shoulder", "elbow", "wrist"))
     assert np.isclose(np.linalg.norm(e - s), robot.arm_lengths["left"][0])
     assert np.isclose(np.linalg.norm(w - e), robot.arm_lengths["left"][1])
+
+
+def test_position_table_narrows_the_urdf_limits():
+    """[position] ranges are intersected with the URDF's (g1: shoulder roll >= 0.2,
+    elbow <= pi/2); joints without an entry keep the URDF's limits."""
+    g1 = load_robot("g1")
+    roll = g1.joint_index("left_shoulder_roll_joint")
+    assert g1.lower[roll] == pytest.approx(0.2) and g1.upper[roll] == g1.urdf_upper[roll]
+    assert g1.urdf_lower[roll] < 0.2
+    assert g1.upper[g1.joint_index("right_shoulder_roll_joint")] == pytest.approx(-0.2)
+    elbow = g1.joint_index("left_elbow_joint")
+    assert g1.upper[elbow] == pytest.approx(np.pi / 2, abs=1e-4)
+    assert g1.upper[elbow] < g1.urdf_upper[elbow]
+    pitch = g1.joint_index("left_shoulder_pitch_joint")
+    assert (g1.lower[pitch], g1.upper[pitch]) == (g1.urdf_lower[pitch], g1.urdf_upper[pitch])
+    # the model keeps the URDF's limits
+    assert g1.model.lowerPositionLimit[roll] == g1.urdf_lower[roll]
+    assert np.all(g1.lower >= g1.urdf_lower) and np.all(g1.upper <= g1.urdf_upper)
+
+
+def test_position_limb_entry_and_joint_override(tmp_path):
+    """A limb entry narrows each joint of the limb (intersection); a joint entry beats it."""
+    prof = _write_profile(tmp_path, "right_elbow_joint = [-1.0472, 1.5708]\n",
+                          "right_arm = [-0.5, 0.5]\nright_elbow_joint = [0.1, 1.4]\n")
+    robot = load_robot(prof)
+    i = robot.joint_index("right_shoulder_pitch_joint")      # only the limb's entry
+    assert (robot.lower[i], robot.upper[i]) == (-0.5, 0.5)
+    i = robot.joint_index("right_shoulder_roll_joint")       # its own entry beats the limb's
+    assert (robot.lower[i], robot.upper[i]) == (robot.urdf_lower[i], pytest.approx(-0.2))
+    i = robot.joint_index("right_shoulder_yaw_joint")
+    assert (robot.lower[i], robot.upper[i]) == (robot.urdf_lower[i], pytest.approx(0.3))
+    i = robot.joint_index("right_elbow_joint")
+    assert (robot.lower[i], robot.upper[i]) == (0.1, 1.4)
+
+
+@pytest.mark.parametrize("entry, match", [
+    ("left_wrist_roll_joint = [3.5, 4.0]", r"left_wrist_roll_joint = \[3.5, 4\] does not overlap"),
+    ("left_wrist_roll_joint = [0.5, 0.1]", r"left_wrist_roll_joint = \[0.5, 0.1\] is empty"),
+    ("left_wrist_rol_joint = [0.0, 0.1]", r"'left_wrist_rol_joint' is neither a joint nor a limb"),
+    ("left_wrist_roll_joint = 0.3", r"left_wrist_roll_joint must be \[lower, upper\]"),
+])
+def test_bad_position_entry_is_an_error(tmp_path, entry, match):
+    bad = _write_profile(tmp_path, "[position]\n", f"[position]\n{entry}\n")
+    with pytest.raises(RobotError, match=match) as exc:
+        load_robot(bad)
+    if "rol_joint" in entry:
+        assert exc.value.hint == "did you mean 'left_wrist_roll_joint'?"
+
+
+def test_standing_outside_narrowed_limits_is_an_error(tmp_path):
+    bad = _write_profile(tmp_path, "left_shoulder_roll_joint = 0.2\n", "left_shoulder_roll_joint = 0.1\n")
+    with pytest.raises(RobotError, match=r"left_shoulder_roll_joint = 0.1 rad is outside its limits.*narrowed"):
+        load_robot(bad)
+
+
+@pytest.mark.parametrize("name, feet", [
+    ("g1", ("left_ankle_roll_link", "right_ankle_roll_link")),
+    ("talos", ("left_sole_link", "right_sole_link")),
+    ("romeo", ("l_sole", "r_sole")),
+    ("icub", ("l_sole", "r_sole")),
+])
+def test_foot_frames_load(name, feet):
+    robot = load_robot(name)
+    assert (robot.frame_names["left_foot"], robot.frame_names["right_foot"]) == feet
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, np.asarray(robot.standing_q))
+    left, right = (data.oMf[robot.frame_ids[f"{s}_foot"]] for s in ("left", "right"))
+    # the soles: the lowest frames of the robot, level with each other, left on the left
+    assert abs(left.translation[2] - right.translation[2]) < 1e-3
+    assert (left.translation - right.translation) @ robot.body_axes[:, 1] > 0.05
+    assert left.translation[2] < robot.shoulders["left"][2] - 0.3
+    # standing with the soles flat (the balance check takes the root's z as up)
+    assert left.rotation[2, 2] > np.cos(0.02) and right.rotation[2, 2] > np.cos(0.02)
+
+
+def test_bad_foot_frame_is_an_error(tmp_path):
+    bad = _write_profile(tmp_path, 'foot = "left_ankle_roll_link"', 'foot = "left_ankle_rol_link"')
+    with pytest.raises(RobotError, match="left_foot = 'left_ankle_rol_link'") as exc:
+        load_robot(bad)
+    assert exc.value.hint == "did you mean 'left_ankle_roll_link'?"
+
+
+def test_unknown_key_under_a_side_is_an_error(tmp_path):
+    bad = _write_profile(tmp_path, 'foot = "left_ankle_roll_link"', 'feet = "left_ankle_roll_link"')
+    with pytest.raises(RobotError, match=r"unknown key 'feet' in \[frames.left\]"):
+        load_robot(bad)
+
+
+def test_collision_table_is_checked(tmp_path):
+    robot = load_robot("icub")
+    assert robot.profile.collision == {"collada_up_axis": "ignore"}
+    assert load_robot("g1").profile.collision == {}
+    bad = _write_profile(tmp_path, 'collada_up_axis = "ignore"', 'collada_up_axis = "sideways"', robot="icub")
+    with pytest.raises(RobotError, match="collada_up_axis must be one of"):
+        load_robot(bad)
+
+
+def test_icub_collision_meshes_follow_the_joints():
+    """With collada_up_axis = "ignore", iCub's upper-arm mesh spans shoulder to
+    elbow and the forearm elbow to wrist (assimp's Y_UP rotation put them
+    horizontal / at the pelvis), and no arm body touches the torso at standing."""
+    from mscript.validate.geometry import collision_model, geometry_points
+    robot = load_robot("icub")
+    cm = collision_model(robot)
+    model, data = robot.model, robot.model.createData()
+    gd = pin.GeometryData(cm.mesh)
+    pin.framesForwardKinematics(model, data, np.asarray(robot.standing_q))
+    pin.updateGeometryPlacements(model, data, cm.mesh, gd)
+    z = {}
+    for i, g in enumerate(cm.mesh.geometryObjects):
+        M = gd.oMg[i]
+        pts = geometry_points(g.geometry) @ np.asarray(M.rotation).T + np.asarray(M.translation)
+        z[cm.body_names[i]] = (pts[:, 2].min(), pts[:, 2].max())
+    joint_z = {n: data.oMi[model.getJointId(n)].translation[2] for n in ("l_shoulder_yaw", "l_elbow", "l_wrist_pitch")}
+    assert z["l_upper_arm"][1] == pytest.approx(joint_z["l_shoulder_yaw"], abs=0.01)
+    assert z["l_upper_arm"][0] == pytest.approx(joint_z["l_elbow"], abs=0.02)
+    assert z["l_forearm"][0] == pytest.approx(joint_z["l_wrist_pitch"], abs=0.02)
+    touching = {frozenset(p) for p in cm.standing_contacts}
+    for arm in ("l_upper_arm", "l_forearm", "l_hand", "r_upper_arm", "r_forearm", "r_hand"):
+        for body in ("root_link", "torso_1", "chest", "l_upper_leg", "r_upper_leg"):
+            assert frozenset((arm, body)) not in touching

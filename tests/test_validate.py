@@ -210,14 +210,19 @@ def test_balance_margin_violation_talos(robots):
     assert validate(tr, talos, collision=False).ok
 
 
-def test_centre_of_mass_leaves_the_polygon_icub(robots):
+def test_centre_of_mass_too_close_to_the_edge_icub(robots):
+    # With level soles (the profile's standing ankle pitch), leaning iCub's
+    # torso back as far as it goes keeps its centre of mass a few mm inside
+    # the feet: it is reported when a support margin of 2 cm is asked for,
+    # and not without one.
     icub = robots["icub"]
     tr = sinusoid_trajectory(icub, {"torso_pitch": -0.35}, period=4.0, duration=4.0, label="lean back", span=SPAN)
     report = validate(tr, icub, collision=False)
-    bal = report.of_kind("balance")
-    assert bal and bal[0].value < 0
-    assert "the centre of mass leaves the support polygon by" in bal[0].message()
-    assert report.balance_margin < 0
+    assert not report.of_kind("balance") and 0 < report.balance_margin < 0.02
+    strict = validate(tr, icub, collision=False, support_margin=0.02)
+    bal = strict.of_kind("balance")
+    assert bal and bal[0].value < 0.02
+    assert bal[0].span == SPAN
 
 
 def test_transition_without_span(robots):

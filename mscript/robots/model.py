@@ -43,7 +43,11 @@ class Robot:
             ``share`` folder of example-robot-data), or None.
         model: the Pinocchio model (fixed base at the URDF root link).
         joint_names: ``(n_joints,)`` URDF joint names.
-        lower, upper: ``(n_joints,)`` position limits, rad (URDF).
+        lower, upper: ``(n_joints,)`` content-playback position limits, rad:
+            the URDF's, narrowed by the profile's ``[position]`` ranges
+            (intersection). IK, timing and validation all use these.
+        urdf_lower, urdf_upper: ``(n_joints,)`` the URDF's position limits, rad
+            (``model.lowerPositionLimit``/``upperPositionLimit`` keep them too).
         velocity: ``(n_joints,)`` content-playback velocity limits, rad/s:
             min(URDF, profile); a URDF value of 0 counts as unspecified.
         urdf_velocity: ``(n_joints,)`` the URDF's velocity limits, rad/s.
@@ -52,7 +56,8 @@ class Robot:
         limbs: limb -> joint indices, for ``left_arm``, ``right_arm``,
             ``head``, ``torso`` (a limb may be empty).
         frame_names: role -> URDF frame name (``torso``, ``head``,
-            ``left_shoulder`` ... ``right_wrist``).
+            ``left_shoulder`` ... ``right_wrist``, and ``left_foot``/``right_foot``
+            when the profile names the sole links).
         frame_ids: role -> Pinocchio frame id.
         standing_q: ``(n_joints,)`` standing posture, rad.
         arm_lengths: side (``left``/``right``) -> (upper, lower) arm segment
@@ -84,6 +89,8 @@ class Robot:
     arm_lengths: Mapping[str, tuple[float, float]]
     shoulders: Mapping[str, np.ndarray]
     body_axes: np.ndarray
+    urdf_lower: np.ndarray | None = None
+    urdf_upper: np.ndarray | None = None
 
     @property
     def n_joints(self) -> int:
@@ -268,6 +275,8 @@ def _make_robot(profile: Profile, urdf_path: Path) -> Robot:
     if np.any(~np.isfinite(lower)) or np.any(~np.isfinite(upper)) or np.any(lower > upper):
         bad = [joint_names[i] for i in np.where(~np.isfinite(lower) | ~np.isfinite(upper) | (lower > upper))[0]]
         raise RobotError(f"{urdf_name}: joints without finite position limits: {', '.join(bad)}")
+    urdf_lower, urdf_upper = lower.copy(), upper.copy()
+    lower, upper = _narrow_position(profile, where, urdf_name, joint_names, index, limbs, lower, upper)
 
     standing = np.zeros(model.nq)
     for name, value in profile.standing.items():
@@ -275,9 +284,11 @@ def _make_robot(profile: Profile, urdf_path: Path) -> Robot:
     outside = np.where((standing < lower - 1e-12) | (standing > upper + 1e-12))[0]
     if outside.size:
         i = int(outside[0])
+        narrowed = lower[i] != urdf_lower[i] or upper[i] != urdf_upper[i]
         raise RobotError(f"{where}: standing {joint_names[i]} = {standing[i]:g} rad is outside its limits "
-                         f"[{lower[i]:g}, {upper[i]:g}]" + ("" if joint_names[i] in profile.standing
-                                                            else " (joints not listed in [standing] stand at 0)"))
+                         f"[{lower[i]:g}, {upper[i]:g}]" + (" (URDF narrowed by [position])" if narrowed else "")
+                         + ("" if joint_names[i] in profile.standing
+                            else " (joints not listed in [standing] stand at 0)"))
 
     def per_joint(table: Mapping[str, float], what: str, default: float | None) -> np.ndarray:
         out = np.full(model.nq, np.nan if default is None else default)
@@ -342,7 +353,37 @@ def _make_robot(profile: Profile, urdf_path: Path) -> Robot:
         arm_lengths=MappingProxyType(arm_lengths),
         shoulders=MappingProxyType({s: _readonly(pos[f"{s}_shoulder"]) for s in SIDES}),
         body_axes=_readonly(body_axes),
+        urdf_lower=_readonly(urdf_lower), urdf_upper=_readonly(urdf_upper),
     )
+
+
+def _narrow_position(profile: Profile, where: str, urdf_name: str, joint_names: list[str],
+                     index: Mapping[str, int], limbs: Mapping[str, tuple[int, ...]],
+                     lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The URDF's position limits intersected with the profile's ``[position]``
+    ranges (a joint's own entry beats its limb's). An unknown key, or a range
+    whose intersection with the URDF's is empty, is a :class:`RobotError`."""
+    lower, upper = lower.copy(), upper.copy()
+    chosen: dict[int, tuple[str, tuple[float, float]]] = {}
+    for key, rng in profile.position.items():
+        if key in limbs:
+            for i in limbs[key]:
+                chosen.setdefault(i, (key, rng))
+        elif key not in index:
+            raise RobotError(f"{where}: [position] '{key}' is neither a joint nor a limb of {urdf_name} "
+                             f"(limbs: {', '.join(LIMBS)}; joints: {_names_list(joint_names)})",
+                             hint=did_you_mean(key, [*joint_names, *LIMBS]))
+    for key, rng in profile.position.items():
+        if key in index:
+            chosen[index[key]] = (key, rng)
+    for i, (key, (lo, hi)) in sorted(chosen.items()):
+        new_lo, new_hi = max(lower[i], lo), min(upper[i], hi)
+        if not new_lo <= new_hi:
+            via = "" if key == joint_names[i] else f" (from limb {key})"
+            raise RobotError(f"{where}: [position] {joint_names[i]} = [{lo:g}, {hi:g}]{via} does not overlap "
+                             f"its URDF range [{lower[i]:g}, {upper[i]:g}] rad in {urdf_name}")
+        lower[i], upper[i] = new_lo, new_hi
+    return lower, upper
 
 
 def _package_dir(urdf_path: Path) -> Path | None:

@@ -15,6 +15,12 @@ minus, in this order:
 What was removed, and why, is kept in :class:`CollisionModel` so reports and
 the benchmark can show it.
 
+A profile may say ``[collision] collada_up_axis = "ignore"``: COLLADA meshes
+that declare ``<up_axis>Y_UP</up_axis>`` are then read with their coordinates
+as written in the link frame (the loader, assimp, would rotate them by 90
+degrees about x to make Z up). example-robot-data's iCub collision meshes
+need it (see ``docs/robots.md``).
+
 This module (with the rest of ``mscript.validate``) may import pinocchio.
 """
 
@@ -114,7 +120,44 @@ _CACHE: dict[tuple, CollisionModel] = {}
 def _robot_key(robot: Robot, srdf: Path | None) -> tuple:
     st = robot.urdf_path.stat()
     return (str(robot.urdf_path), st.st_mtime_ns, st.st_size, str(robot.package_dir),
-            str(srdf) if srdf else None, robot.standing_q.tobytes())
+            str(srdf) if srdf else None, robot.standing_q.tobytes(),
+            tuple(sorted(getattr(robot.profile, "collision", {}).items())))
+
+
+#: assimp turns a Y_UP COLLADA file Z-up with (x, y, z) -> (x, -z, y); this undoes it.
+_UNDO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]).T
+_UP_AXIS = re.compile(rb"<up_axis>\s*([XYZ])_UP\s*</up_axis>")
+
+
+def _collada_up_axis(path: str) -> str | None:
+    """The ``<up_axis>`` letter a COLLADA file declares in its header, or None."""
+    if not path.lower().endswith(".dae"):
+        return None
+    try:
+        with open(path, "rb") as f:
+            head = f.read(8192)
+    except OSError:
+        return None
+    m = _UP_AXIS.search(head)
+    return m.group(1).decode() if m else None
+
+
+def _ignore_collada_up_axis(gm: pin.GeometryModel) -> int:
+    """Re-place every Y_UP COLLADA mesh so its file coordinates are link-frame
+    coordinates (undo assimp's up-axis rotation); returns how many were moved."""
+    fix = pin.SE3(_UNDO_Y_UP, np.zeros(3))
+    n = 0
+    for g in gm.geometryObjects:
+        axis = _collada_up_axis(str(g.meshPath))
+        if axis == "Y":
+            scale = np.asarray(g.meshScale, dtype=float)
+            if not np.allclose(scale, scale[0]):
+                raise RobotError(f"collada_up_axis = \"ignore\" needs a uniform mesh scale ({g.meshPath})")
+            g.placement = g.placement * fix
+            n += 1
+        elif axis == "X":
+            raise RobotError(f"collada_up_axis = \"ignore\" does not handle X_UP meshes ({g.meshPath})")
+    return n
 
 
 def find_srdf(robot: Robot) -> Path | None:
@@ -284,6 +327,8 @@ def collision_model(robot: Robot) -> CollisionModel:
         mesh = pin.buildGeomFromUrdf(model, str(robot.urdf_path), pin.GeometryType.COLLISION, package_dirs=dirs)
     except (RuntimeError, ValueError) as exc:
         raise RobotError(f"cannot load the collision geometry of {robot.urdf_path.name}: {exc}") from None
+    if getattr(robot.profile, "collision", {}).get("collada_up_axis") == "ignore":
+        _ignore_collada_up_axis(mesh)
     body = tuple(model.frames[g.parentFrame].name for g in mesh.geometryObjects)
 
     def names(gm: pin.GeometryModel) -> set[tuple[int, int]]:
