@@ -1,22 +1,23 @@
-"""Timing benchmark: toppra + ruckig on 60 s of 29-joint g1 motion.
+"""Timing benchmark: on-path, jerk-limited timing of 29-joint g1 motion.
 
-    python bench/bench_timing.py [--no-demos]
+    python bench/bench_timing.py [--no-demos] [--no-synthetic]
 
-Per motion (dense at 30 Hz; key frames every 0.5 s of the same motion):
+Per motion (a synthetic 60 s smooth walk at 30 Hz and as key frames every
+0.5 s; the bundled demos ``library/demos/*.bvh`` retargeted onto g1):
 
-* wall time of the timing stage (``time_segment`` + ``sample`` at 100 Hz,
-  warm: imports excluded) against the motion's duration (target >= 50x);
-* default tempo: output duration vs demonstrated;
-* fastest mode: output duration vs toppra's time-optimal duration for the
-  same path and hard limits (same grid, no jerk limit; target within 5%) and
-  vs uniform time scaling (one global factor set by the slowest joint;
-  target >= 1.5x shorter);
-* the worst limit ratio per kind over all samples, reported states and
-  finite differences (must be <= 1);
-* the largest deviation of the jerk-limited output from toppra's reference.
-
-With the bundled demos (``library/demos/*.bvh`` retargeted onto g1) the
-fastest-mode figures are repeated per demo.
+* the timing stage's speed: motion duration / wall time of ``time_segment`` +
+  ``sample`` at 100 Hz, warm (imports excluded), default and fastest mode
+  (target >= 50x);
+* default mode: output duration vs demonstrated;
+* fastest mode vs toppra's time-optimal duration for the same path and hard
+  velocity/acceleration limits, no jerk limit (target within 5%); vs
+  ``jerk_bound_duration`` (the same with the path's own jerk ``q''' sd^3``
+  within the jerk limit: what the jerk limit alone forces); and uniform time
+  scaling / fastest (target >= 1.5x);
+* the worst limit ratio per kind (position: how far into the range; velocity,
+  acceleration, jerk: reported states and finite differences), <= 1;
+* the largest distance from the output samples to the planned path (rad),
+  measured geometrically (projection on a dense polyline of the path).
 """
 
 from __future__ import annotations
@@ -36,7 +37,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mscript.robots import load_robot  # noqa: E402
 from mscript.timing import Limits, sample, time_segment, worst_ratios  # noqa: E402
-from mscript.timing.parameterize import toppra_optimal_duration, uniform_scaling_duration  # noqa: E402
+from mscript.timing.parameterize import (jerk_bound_duration, toppra_optimal_duration,  # noqa: E402
+                                         uniform_scaling_duration)
 
 
 def smooth_walk(g1, limits, T=60.0, hz=30.0, amp=0.5, seed=0):
@@ -57,63 +59,105 @@ def smooth_walk(g1, limits, T=60.0, hz=30.0, amp=0.5, seed=0):
     return np.clip(q, mid - half, mid + half), t
 
 
-def run(name, q, t, limits, rate=100.0):
+def path_deviation(traj, info, path, path_s, n_dense=40) -> float:
+    """Largest max-over-joints distance (rad) from the samples to the path as a
+    curve (each sample projected on the nearest chord of a dense polyline;
+    ``path_s(n, rate)``, the samples' path parameter, only says where to look)."""
+    s_knots = path.waypoints[0]
+    f = np.linspace(0, 1, n_dense, endpoint=False)
+    dense_s = np.concatenate([(s_knots[:-1, None] + np.diff(s_knots)[:, None] * f).ravel(), s_knots[-1:]])
+    dense = path(dense_s)
+    i0 = int(round(info["start"] * traj.rate))
+    n = int(round(info["end"] * traj.rate)) - i0 + 1
+    worst = 0.0
+    for k, sk in enumerate(path_s(n, traj.rate)):
+        x = traj.q[i0 + k]
+        c = int(np.searchsorted(dense_s, sk))
+        lo, hi = max(c - 3, 0), min(c + 3, len(dense_s) - 1)
+        a, b = dense[lo:hi], dense[lo + 1:hi + 1]
+        d = b - a
+        den = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+        u = np.clip(np.einsum("ij,ij->i", x - a, d) / den, 0, 1)
+        worst = max(worst, float(np.abs(x - (a + u[:, None] * d)).max(axis=1).min()))
+    return worst
+
+
+def timed(q, t, limits, fastest, name, rate):
     t0 = time.perf_counter()
-    seg = time_segment(q, t, limits, label=name)
+    seg = time_segment(q, t, limits, fastest=fastest, label=name)
     traj = sample([seg], limits, rate)
-    wall = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    seg_f = time_segment(q, t, limits, fastest=True, label=name)
-    traj_f = sample([seg_f], limits, rate)
-    wall_f = time.perf_counter() - t0
-    opt = toppra_optimal_duration(q, t, limits)
+    return seg, traj, time.perf_counter() - t0
+
+
+def run(name, q, t, limits, rate=100.0):
+    seg, traj, wall = timed(q, t, limits, False, name, rate)
+    seg_f, traj_f, wall_f = timed(q, t, limits, True, name, rate)
+    try:
+        opt = toppra_optimal_duration(q, t, limits)
+        opt_by = "toppra"
+    except Exception:  # noqa: BLE001 - toppra may find none; ours is the same discretization
+        opt = toppra_optimal_duration(q, t, limits, solver="own")
+        opt_by = "own solver (toppra found none)"
+    jb = jerk_bound_duration(q, t, limits)
     uni = uniform_scaling_duration(q, t, limits)
     r = worst_ratios(traj, limits)
     rf = worst_ratios(traj_f, limits)
-    dev = max(s["max_deviation"] for s in traj.meta["timing"]["segments"])
-    dev_f = max(s["max_deviation"] for s in traj_f.meta["timing"]["segments"])
-    print(f"\n{name}: {len(t)} postures, {t[-1] - t[0]:.1f} s demonstrated, {limits.n_joints} joints")
-    print(f"  default : {traj.duration:7.2f} s ({traj.duration / (t[-1] - t[0]):.3f}x demonstrated), "
-          f"{len(seg.slowdowns)} slow-downs; timing stage {wall:.3f} s = {traj.duration / wall:.0f}x "
-          f"faster than the motion")
-    print(f"  fastest : {traj_f.duration:7.2f} s; toppra optimal {opt:.2f} s -> {traj_f.duration / opt:.3f}x; "
-          f"uniform scaling {uni:.2f} s -> {uni / traj_f.duration:.2f}x shorter; stage {wall_f:.3f} s "
+    dev = path_deviation(traj, traj.meta["timing"]["segments"][0], seg.evaluate.timer.path,
+                         lambda n, rate: seg.evaluate.s_at(np.arange(n) / rate)[0])
+    dev_f = path_deviation(traj_f, traj_f.meta["timing"]["segments"][0], seg_f.evaluate.timer.path,
+                           lambda n, rate: seg_f.evaluate.s_at(np.arange(n) / rate)[0])
+    demo = float(t[-1] - t[0])
+    print(f"\n{name}: {len(t)} postures, {demo:.1f} s demonstrated, {limits.n_joints} joints, "
+          f"{seg.info['flattened_knots']} knots flattened (spline overshoot {seg.info['spline_overshoot']:.3f} rad)")
+    print(f"  default : {traj.duration:7.2f} s ({traj.duration / demo:.3f}x demonstrated), "
+          f"{len(seg.slowdowns)} slow-downs; stage {wall:.3f} s = {traj.duration / wall:.0f}x faster than the motion")
+    print(f"  fastest : {traj_f.duration:7.2f} s; optimal ({opt_by}) {opt:.2f} s -> {traj_f.duration / opt:.3f}x; "
+          f"jerk bound {jb:.2f} s ({jb / opt:.2f}x optimal) -> {traj_f.duration / jb:.3f}x; "
+          f"uniform {uni:.2f} s -> {uni / traj_f.duration:.2f}x shorter; stage {wall_f:.3f} s "
           f"= {traj_f.duration / wall_f:.0f}x")
     print("  worst limit ratio (default / fastest): " + ", ".join(
         f"{k} {r[k]:.4f}/{rf[k]:.4f}" for k in ("position", "velocity", "acceleration", "jerk")))
-    print(f"  largest deviation from the toppra reference: {dev:.4f} / {dev_f:.4f} rad")
-    return traj_f.duration / opt, uni / traj_f.duration, max(max(r.values()), max(rf.values()))
+    print(f"  largest distance from the path: {dev:.2e} / {dev_f:.2e} rad")
+    return {"name": name, "speed": min(traj.duration / wall, traj_f.duration / wall_f),
+            "default": traj.duration / demo, "opt": traj_f.duration / opt, "jb": traj_f.duration / jb,
+            "jb_opt": jb / opt, "uni": uni / traj_f.duration,
+            "worst": {k: max(r[k], rf[k]) for k in r}, "dev": max(dev, dev_f)}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--no-demos", action="store_true", help="skip the bundled demos")
+    ap.add_argument("--no-synthetic", action="store_true", help="skip the synthetic motions")
     args = ap.parse_args()
     g1 = load_robot("g1")
     limits = Limits.from_robot(g1)
-    # warm up: imports of toppra (matplotlib), scipy.interpolate, ruckig
     q, t = smooth_walk(g1, limits, T=2.0)
-    sample([time_segment(q, t, limits)], limits)
-    q, t = smooth_walk(g1, limits)
-    run("synthetic dense 30 Hz", q, t, limits)
-    keys = np.arange(0, len(t), 15)
-    run("synthetic key frames every 0.5 s", q[keys], t[keys], limits)
-    if args.no_demos:
-        return
-    try:
+    sample([time_segment(q, t, limits)], limits)  # warm up (ruckig, numpy)
+    rows = []
+    if not args.no_synthetic:
+        q, t = smooth_walk(g1, limits)
+        rows.append(run("synthetic dense 30 Hz", q, t, limits))
+        keys = np.arange(0, len(t), 15)
+        rows.append(run("synthetic key frames every 0.5 s", q[keys], t[keys], limits))
+    if not args.no_demos:
         from mscript.demos import read_demo
         from mscript.retarget import retarget
-    except ImportError as exc:
-        print(f"\n(bundled demos skipped: {exc})")
-        return
-    folder = Path(__file__).resolve().parents[1] / "library" / "demos"
-    print("\nbundled demos, fastest mode (retargeted onto g1):")
-    for path in sorted(folder.glob("*.bvh")):
-        try:
-            jp = retarget(read_demo(path), g1)
-            ratio, uni, worst = run(path.stem, jp.q, jp.times, limits)
-        except Exception as exc:  # noqa: BLE001 - benchmark: report and go on
-            print(f"  {path.stem}: skipped ({exc})")
+
+        folder = Path(__file__).resolve().parents[1] / "library" / "demos"
+        for path in sorted(folder.glob("*.bvh")):
+            try:
+                jp = retarget(read_demo(path), g1)
+                rows.append(run(path.stem, jp.q, jp.times, limits))
+            except Exception as exc:  # noqa: BLE001 - benchmark: report and go on
+                print(f"\n{path.stem}: skipped ({exc})")
+    print("\n| motion | stage speed | default / demonstrated | fastest / toppra optimal | fastest / jerk bound "
+          "| jerk bound / optimal | uniform / fastest | worst v / a / j | position | path deviation (rad) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        w = r["worst"]
+        print(f"| {r['name']} | {r['speed']:.0f}x | {r['default']:.3f} | {r['opt']:.3f} | {r['jb']:.3f} | "
+              f"{r['jb_opt']:.2f} | {r['uni']:.2f} | {w['velocity']:.3f} / {w['acceleration']:.3f} / "
+              f"{w['jerk']:.3f} | {w['position']:.4f} | {r['dev']:.1e} |")
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Timing: toppra (velocity, acceleration, tempo) + ruckig (jerk) on the real g1 limits."""
+"""Timing: on-path, jerk-limited path timing + ruckig transitions, on the real g1 limits."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ import pytest
 from mscript.errors import MscriptError, Span
 from mscript.robots import load_robot
 from mscript.timing import Limits, check_limits, sample, time_segment, transition, worst_ratios
-from mscript.timing.parameterize import toppra_optimal_duration, uniform_scaling_duration
+from mscript.timing.parameterize import (jerk_bound_duration, toppra_optimal_duration,
+                                         uniform_scaling_duration)
 
 SPAN = Span("test.motion", 3, 5, 3, 12)
 
@@ -98,14 +99,15 @@ def test_slow_path_keeps_demonstrated_duration(g1, limits):
     assert not seg.warnings
     traj = sample([seg], limits, 100.0)
     assert_inside(traj, limits)
-    assert t[-1] - 1e-9 <= traj.duration <= t[-1] + 0.01 + 1e-9
+    # the jerk stage's averaging window costs its width once (half at each end)
+    assert t[-1] - 1e-9 <= traj.duration <= t[-1] + seg.info["window"] + 0.01 + 1e-9
 
 
 def test_speed_scales_tempo(g1, limits):
     q, t = smooth_walk(g1, limits, T=8.0, amp=0.15, seed=3)
     seg = time_segment(q, t, limits, speed=0.5)
     assert seg.duration >= 2 * t[-1] - 1e-9
-    assert seg.duration <= 2 * t[-1] + 0.01
+    assert seg.duration <= 2 * t[-1] + seg.info["window"] + 0.01
 
 
 def test_jump_is_slowed_with_warning(g1, limits):
@@ -115,7 +117,7 @@ def test_jump_is_slowed_with_warning(g1, limits):
     assert seg.warnings and all(w.severity == "warning" and w.span == SPAN for w in seg.warnings)
     sl = max(seg.slowdowns, key=lambda s: s.ratio)
     assert sl.joints[0] == "left_elbow_joint"
-    assert 1.8 <= sl.demo_start <= 2.05 and 2.05 <= sl.demo_end <= 2.3
+    assert 1.75 <= sl.demo_start <= 2.05 and 2.05 <= sl.demo_end <= 2.4
     assert "left elbow" in seg.warnings[0].message and "more time than demonstrated" in seg.warnings[0].message
     traj = sample([seg], limits, 100.0)
     assert_inside(traj, limits)
@@ -128,10 +130,94 @@ def test_fastest_vs_optimal_and_uniform(g1, limits):
     assert_inside(traj, limits)
     optimal = toppra_optimal_duration(q, t, limits)
     uniform = uniform_scaling_duration(q, t, limits)
+    jerk_bound = jerk_bound_duration(q, t, limits)
     assert traj.duration >= optimal * 0.999
-    # jerk-limited and with a margin for the jerk stage: see docs/timing.md
-    assert traj.duration <= optimal * 1.5
+    # a 1.2 rad jump in 0.1 s: the jerk limit alone forces 1.3x the v/a optimum
+    # (jerk_bound); measured 1.69x the optimum, 1.30x the jerk bound: docs/timing.md
+    assert traj.duration <= optimal * 1.75
+    assert traj.duration <= jerk_bound * 1.35
     assert uniform >= 1.5 * traj.duration
+
+
+def test_own_reachability_matches_toppra(g1, limits):
+    q, t = smooth_walk(g1, limits, T=6.0, seed=4)
+    own = toppra_optimal_duration(q, t, limits, solver="own")
+    ref = toppra_optimal_duration(q, t, limits)
+    assert own == pytest.approx(ref, rel=5e-3)
+
+
+def test_timing_imports_neither_toppra_nor_scipy_interpolate():
+    code = ("import sys, numpy as np\n"
+            "from mscript.robots import load_robot\n"
+            "from mscript.timing import Limits, time_segment, sample, transition\n"
+            "g1 = load_robot('g1'); lim = Limits.from_robot(g1)\n"
+            "t = np.arange(31) / 30.0; q = np.tile(g1.standing_q, (31, 1))\n"
+            "q[:, lim.index('left_elbow_joint')] -= 0.3 * np.sin(np.pi * t) ** 2\n"
+            "seg = time_segment(q, t, lim)\n"
+            "sample([transition(g1.standing_q, q[0], lim), seg], lim)\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('toppra', 'matplotlib')"
+            " or m.startswith('scipy.interpolate')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def path_deviation(traj, seg_info, path, path_s, n_dense=40):
+    """Largest distance (rad, max over joints) from the output samples to the
+    path as a curve: each sample projected on the nearest chord of a dense
+    polyline of the path; ``path_s(n, rate)``, the path parameter of the
+    samples, only says where to look)."""
+    s_knots = path.waypoints[0]
+    f = np.linspace(0, 1, n_dense, endpoint=False)
+    dense_s = np.concatenate([(s_knots[:-1, None] + np.diff(s_knots)[:, None] * f).ravel(), s_knots[-1:]])
+    dense = path(dense_s)
+    worst = 0.0
+    i0 = int(round(seg_info["start"] * traj.rate))
+    n = int(round(seg_info["end"] * traj.rate)) - i0 + 1
+    s_hint = path_s(n, traj.rate)
+    for k, sk in enumerate(s_hint):
+        x = traj.q[i0 + k]
+        c = int(np.searchsorted(dense_s, sk))
+        lo, hi = max(c - 3, 0), min(c + 3, len(dense_s) - 1)
+        a, b = dense[lo:hi], dense[lo + 1:hi + 1]
+        d = b - a
+        den = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+        u = np.clip(np.einsum("ij,ij->i", x - a, d) / den, 0, 1)
+        r = np.abs(x - (a + u[:, None] * d)).max(axis=1)
+        worst = max(worst, float(r.min()))
+    return worst
+
+
+@pytest.mark.parametrize("name", ["boxing", "dance_a", "dance_b"])
+def test_demos_stay_on_path(g1, limits, name):
+    from scipy.interpolate import CubicSpline
+
+    from mscript.demos import read_demo
+    from mscript.retarget import Cache, retarget  # noqa: F401 - Cache: the retargeting cache
+
+    from pathlib import Path
+    demo = Path(__file__).resolve().parents[1] / "library" / "demos" / f"{name}.bvh"
+    jp = retarget(read_demo(demo), g1)
+    s = jp.times - jp.times[0]
+    for fastest in (False, True):
+        seg = time_segment(jp.q, jp.times, limits, fastest=fastest, label=name)
+        traj = sample([seg], limits, 100.0)
+        assert_inside(traj, limits)
+        path = seg.evaluate.timer.path
+        # the path passes through every posture ...
+        assert np.abs(path(s) - np.clip(jp.q, limits.q_min, limits.q_max)).max() < 1e-9
+        # ... and is scipy's clamped cubic spline except next to knots flattened
+        # to keep a joint inside its limits
+        cs = CubicSpline(s, jp.q, axis=0, bc_type="clamped")
+        mid = 0.5 * (s[1:] + s[:-1])
+        free = ~(path.flattened[:-1] | path.flattened[1:])
+        assert np.abs(path(mid) - cs(mid))[free].max() < 1e-9
+        # the output stays on that path
+        dev = path_deviation(traj, traj.meta["timing"]["segments"][0], path,
+                             lambda n, rate: seg.evaluate.s_at(np.arange(n) / rate)[0])
+        assert dev <= 1e-3, dev
+        if fastest:
+            opt = toppra_optimal_duration(jp.q, jp.times, limits, solver="own")
+            assert opt * 0.999 <= traj.duration <= opt * 1.85
 
 
 def test_transition_rest_to_rest_shortest(g1, limits):

@@ -1,27 +1,30 @@
-"""Time-parameterization of joint paths (toppra) and transitions (ruckig).
+"""Time-parameterization of joint paths (on the path, jerk-limited) and
+transitions (ruckig).
 
 Two kinds of :class:`Segment`:
 
 * :func:`time_segment` -- a path through postures at a demonstrated tempo.
   The postures are joined by a C2 cubic spline whose parameter ``s`` is the
   demonstrated time (seconds), clamped (zero slope) at both ends so the path
-  starts and ends at rest. toppra finds ``s(t)`` under the joint velocity and
-  acceleration limits (scaled by :data:`TOPPRA_MARGIN`), with one more bound,
-  ``ds/dt <= speed``: the robot is never faster than the demonstrator (times
-  ``speed``), and slower only where a limit forces it. Where it is slower,
-  the segment carries a warning naming the joint(s), the limit, when, and by
-  how much. ``fastest=True`` lifts the tempo bound (time-optimal).
+  starts and ends at rest, kept inside the position limits
+  (:class:`~mscript.timing.pathtime.QuinticPath`). ``s(t)`` is planned under
+  all four limits (:class:`~mscript.timing.pathtime.PathTimer`), with one
+  more bound, ``ds/dt <= speed``: the robot is never faster than the
+  demonstrator (times ``speed``), and slower only where a limit forces it.
+  The joints are ``q(s(t))``: exactly on the path. Where it is slower, the
+  segment carries a warning naming the joint(s), the limit, when, and by how
+  much. ``fastest=True`` lifts the tempo bound.
 * :func:`transition` -- a jerk-limited, time-optimal, time-synchronized move
   from one posture (at rest, or from a given state) to another at rest, by
   ruckig (offline).
 
-Neither is a finished trajectory: toppra's reference has no jerk limit (its
-acceleration is piecewise constant in ``s``). :func:`mscript.timing.sample`
-turns segments into a :class:`~mscript.timing.Trajectory` that obeys all four
-limits at every sample.
+:func:`mscript.timing.sample` samples segments at the control rate into a
+:class:`~mscript.timing.Trajectory` that obeys all four limits at every
+sample.
 
-toppra and scipy are imported inside the functions (toppra imports matplotlib,
-over a second); ruckig too.
+ruckig is imported inside the functions; toppra only by
+:func:`toppra_optimal_duration` (the reference figure; it imports
+matplotlib and scipy.interpolate, over a second).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ import numpy as np
 
 from mscript.errors import Diagnostic, MscriptError, Span
 from mscript.timing.limits import Limits
+from mscript.timing.pathtime import PathTimer, QuinticPath, const_accel_times, reachability
 from mscript.timing.trajectory import SourceInterval
 
 __all__ = [
@@ -44,22 +48,22 @@ __all__ = [
     "transition",
     "uniform_scaling_duration",
     "toppra_optimal_duration",
-    "TOPPRA_MARGIN",
+    "smoothing_window",
+    "jerk_bound_duration",
     "MAX_GRID_STEP",
 ]
 
-#: toppra plans with ``v_max`` and ``a_max`` times this. Its constant-
-#: acceleration output meets the limits at the grid points and overshoots
-#: acceleration between them by at most ~1.5% (measured); the margin keeps
-#: the reference inside the hard limits, and the ruckig stage (hard limits)
-#: guarantees them. 0.97 costs at most 3% of time where velocity binds.
-TOPPRA_MARGIN = 0.97
+#: The profile is planned with ``v_max`` and ``a_max`` times these; the
+#: checks then hold the hard limits. The averaging window mixes neighbouring
+#: stretches of the profile, a little headroom saves rounds of the loop.
+VELOCITY_SHARE = 0.99
+ACCELERATION_SHARE = 0.97
 
-#: toppra's acceleration limits are ``a_max`` times this (and the margin):
-#: its reference switches acceleration instantly, the jerk stage needs
-#: ``a / j_max`` to do it, and keeps to the reference's timing only with
-#: acceleration to spare (see :mod:`mscript.timing.sample`).
-ACCELERATION_SHARE = 0.5
+#: The averaging window is this times the longest ``a_max / j_max``.
+WINDOW_FACTOR = 1.0
+
+#: Hz at which :func:`time_segment` checks the exact derivatives.
+CHECK_RATE = 200.0
 
 #: Largest grid step, seconds of demonstrated time: key frames far apart get
 #: grid points in between (dense frames at >= 25 Hz use one per posture).
@@ -100,7 +104,7 @@ class SlowDown:
         start, end: the same stretch in the timed segment, seconds from its start.
         ratio: timed / demonstrated duration of the stretch (>= 1; speed applied).
         joints: URDF names of the joints whose limits bind there, most binding first.
-        kinds: for each joint, ``"velocity"`` or ``"acceleration"``.
+        kinds: for each joint, ``"velocity"``, ``"acceleration"`` or ``"jerk"``.
     """
 
     demo_start: float
@@ -117,12 +121,13 @@ class Segment:
     """One timed piece of a motion, before sampling.
 
     Attributes:
-        kind: ``"path"`` (toppra reference, not jerk-limited) or
-            ``"transition"`` (ruckig, jerk-limited: sampled as it is).
+        kind: ``"path"`` (on-path timing; :func:`mscript.timing.sample`
+            checks it again at the control rate) or ``"transition"`` (ruckig,
+            or a hold: sampled as it is).
         label: what it is, for messages and the source map.
         span: the script construct that produced it (None if inserted).
         joint_names: ``(n_joints,)``.
-        duration: seconds of the reference.
+        duration: seconds.
         evaluate: ``evaluate(t) -> (q, qd, qdd)`` for times ``t`` ``(m,)``
             seconds in ``[0, duration]`` (clipped), each ``(m, n_joints)``.
         q_start, q_end: ``(n_joints,)`` first and last posture, rad.
@@ -256,45 +261,17 @@ def _grid(s_knots: np.ndarray, max_step: float, end_refinement: int) -> np.ndarr
     return grid
 
 
-class _Path:
-    """toppra's geometric path protocol over a scipy ``CubicSpline``.
 
-    ``path(s, order)`` -> ``(m, n_joints)`` (or ``(n_joints,)`` for a scalar).
-    """
-
-    def __init__(self, s: np.ndarray, q: np.ndarray):
-        from scipy.interpolate import CubicSpline
-
-        self._s = s
-        self._spline = CubicSpline(s, q, axis=0, bc_type="clamped")
-        self._d = [self._spline, self._spline.derivative(1), self._spline.derivative(2),
-                   self._spline.derivative(3)]
-        self.dof = q.shape[1]
-
-    @property
-    def path_interval(self) -> np.ndarray:
-        return np.array([self._s[0], self._s[-1]])
-
-    @property
-    def waypoints(self):
-        return self._s, self._spline(self._s)
-
-    def __call__(self, s, order: int = 0):
-        return self._d[order](s)
-
-    def eval(self, s):
-        return self(s, 0)
-
-    def evald(self, s):
-        return self(s, 1)
-
-    def evaldd(self, s):
-        return self(s, 2)
+def _Path(s: np.ndarray, q: np.ndarray, limits: Limits | None = None) -> QuinticPath:
+    """The path through postures ``q`` at demonstrated times ``s``: the clamped C2
+    cubic spline, kept inside ``limits`` when given (see :class:`QuinticPath`)."""
+    if limits is None:
+        return QuinticPath(s, q)
+    return QuinticPath(s, q, limits.q_min, limits.q_max)
 
 
 def _tempo_constraint(sd_max: float):
-    """A toppra constraint ``ds/dt <= sd_max``: a bound on ``x = sd^2`` at every
-    grid point, the same form toppra's own joint-velocity constraint takes."""
+    """A toppra constraint ``ds/dt <= sd_max`` (for the toppra reference)."""
     from toppra.constraint import LinearConstraint
 
     class TempoConstraint(LinearConstraint):
@@ -313,11 +290,13 @@ def _tempo_constraint(sd_max: float):
     return TempoConstraint()
 
 
-def _toppra_solve(path: _Path, grid: np.ndarray, v: np.ndarray, a: np.ndarray, sd_cap: float | None):
-    """``sd`` at the grid points, or (None, return code). Rest to rest."""
-    import toppra
-    import toppra.constraint as constraint
+def _toppra_solve(path, grid: np.ndarray, v: np.ndarray, a: np.ndarray, sd_cap: float | None):
+    """toppra's ``sd`` at the grid points, or (None, problem data). Rest to rest.
+    Only the reference figure :func:`toppra_optimal_duration` uses toppra."""
+    from mscript.timing._toppra import import_toppra
 
+    toppra = import_toppra()
+    constraint = toppra.constraint
     _silence_toppra()
     cons = [constraint.JointVelocityConstraint(v),
             constraint.JointAccelerationConstraint(a, discretization_scheme=constraint.DiscretizationType.Interpolation)]
@@ -332,53 +311,32 @@ def _toppra_solve(path: _Path, grid: np.ndarray, v: np.ndarray, a: np.ndarray, s
     return np.asarray(data.sd_vec, dtype=np.float64).reshape(-1), data
 
 
-def _const_accel_times(grid: np.ndarray, sd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Grid times and per-interval path accelerations of toppra's
-    ``ParametrizeConstAccel`` (constant ``sdd`` on each grid interval)."""
-    ds = np.diff(grid)
-    x = sd * sd
-    u = 0.5 * np.diff(x) / ds
-    with np.errstate(divide="ignore"):
-        dt = 2.0 * ds / (sd[:-1] + sd[1:])
-    t = np.concatenate([[0.0], np.cumsum(dt)])
-    return t, u
+_const_accel_times = const_accel_times
 
 
 class _PathReference:
-    """``evaluate(t)`` of a toppra-timed path: toppra's ``ParametrizeConstAccel``,
-    vectorized (the same formulas)."""
+    """``evaluate(t) -> (q, qd, qdd)`` of a path timed by :class:`PathTimer`:
+    ``q(s(t))`` exactly, ``qd = q' sd``, ``qdd = q'' sd^2 + q' sdd``."""
 
-    def __init__(self, path: _Path, grid: np.ndarray, sd: np.ndarray, t: np.ndarray, u: np.ndarray):
-        self.path, self.grid, self.sd, self.t, self.u = path, grid, sd, t, u
+    def __init__(self, timer: PathTimer):
+        self.timer = timer
 
-    def s_at(self, t: np.ndarray):
-        """Path parameter, its rate and its acceleration at times ``t`` ``(m,)``."""
-        t = np.clip(np.asarray(t, dtype=np.float64), 0.0, self.t[-1])
-        i = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.u) - 1)
-        h = t - self.t[i]
-        u = self.u[i]
-        s = self.grid[i] + self.sd[i] * h + 0.5 * u * h * h
-        s = np.clip(s, self.grid[i], self.grid[i + 1])
-        sd = np.maximum(self.sd[i] + u * h, 0.0)
-        return s, sd, u
+    @property
+    def duration(self) -> float:
+        return self.timer.timing.duration
 
     def __call__(self, t: np.ndarray):
-        s, sd, u = self.s_at(t)
-        q = self.path(s, 0)
-        d1 = self.path(s, 1)
-        d2 = self.path(s, 2)
-        return q, d1 * sd[:, None], d2 * (sd * sd)[:, None] + d1 * u[:, None]
+        q, qd, qdd, _ = self.timer.analytic(np.atleast_1d(np.asarray(t, dtype=np.float64)))
+        return q, qd, qdd
+
+    def s_at(self, t: np.ndarray):
+        """Path parameter and its first two derivatives at output times ``t``."""
+        s, sd, sdd, _ = self.timer.timing.state(np.atleast_1d(np.asarray(t, dtype=np.float64)))
+        return s, sd, sdd
 
     def time_of(self, s: np.ndarray) -> np.ndarray:
-        """Reference time at path parameters ``s`` (inverse of ``s_at``)."""
-        s = np.clip(np.asarray(s, dtype=np.float64), self.grid[0], self.grid[-1])
-        i = np.clip(np.searchsorted(self.grid, s, side="right") - 1, 0, len(self.u) - 1)
-        ds = s - self.grid[i]
-        v0 = self.sd[i]
-        v1 = np.sqrt(np.maximum(v0 * v0 + 2 * self.u[i] * ds, 0.0))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            h = np.where(v0 + v1 > 0, 2 * ds / (v0 + v1), 0.0)
-        return self.t[i] + h
+        """Output time at path parameters ``s``."""
+        return self.timer.timing.time_of(s)
 
 
 def uniform_scaling_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_GRID_STEP) -> float:
@@ -387,7 +345,7 @@ def uniform_scaling_duration(q, t_demo, limits: Limits, *, max_step: float = MAX
     the path (the baseline that :func:`time_segment` with ``fastest=True`` beats)."""
     q = np.asarray(q, dtype=np.float64)
     s = np.asarray(t_demo, dtype=np.float64) - float(t_demo[0])
-    path = _Path(s, q)
+    path = _Path(s, q, limits)
     grid = _grid(s, max_step / 4, 0)
     d1 = np.abs(path(grid, 1))
     d2 = np.abs(path(grid, 2))
@@ -397,19 +355,31 @@ def uniform_scaling_duration(q, t_demo, limits: Limits, *, max_step: float = MAX
 
 
 def toppra_optimal_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_GRID_STEP,
-                            automatic_grid: bool = False) -> float:
-    """toppra's time-optimal duration (s) for the same path under the hard
-    velocity and acceleration limits (no margin, no jerk limit), rest to rest,
-    ``ds/dt <= FASTEST_TEMPO_CAP`` as in fastest mode:
-    the reference figure for ``fastest=True``. ``automatic_grid`` uses toppra's
-    own grid and its default spline parametrizer instead of ours."""
-    import toppra
-    import toppra.constraint as constraint
-
-    _silence_toppra()
+                            automatic_grid: bool = False, solver: str = "toppra") -> float:
+    """The time-optimal duration (s) for the same path (the one
+    :func:`time_segment` plays: the spline kept inside the position limits)
+    under the hard velocity and acceleration limits (no margin, no jerk
+    limit), rest to rest, ``ds/dt <= FASTEST_TEMPO_CAP`` as in fastest mode:
+    the reference figure for ``fastest=True``, computed by toppra (imported
+    here only). ``automatic_grid`` uses toppra's own grid and its default
+    parametrizer; ``solver="own"`` uses mscript's reachability pass instead
+    of toppra (same discretization, tested equal)."""
     q = np.asarray(q, dtype=np.float64)
     s = np.asarray(t_demo, dtype=np.float64) - float(t_demo[0])
-    path = _Path(s, q)
+    path = _Path(s, q, limits)
+    grid = _grid(s, max_step, END_REFINEMENT)
+    if solver == "own":
+        n1 = len(grid)
+        d1, d2 = path.derivatives(grid, (1, 2))
+        x = reachability(grid, d1, d2, np.tile(limits.v_max, (n1, 1)), np.tile(limits.a_max, (n1, 1)),
+                         np.full(n1, FASTEST_TEMPO_CAP), np.full(n1, np.inf))
+        t, _ = const_accel_times(grid, np.sqrt(x))
+        return float(t[-1])
+    from mscript.timing._toppra import import_toppra
+
+    toppra = import_toppra()
+    constraint = toppra.constraint
+    _silence_toppra()
     if automatic_grid:
         cons = [constraint.JointVelocityConstraint(limits.v_max),
                 constraint.JointAccelerationConstraint(limits.a_max)]
@@ -418,7 +388,6 @@ def toppra_optimal_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_
         if traj is None:
             raise MscriptError("toppra found no time-optimal parameterization")
         return float(traj.duration)
-    grid = _grid(s, max_step, END_REFINEMENT)
     sd, _ = _toppra_solve(path, grid, limits.v_max, limits.a_max, FASTEST_TEMPO_CAP)
     if sd is None:
         raise MscriptError("toppra found no time-optimal parameterization")
@@ -426,12 +395,47 @@ def toppra_optimal_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_
     return float(t[-1])
 
 
+def jerk_bound_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_GRID_STEP) -> float:
+    """What the jerk limit alone forces on this path (s): the time-optimal
+    duration under the hard velocity and acceleration limits plus ``ds/dt <=
+    (j_max / |q3|)^(1/3)`` at every grid point, i.e. the path's own jerk
+    ``q3 sd^3`` (q3 = d3q/ds3) within the limit (the other jerk terms, which involve
+    ``sdd`` and ``sddd``, left out). An estimate rather than a strict bound
+    (the terms can cancel), but a jerk-limited timing that stays on the path
+    cannot be much shorter; on 30 Hz mocap it is 1.2-1.5x the plain optimum."""
+    q = np.asarray(q, dtype=np.float64)
+    s = np.asarray(t_demo, dtype=np.float64) - float(t_demo[0])
+    path = _Path(s, q, limits)
+    grid = _grid(s, max_step, END_REFINEMENT)
+    n1 = len(grid)
+    d1, d2 = path.derivatives(grid, (1, 2))
+    g0, g1 = grid[:-1], grid[1:]
+    d3 = np.zeros(n1 - 1)
+    for f in (1e-9, 0.25, 0.5, 0.75, 1 - 1e-9):
+        d3 = np.maximum(d3, np.max(np.abs(path.derivatives(g0 + f * (g1 - g0), (3,))[0]) / limits.j_max, axis=1))
+    d3p = np.maximum(np.concatenate([d3[:1], d3]), np.concatenate([d3, d3[-1:]]))
+    with np.errstate(divide="ignore"):
+        cap = np.minimum(FASTEST_TEMPO_CAP, np.where(d3p > 0, np.cbrt(1.0 / d3p), np.inf))
+    x = reachability(grid, d1, d2, np.tile(limits.v_max, (n1, 1)), np.tile(limits.a_max, (n1, 1)),
+                     cap, np.full(n1, np.inf))
+    t, _ = const_accel_times(grid, np.sqrt(x))
+    return float(t[-1])
+
+
+def smoothing_window(limits: Limits) -> float:
+    """The jerk stage's averaging window, seconds: :data:`WINDOW_FACTOR` times
+    the longest ``a_max / j_max`` (the time the jerk limit needs to swing the
+    acceleration from one limit to the other is twice that)."""
+    return float(WINDOW_FACTOR * np.max(limits.a_max / limits.j_max))
+
+
 # ---------------------------------------------------------------- paths
 
 
 def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool = False,
                  label: str = "", span: Span | None = None,
-                 parts: Sequence[SourceInterval] = (), max_step: float = MAX_GRID_STEP) -> Segment:
+                 parts: Sequence[SourceInterval] = (), max_step: float = MAX_GRID_STEP,
+                 window: float | None = None, check_rate: float = CHECK_RATE) -> Segment:
     """Time a path through postures, at the demonstrated tempo where the robot can.
 
     Args:
@@ -442,69 +446,76 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
         speed: tempo factor (> 0): ``ds/dt <= speed`` where ``s`` is
             demonstrated time, so the segment lasts at least
             ``demonstrated / speed``.
-        fastest: drop the tempo bound: as fast as the velocity and
-            acceleration limits allow (time-optimal), no slow-down warnings.
+        fastest: drop the tempo bound: as fast as the limits allow (near
+            time-optimal), no slow-down warnings.
         label, span: what and where, for messages and the source map.
         parts: sub-intervals of the path that other script constructs
             produced, as ``SourceInterval``s in demonstrated time (seconds
-            from ``t_demo[0]``); mapped to reference times in the result.
+            from ``t_demo[0]``); mapped to segment times in the result.
         max_step: largest grid step, seconds of demonstrated time.
+        window: the jerk stage's averaging window, seconds (default
+            :func:`smoothing_window`).
+        check_rate: Hz at which the planning loop checks the limits on the
+            exact derivatives (:func:`mscript.timing.sample` checks again at
+            the control rate, by finite differences).
 
     Returns:
-        a ``"path"`` :class:`Segment` at rest at both ends, with a warning
-        per stretch the limits slow down.
+        a ``"path"`` :class:`Segment`, jerk-limited, on the path, at rest at
+        both ends, with a warning per stretch the limits slow down.
 
     Raises:
         MscriptError: bad shapes, NaN, times not increasing, fewer than two
-            postures, a posture outside the position limits, or toppra
-            finding no parameterization.
+            postures, a posture outside the position limits, or no timing found.
     """
     what = _where(span, label)
     if not (isinstance(speed, (int, float)) and math.isfinite(speed) and speed > 0):
         raise MscriptError(f"cannot time {what}: speed must be more than 0, got {speed!r}", span)
     q, t = _check_postures(q, t_demo, limits, label, span)
+    q = np.clip(q, limits.q_min, limits.q_max)  # within POSITION_TOLERANCE already
     s_knots = t - t[0]
-    path = _Path(s_knots, q)
+    path = _Path(s_knots, q, limits)
     grid = _grid(s_knots, max_step, END_REFINEMENT)
-    v_ref = limits.v_max * TOPPRA_MARGIN
-    a_ref = limits.a_max * (TOPPRA_MARGIN * ACCELERATION_SHARE)
+    w = smoothing_window(limits) if window is None else float(window)
     sd_cap = speed * (FASTEST_TEMPO_CAP if fastest else 1.0)
     try:
-        sd, data = _toppra_solve(path, grid, v_ref, a_ref, sd_cap)
-    except (ValueError, ArithmeticError, AssertionError, IndexError) as exc:  # toppra's own failures
-        raise MscriptError(f"cannot time {what}: toppra failed ({exc})", span) from None
-    if sd is None:
-        raise MscriptError(f"cannot time {what}: toppra found no parameterization "
-                           f"({data.return_code.value}){_culprit(path, grid, data, limits)}", span,
-                           hint="the path may turn too sharply for the acceleration limits; "
-                                "smooth it or add postures")
-    t_grid, u = _const_accel_times(grid, sd)
-    if not (np.all(np.isfinite(t_grid)) and np.all(np.isfinite(sd))):
-        i = int(np.flatnonzero(~np.isfinite(t_grid))[0]) if not np.all(np.isfinite(t_grid)) else 0
-        raise MscriptError(f"cannot time {what}: the limits stop the path at {grid[max(i - 1, 0)]:.3f} s "
-                           f"of the demonstration{_culprit(path, grid, data, limits, i)}", span)
-    ref = _PathReference(path, grid, sd, t_grid, u)
+        timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, v_share=VELOCITY_SHARE,
+                          a_share=ACCELERATION_SHARE, sd_cap=sd_cap, window=w)
+        timer.refine_analytic(1.0 / check_rate)
+    except (ValueError, ArithmeticError, FloatingPointError) as exc:
+        raise MscriptError(f"cannot time {what}: no jerk-limited timing found ({exc})"
+                           f"{_culprit(path, grid, None, limits, 0)}", span,
+                           hint="the path may turn too sharply for the limits; smooth it or add postures") from None
+    ref = _PathReference(timer)
     demonstrated = float(s_knots[-1] / speed)
     slowdowns: tuple[SlowDown, ...] = ()
     warnings: tuple[Diagnostic, ...] = ()
     if not fastest:
-        slowdowns = _slowdowns(path, grid, sd, t_grid, u, speed, v_ref, a_ref, limits)
+        # held down by a jerk cap (the path's own jerk, the window's reach, or
+        # the checks) rather than by the tempo
+        jerk_held = timer.lowered | ((timer.sd >= 0.995 * timer.sd_cap) & (timer.sd_cap < 0.999 * sd_cap))
+        slowdowns = _slowdowns(path, grid, timer.sd, timer.t + 0.5 * w, timer.u, speed,
+                               timer.v_lim, timer.a_lim, limits, jerk_held)
         if slowdowns:
             hint_speed = _even_speed(path, grid, limits, speed)
             warnings = tuple(_slowdown_warning(sl, limits, label, span, hint_speed if k == 0 else -1.0)
                              for k, sl in enumerate(slowdowns))
-    mapped = tuple(SourceInterval(float(ref.time_of(np.array([p.start]))[0]),
-                                  float(ref.time_of(np.array([p.end]))[0]), p.label, p.span) for p in parts)
+    if parts:
+        ts = ref.time_of(np.array([x for p in parts for x in (p.start, p.end)], dtype=np.float64))
+        mapped = tuple(SourceInterval(float(ts[2 * k]), float(ts[2 * k + 1]), p.label, p.span)
+                       for k, p in enumerate(parts))
+    else:
+        mapped = ()
     zeros = np.zeros(limits.n_joints)
     return Segment(
         kind="path", label=label, span=span, joint_names=limits.joint_names,
-        duration=float(t_grid[-1]), evaluate=ref, q_start=q[0], q_end=q[-1], v_start=zeros,
+        duration=float(timer.timing.duration), evaluate=ref, q_start=q[0], q_end=q[-1], v_start=zeros,
         a_start=zeros, demonstrated=demonstrated, warnings=warnings, slowdowns=slowdowns,
         parts=mapped,
         info={"grid_points": int(len(grid)), "postures": int(len(q)), "speed": float(speed),
-              "fastest": bool(fastest), "toppra_margin": TOPPRA_MARGIN},
+              "fastest": bool(fastest), "window": w, "rounds": int(timer.rounds),
+              "flattened_knots": int(path.flattened.sum()),
+              "spline_overshoot": float(path.spline_overshoot.max(initial=0.0))},
     )
-
 
 def _culprit(path: _Path, grid, data, limits: Limits, i: int | None = None) -> str:
     """``: joint 'x' (acceleration limit ...) near 1.2 s`` where toppra gave up, if it can tell."""
@@ -527,13 +538,19 @@ def _culprit(path: _Path, grid, data, limits: Limits, i: int | None = None) -> s
         return ""
 
 
-def _slowdowns(path, grid, sd, t_grid, u, speed, v_ref, a_ref, limits: Limits) -> tuple[SlowDown, ...]:
+def _slowdowns(path, grid, sd, t_grid, u, speed, v_lim, a_lim, limits: Limits,
+               lowered=None) -> tuple[SlowDown, ...]:
+    """Stretches slower than demonstrated. ``v_lim``, ``a_lim`` ``(N+1, n)``: the
+    limits the profile was planned with at each grid point; ``lowered``
+    ``(N+1,)``: grid points the jerk checks slowed down."""
     ds = np.diff(grid)
     dt = np.diff(t_grid)
     demo = ds / speed
     slow = dt > demo * (1 + 0.25 * (SLOWDOWN_RATIO - 1))
     if not slow.any():
         return ()
+    if lowered is None:
+        lowered = np.zeros(len(grid), dtype=bool)
     # runs of slow intervals, merged across short gaps
     idx = np.flatnonzero(slow)
     breaks = np.flatnonzero(grid[idx[1:]] - grid[idx[:-1] + 1] > SLOWDOWN_MERGE_GAP)
@@ -542,11 +559,12 @@ def _slowdowns(path, grid, sd, t_grid, u, speed, v_ref, a_ref, limits: Limits) -
     d1 = path(grid, 1)
     d2 = path(grid, 2)
     x = sd * sd
-    vel_use = np.abs(d1) * sd[:, None] / v_ref
+    vel_use = np.abs(d1) * sd[:, None] / v_lim
     u_left = np.concatenate([[0.0], u])
     u_right = np.concatenate([u, [0.0]])
     acc_use = np.maximum(np.abs(d1 * u_left[:, None] + d2 * x[:, None]),
-                         np.abs(d1 * u_right[:, None] + d2 * x[:, None])) / a_ref
+                         np.abs(d1 * u_right[:, None] + d2 * x[:, None])) / a_lim
+    jerk_use = np.abs(d1) / limits.j_max  # who the jerk checks slow down: the fastest-moving joints
     out = []
     for i0, i1 in zip(starts, ends):
         t_sum = float(t_grid[i1] - t_grid[i0])
@@ -557,16 +575,20 @@ def _slowdowns(path, grid, sd, t_grid, u, speed, v_ref, a_ref, limits: Limits) -
         use = np.maximum(vel_use[pts], acc_use[pts])  # (m, n)
         binding = use >= 0.995
         counts = binding.sum(axis=0)
-        if counts.max() == 0:
-            order = [int(np.argmax(use.max(axis=0)))]
+        if counts.max() == 0 and lowered[pts].any():
+            order = [int(np.argmax(jerk_use[pts].max(axis=0)))]
+            kinds = ["jerk"]
         else:
-            order = [int(j) for j in np.lexsort((np.arange(limits.n_joints), -counts)) if counts[j] > 0]
-            order = [j for j in order if counts[j] >= 0.25 * counts.max()][:3]
-        kinds = []
-        for j in order:
-            vmax = float(vel_use[pts, j].max())
-            amax = float(acc_use[pts, j].max())
-            kinds.append("velocity" if vmax >= amax else "acceleration")
+            if counts.max() == 0:
+                order = [int(np.argmax(use.max(axis=0)))]
+            else:
+                order = [int(j) for j in np.lexsort((np.arange(limits.n_joints), -counts)) if counts[j] > 0]
+                order = [j for j in order if counts[j] >= 0.25 * counts.max()][:3]
+            kinds = []
+            for j in order:
+                vmax = float(vel_use[pts, j].max())
+                amax = float(acc_use[pts, j].max())
+                kinds.append("velocity" if vmax >= amax else "acceleration")
         out.append(SlowDown(
             demo_start=float(grid[i0]), demo_end=float(grid[i1]), start=float(t_grid[i0]),
             end=float(t_grid[i1]), ratio=t_sum / d_sum,
@@ -575,12 +597,16 @@ def _slowdowns(path, grid, sd, t_grid, u, speed, v_ref, a_ref, limits: Limits) -
 
 
 def _even_speed(path, grid, limits: Limits, speed: float) -> float:
-    """The ``speed`` at which uniform scaling of this path meets the limits (no slow-down)."""
+    """The ``speed`` at which uniform scaling of this path meets the limits (no
+    slow-down): velocity, acceleration and the path's own jerk (``q3 c^3``)."""
     d1 = np.abs(path(grid, 1))
     d2 = np.abs(path(grid, 2))
+    mid = 0.5 * (grid[1:] + grid[:-1])
+    d3 = np.abs(path(mid, 3))
     with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-        c = min(float(np.min(limits.v_max * TOPPRA_MARGIN / d1)),
-                float(np.sqrt(np.min(limits.a_max * TOPPRA_MARGIN / d2))))
+        c = min(float(np.min(limits.v_max * VELOCITY_SHARE / d1)),
+                float(np.sqrt(np.min(limits.a_max * ACCELERATION_SHARE / d2))),
+                float(np.cbrt(np.min(limits.j_max * 0.9 / d3))))
     return min(c, speed)
 
 
@@ -591,6 +617,8 @@ def _slowdown_warning(sl: SlowDown, limits: Limits, label: str, span: Span | Non
         j = limits.joint_names.index(name)
         if kind == "velocity":
             lim = f"velocity limit {limits.v_max[j]:.3g} rad/s"
+        elif kind == "jerk":
+            lim = f"jerk limit {limits.j_max[j]:.3g} rad/s^3"
         else:
             lim = f"acceleration limit {limits.a_max[j]:.3g} rad/s^2"
         parts.append(f"the {joint_phrase(name)} ({lim})")

@@ -1,27 +1,19 @@
 """Segments to a :class:`~mscript.timing.Trajectory` at the control rate, and
 the limit check.
 
-The jerk stage. A toppra segment's reference meets the velocity and
-acceleration limits (with a margin) but its acceleration jumps at every grid
-point. :func:`sample` runs ruckig's online generator at the control rate on
-it: every cycle, the target is the reference's state a short look-ahead
-``L`` ahead, and ruckig must reach it in at least the time left to it
-(``minimum_duration``), under the hard velocity, acceleration and jerk
-limits. So the output *is* a ruckig trajectory: continuous position,
-velocity and acceleration, jerk within its limit, every cycle the exact
-state of the previous cycle's profile. Transitions (already ruckig
-trajectories) are sampled as they are. Segments join at rest.
+A path segment is timed on its path (:mod:`mscript.timing.pathtime`): the
+samples are ``q(s(t))`` with ``s(t)`` jerk-limited, already checked on the
+exact derivatives. :func:`sample` checks the samples once more at the control
+rate, as :func:`check_limits` sees them (reported states and finite
+differences), and lowers a copy of the timing locally should one fail.
+Transitions (ruckig trajectories) and holds are sampled as they are.
+Segments join at rest.
 
 Why the samples then meet the limits, also by finite differences: for any
 continuous trajectory whose k-th derivative stays within a bound, the k-th
 finite difference of its samples is a weighted average of that derivative
 (a B-spline kernel of unit weight), hence within the same bound. The only
 error is rounding, see :func:`check_limits`.
-
-Target states are made safe before ruckig sees them: positions clipped to
-``[q_min, q_max]`` (a clipped joint gets a target at rest), accelerations to
-the limit, and velocities to ``v_max - a^2 / (2 j_max)`` so a target state
-never forces the next cycle over the velocity limit.
 """
 
 from __future__ import annotations
@@ -39,8 +31,8 @@ from mscript.timing.trajectory import SourceInterval, Trajectory
 __all__ = ["sample", "check_limits", "worst_ratios", "Violation", "LOOKAHEAD", "JOIN_TOLERANCE",
            "CHECK_RTOL"]
 
-#: Look-ahead of the jerk stage, seconds: about the time the jerk limit needs
-#: to swing the acceleration across its range on g1 (a_max / j_max = 0.1 s).
+#: Kept for compatibility: the jerk stage no longer looks ahead (the
+#: ``lookahead`` argument of :func:`sample` is accepted and ignored).
 LOOKAHEAD = 0.1
 
 #: Consecutive segments must join within this, rad (positions) and rad/s.
@@ -48,19 +40,6 @@ JOIN_TOLERANCE = 1e-6
 
 #: Relative tolerance of :func:`check_limits` (see there).
 CHECK_RTOL = 1e-6
-
-#: Reference grid points per control cycle, for the jerk stage's progress.
-_SUBSTEPS = 4
-
-#: How far (seconds of reference time) the reference clock may run ahead of
-#: the robot's progress along the path before it waits for it.
-_MAX_LAG = 0.05
-
-#: How often the jerk stage may re-run a segment with a tighter position box.
-_POSITION_RETRIES = 6
-
-#: Most extra cycles the jerk stage may take after the reference ends, seconds.
-_SETTLE_LIMIT = 30.0
 
 
 @dataclass(frozen=True)
@@ -89,132 +68,29 @@ class Violation:
                 f"({self.source}), limit {self.limit:.6g}")
 
 
-def _stop_speed(d: np.ndarray, a: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """Largest speed (rad/s) from which a joint at zero acceleration can stop
-    within distance ``d`` (rad) under acceleration ``a`` and jerk ``j`` limits."""
-    d = np.maximum(d, 0.0)
-    v_small = np.cbrt(d * d * j)  # d = v^(3/2) / sqrt(j), for v <= a^2 / j
-    v_big = 0.5 * (-a * a / j + np.sqrt((a * a / j) ** 2 + 8 * a * d))
-    return np.where(v_small <= a * a / j, v_small, v_big)
+def _on_path(seg, dt: float):
+    """A path segment at the control rate: ``q(s(t))`` on its path.
 
-
-def _safe_targets(p: np.ndarray, v: np.ndarray, a: np.ndarray, limits: Limits,
-                  lo: np.ndarray, hi: np.ndarray):
-    """Target states ruckig can reach and leave without breaking a limit.
-
-    Positions clipped to ``[lo, hi]`` (a clipped joint gets a target at rest);
-    near a position bound the velocity toward it is capped to one the joint
-    can still stop from before the bound (and its acceleration zeroed);
-    accelerations clipped to ``a_max``; velocities to
-    ``v_max - a^2 / (2 j_max)``.
+    The segment's timing was checked on the exact derivatives at the planning
+    rate; here the samples are checked as :func:`check_limits` sees them
+    (reported states and finite differences at ``dt``) and, where one fails,
+    a copy of the timing is lowered locally and solved again. Returns
+    ``(q, qd, qdd, s, rounds)``.
     """
-    clipped = (p < lo) | (p > hi)
-    p = np.clip(p, lo, hi)
-    v = np.where(clipped, 0.0, v)
-    a = np.where(clipped, 0.0, a)
-    a_cap = np.minimum(limits.a_max, np.sqrt(limits.v_max * limits.j_max)) * (1 - 1e-9)
-    a = np.clip(a, -a_cap, a_cap)
-    v_cap = (limits.v_max - a * a / (2 * limits.j_max)) * (1 - 1e-9)
-    v = np.clip(v, -v_cap, v_cap)
-    up = _stop_speed(hi - p, limits.a_max, limits.j_max) * 0.9
-    down = _stop_speed(p - lo, limits.a_max, limits.j_max) * 0.9
-    near = (v > up) | (v < -down)
-    v = np.clip(v, -down, up)
-    a = np.where(near, 0.0, a)
-    return p, v, a
-
-
-def _follow(seg, limits: Limits, dt: float, lookahead: float, q_start: np.ndarray,
-            lo: np.ndarray, hi: np.ndarray):
-    """The jerk stage on a path segment.
-
-    Returns ``(q, qd, qdd, tau)``: ``(m, n_joints)`` states at ``k * dt`` from
-    the segment's start, at rest at both ends, and ``tau`` ``(m,)`` the
-    reference time of each sample (``k * dt``, capped at the reference's end).
-    """
-    import ruckig
-
-    n = limits.n_joints
-    T = seg.duration
-    k_ref = int(math.ceil(T / dt - 1e-9))  # cycles until the reference ends
-    times = np.arange(k_ref + 1) * dt
-    tau = np.minimum(times + lookahead, T)
-    min_dur = tau - times
-    p, v, a = seg.evaluate(tau)
-    p, v, a = _safe_targets(p, v, a, limits, lo, hi)
-    md = min_dur.tolist()
-    otg = ruckig.Ruckig(n, dt)
-    inp = ruckig.InputParameter(n)
-    out = ruckig.OutputParameter(n)
-    inp.max_velocity = limits.v_max.tolist()
-    inp.max_acceleration = limits.a_max.tolist()
-    inp.max_jerk = limits.j_max.tolist()
-    inp.current_position = q_start.tolist()
-    inp.current_velocity = [0.0] * n
-    inp.current_acceleration = [0.0] * n
-    qs = [q_start.tolist()]
-    vs = [[0.0] * n]
-    as_ = [[0.0] * n]
-    working, finished = ruckig.Result.Working, ruckig.Result.Finished
-    k = 0
-    k_max = k_ref + int(_SETTLE_LIMIT / dt)
-    while True:
-        i = min(k, k_ref)
-        inp.target_position = p[i].tolist()
-        inp.target_velocity = v[i].tolist()
-        inp.target_acceleration = a[i].tolist()
-        inp.minimum_duration = md[i] if md[i] > dt else None
-        try:
-            result = otg.update(inp, out)
-        except Exception as exc:  # noqa: BLE001 - ruckig raises RuckigError on invalid input
-            raise MscriptError(f"cannot time '{seg.label}': the jerk stage (ruckig) refused a target "
-                               f"at {k * dt:.3f} s ({exc})", seg.span) from None
-        if result != working and result != finished:
-            from mscript.timing.parameterize import _ruckig_result_text
-
-            raise MscriptError(f"cannot time '{seg.label}': the jerk stage (ruckig) failed at "
-                               f"{k * dt:.3f} s with {_ruckig_result_text(result)}", seg.span)
-        qs.append(out.new_position)
-        vs.append(out.new_velocity)
-        as_.append(out.new_acceleration)
-        out.pass_to_input(inp)
-        k += 1
-        if result == finished and k >= k_ref:
-            break
-        if k > k_max:
-            raise MscriptError(f"cannot time '{seg.label}': the jerk stage did not settle "
-                               f"{_SETTLE_LIMIT:g} s after the reference ended", seg.span)
-    q = np.array(qs)
-    qd = np.array(vs)
-    qdd = np.array(as_)
-    # Finished: the target (rest at the last posture) was reached within the
-    # last cycle, and ruckig reports the target state itself.
+    ref = seg.evaluate
+    timer = ref.timer.copy()
+    r0 = timer.rounds
+    timer.refine_sampled(dt)
+    m = int(math.ceil(timer.timing.duration / dt - 1e-9))
+    times = np.arange(m + 1) * dt
+    q, qd, qdd, _ = timer.analytic(times)
+    s = timer.timing.state(times)[0]
+    q[-1] = seg.q_end
     qd[-1] = 0.0
     qdd[-1] = 0.0
-    return q, qd, qdd, np.minimum(np.arange(len(q)) * dt, T)
-
-
-def _follow_inside(seg, limits: Limits, dt: float, lookahead: float, q_start: np.ndarray):
-    """:func:`_follow`, then verify the position limits; where a joint went past
-    one (ruckig has no position limits), shrink that joint's target box by
-    three times the overshoot (+0.1 mrad) and run again (deterministic; rarely needed)."""
-    lo = limits.q_min.copy()
-    hi = limits.q_max.copy()
-    # never shrink the box past the segment's own end postures
-    inner_lo = np.minimum(seg.q_start, seg.q_end)
-    inner_hi = np.maximum(seg.q_start, seg.q_end)
-    for attempt in range(_POSITION_RETRIES + 1):
-        q, qd, qdd, tau = _follow(seg, limits, dt, lookahead, q_start, lo, hi)
-        over_hi = q.max(axis=0) - limits.q_max
-        over_lo = limits.q_min - q.min(axis=0)
-        if over_hi.max() <= 0 and over_lo.max() <= 0:
-            return q, qd, qdd, tau, attempt
-        hi = np.where(over_hi > 0, np.maximum(hi - 3 * over_hi - 1e-4, inner_hi), hi)
-        lo = np.where(over_lo > 0, np.minimum(lo + 3 * over_lo + 1e-4, inner_lo), lo)
-    j = int(np.argmax(np.maximum(over_hi, over_lo)))
-    raise MscriptError(f"cannot time '{seg.label}': the jerk stage keeps joint '{limits.joint_names[j]}' "
-                       f"{max(over_hi[j], over_lo[j]):.3g} rad past its position limit", seg.span,
-                       hint="the path runs into the limit too fast; slow it down (speed) near there")
+    qd[0] = 0.0
+    qdd[0] = 0.0
+    return q, qd, qdd, s, timer.rounds - r0
 
 
 def _exact(seg, dt: float):
@@ -239,7 +115,7 @@ def sample(segments: Sequence, limits: Limits, rate: float = 100.0, robot_name: 
         limits: the hard limits every sample must meet.
         rate: the control rate, Hz (``--rate``).
         robot_name: written into the trajectory.
-        lookahead: the jerk stage's look-ahead, seconds.
+        lookahead: ignored (kept for compatibility).
         meta: extra metadata to store (copied).
 
     Returns:
@@ -247,13 +123,13 @@ def sample(segments: Sequence, limits: Limits, rate: float = 100.0, robot_name: 
         positions, velocities, accelerations and jerks (reported and by finite
         differences) are within ``limits`` at every sample, with a
         ``source_map`` entry per segment (and per ``Segment.parts``).
-        ``meta["timing"]`` holds the rate, the look-ahead and, per segment,
-        its sampled start, end and largest deviation from the toppra
-        reference (rad); ``meta["warnings"]`` the segments' warning texts.
+        ``meta["timing"]`` holds the rate and, per segment, its sampled start
+        and end, its planned duration, the rounds the control-rate check
+        added; ``meta["warnings"]`` the segments' warning texts.
 
     Raises:
         MscriptError: no segments, a bad rate, joint names that do not match,
-            segments that do not join, or a ruckig failure.
+            segments that do not join, or no timing that passes the checks.
     """
     if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
         raise MscriptError(f"the control rate must be more than 0 Hz, got {rate!r}")
@@ -290,13 +166,14 @@ def sample(segments: Sequence, limits: Limits, rate: float = 100.0, robot_name: 
             start_q = prev_end
         if seg.jerk_limited:
             q, qd, qdd = _exact(seg, dt)
-            dev = 0.0
             retries = 0
             tau = np.minimum(np.arange(len(q)) * dt, seg.duration)
         else:
-            q, qd, qdd, tau, retries = _follow_inside(seg, limits, dt, lookahead, np.asarray(start_q))
-            ref_q = seg.evaluate(tau)[0]
-            dev = float(np.max(np.abs(q - ref_q))) if len(q) else 0.0
+            try:
+                q, qd, qdd, _, retries = _on_path(seg, dt)
+            except (ArithmeticError, FloatingPointError) as exc:
+                raise MscriptError(f"cannot sample {where}: {exc}", seg.span) from None
+            tau = np.arange(len(q)) * dt
         if prev_end is not None:
             q, qd, qdd = q[1:], qd[1:], qdd[1:]  # its first sample is the previous one's last
         start_index = n_done - 1 if prev_end is not None else 0
@@ -310,9 +187,9 @@ def sample(segments: Sequence, limits: Limits, rate: float = 100.0, robot_name: 
             ks = np.minimum(ks, len(tau) - 1)
             p0, p1 = t0 + float(ks[0]) * dt, t0 + float(ks[1]) * dt
             spans.append(SourceInterval(p0, min(p1, t1), part.label, part.span))
-        info.append({"label": seg.label, "kind": seg.kind, "start": t0, "end": t1,
-                     "reference_duration": seg.duration, "max_deviation": dev,
-                     "position_retries": retries})
+        entry = {"label": seg.label, "kind": seg.kind, "start": t0, "end": t1,
+                 "planned_duration": seg.duration, "rate_rounds": retries}
+        info.append(entry)
         pieces.append((q, qd, qdd))
         prev_end = seg.q_end
     q = np.concatenate([p[0] for p in pieces])
@@ -324,7 +201,7 @@ def sample(segments: Sequence, limits: Limits, rate: float = 100.0, robot_name: 
     source_map = tuple(spans[k] for k in order)
     warnings = tuple(w.message for seg in segments for w in seg.warnings)
     md = dict(meta or {})
-    md["timing"] = {"rate": float(rate), "lookahead": float(lookahead), "segments": info,
+    md["timing"] = {"rate": float(rate), "segments": info,
                     "velocity_scale": limits.velocity_scale}
     md["warnings"] = warnings
     traj = Trajectory(robot=robot_name, joint_names=limits.joint_names, times=times, q=q, qd=qd,
