@@ -48,6 +48,19 @@ def targets_of(clip: str):
     return normalize(read_demo(path))
 
 
+def window(t, start: float, end: float):
+    """The frames of targets ``t`` between ``start`` and ``end`` seconds."""
+    import dataclasses
+    from types import MappingProxyType
+
+    from mscript.retarget.normalize import ArmTargets
+
+    sel = (t.times >= start) & (t.times <= end)
+    arms = {k: ArmTargets(v.wrist[sel], v.elbow[sel]) for k, v in t.arms.items()}
+    return dataclasses.replace(t, times=t.times[sel] - t.times[sel][0], arms=MappingProxyType(arms),
+                               torso=t.torso[sel], head=t.head[sel], body=t.body[sel])
+
+
 @lru_cache(maxsize=None)
 def small_targets_of(clip: str):
     """The clip at half size: a real motion that can be scaled up again without leaving reach."""
@@ -372,7 +385,10 @@ def test_rotated_motion_turns_the_robot_wrist_path(degrees):
     frame, and it averages down over the path).
     """
     robot = g1()
-    t = targets_of("bundled:wave")
+    # the waving itself (1-3.5 s): the hand is up, clear of the body, so the
+    # turned motion stays inside the content limits that keep a low arm
+    # clear of the hips (library/robots/g1.toml)
+    t = window(targets_of("bundled:wave"), 1.0, 3.5)
     a = np.radians(degrees)
     before = solve(t, robot, ("left_arm",))
     r, _ = rotate(t, a, "z")
@@ -399,10 +415,13 @@ def test_limit_warnings_name_joints_times_and_span():
     warnings = limit_warnings(before, after, SPAN, what="rotate 90deg", robot=robot)
     assert warnings
     joints = {n for n in robot.joint_names if any(n in d.message for d in warnings)}
-    assert joints and all(n.startswith("left_") for n in joints)
+    # both arms turn (rotate acts on both by default); the waving left arm is held
+    arm_joints = {robot.joint_names[i] for limb in ARMS for i in robot.limbs[limb]}
+    assert joints and joints <= arm_joints and any(n.startswith("left_") for n in joints)
     for d in warnings:
         assert d.severity == "warning" and d.span == SPAN and d.message.startswith("rotate 90deg: ")
-        assert " s" in d.message and "left wrist misses its target" in d.message
+        side = "left" if "left_" in d.message.split(":", 1)[1].split()[0] else "right"
+        assert " s" in d.message and f"{side} wrist misses its target" in d.message
     pos = [d for d in warnings if "limit," in d.message]
     assert pos and "deg" in pos[0].message
     # the robot-free form still names the joint and the angle

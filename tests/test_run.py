@@ -90,10 +90,11 @@ def test_cli_writes_every_format_and_the_same_bytes_twice(tmp_path: Path) -> Non
     assert again.read_bytes() == outs[".csv"].read_bytes()
 
 
-COLLIDING = 'robot g1\naction up from "demos/raise_left.bvh" using left arm\nplay up rotate 90deg\n'
+# the raise turned 90 degrees about the forward axis brings the hand through the head
+COLLIDING = 'robot g1\naction up from "demos/raise_left.bvh" using left arm\nplay up rotate 90deg about x\n'
 
 
-def test_an_arm_through_the_torso_is_refused_and_nothing_written(tmp_path: Path) -> None:
+def test_an_arm_through_the_body_is_refused_and_nothing_written(tmp_path: Path) -> None:
     script = tmp_path / "bad.motion"
     script.write_text(COLLIDING)
     out = tmp_path / "out.csv"
@@ -103,7 +104,7 @@ def test_an_arm_through_the_torso_is_refused_and_nothing_written(tmp_path: Path)
     assert not list(tmp_path.glob(".out.csv*")), "no temporary file is left behind"
     errors = [l for l in r.stderr.splitlines() if ": error: " in l and "collide" in l]
     assert errors, r.stderr
-    assert any(l.startswith(f"{script}:3:") and "torso_link" in l and "left_" in l for l in errors), errors
+    assert any(l.startswith(f"{script}:3:6:") and "head_link" in l and "left_wrist" in l for l in errors), errors
     # an existing output is left untouched
     out.write_text("keep me")
     assert run_cli(str(script), "-o", str(out)).returncode == 1
