@@ -55,9 +55,13 @@ def test_source_map_points_at_script_lines(greeting_traj) -> None:
     mid = next(iv for iv in traj.source_map if iv.span is not None and iv.span.line == 13)
     t = 0.5 * (mid.start + mid.end)
     assert traj.source_at(t).span.line == 13
-    q, qd, qdd = traj.at_time(t)
-    i = int(round(t * traj.rate))
-    assert np.allclose(q, traj.q[i], atol=1e-2)
+    i = int(np.searchsorted(traj.times, t))
+    q, qd, qdd = traj.at_time(float(traj.times[i]))
+    assert np.allclose(q, traj.q[i]) and np.allclose(qd, traj.qd[i])
+    # between two samples, at_time stays between their postures (up to the curvature)
+    qm, _, _ = traj.at_time(float(traj.times[i] + 0.5 / traj.rate))
+    lo, hi = np.minimum(traj.q[i], traj.q[i + 1]), np.maximum(traj.q[i], traj.q[i + 1])
+    assert np.all(qm >= lo - 1e-3) and np.all(qm <= hi + 1e-3)
 
 
 def test_cli_writes_every_format_and_the_same_bytes_twice(tmp_path: Path) -> None:

@@ -49,6 +49,9 @@ class Piece:
         label: what made it, e.g. ``greeting > wave_left repeat 2``.
         span: the script text that asked for it.
         hold: True for ``hold``: the robot keeps its posture.
+        keyframes: True when ``q`` already holds key postures (a stochastic
+            motion); otherwise timing first reduces the dense frames to key
+            frames (paper 4.1).
     """
 
     times: np.ndarray
@@ -57,6 +60,7 @@ class Piece:
     label: str
     span: Span | None = None
     hold: bool = False
+    keyframes: bool = False
 
     @property
     def duration(self) -> float:
@@ -371,7 +375,7 @@ def _stochastic(ir: L.Stochastic, ctx: BuildContext, trail: str, site: Span | No
             f"add 'seed {seed}' to its block to get this motion again", "note"))
     gen = generate_motion(model, ir.seconds, seed)
     return Piece(np.asarray(gen.times, float), np.array(gen.postures, float), driven,
-                 _join(trail, ir.name), site or ir.span)
+                 _join(trail, ir.name), site or ir.span, keyframes=True)
 
 
 def fill(pieces: list[Piece], start: np.ndarray) -> list[Piece]:

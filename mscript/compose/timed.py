@@ -1,5 +1,13 @@
 """Pieces to a trajectory: each piece timed, transitions between them.
 
+As the paper's pipeline has it, a motion is timed through its key frames
+(paper 4.1; ``mscript.keyframes``), not through every demonstrated frame:
+the key postures reproduce the dense motion within the key-frame
+tolerances (3 degrees RMS, 8 degrees worst case on every joint) and the
+spline through them is far smoother, so the robot keeps the demonstrated
+tempo where a path through noisy 30 Hz frames would need more jerk than
+its limits allow.
+
 Between consecutive pieces, and from the standing posture to the first,
 the robot moves from where one ends to where the next starts with a
 jerk-limited transition (ruckig), as short as the limits allow. A ``hold``
@@ -35,6 +43,18 @@ def hold_segment(q: np.ndarray, seconds: float, joint_names, label: str, span):
                    v_start=zero, a_start=zero, demonstrated=float(seconds))
 
 
+def _keyframes(piece: Piece, robot) -> tuple[np.ndarray, np.ndarray]:
+    """The key times and postures a piece is timed through."""
+    if piece.keyframes or len(piece.times) < 4:
+        return piece.times, piece.q
+    from mscript.compose import _PathView
+    from mscript.keyframes.motion import extract_keyframes
+
+    view = _PathView(robot.name, piece.times - piece.times[0], piece.q, tuple(robot.joint_names), ())
+    kf = extract_keyframes(view, source=piece.label)
+    return np.asarray(kf.times, float) + float(piece.times[0]), np.asarray(kf.q, float)
+
+
 def time_pieces(pieces: list[Piece], robot, *, rate: float = 100.0, velocity_scale: float = 1.0,
                 fastest: bool = False):
     """Time filled pieces on ``robot``; returns ``(Trajectory, warnings)``."""
@@ -56,8 +76,8 @@ def time_pieces(pieces: list[Piece], robot, *, rate: float = 100.0, velocity_sca
         if piece.hold:
             segments.append(hold_segment(start, piece.duration, names, piece.label, piece.span))
         else:
-            seg = time_segment(piece.q, piece.times, limits, fastest=fastest, label=piece.label,
-                               span=piece.span)
+            times, q = _keyframes(piece, robot)
+            seg = time_segment(q, times, limits, fastest=fastest, label=piece.label, span=piece.span)
             warnings.extend(seg.warnings)
             segments.append(seg)
         state = piece.q[-1]
