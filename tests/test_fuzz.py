@@ -38,7 +38,9 @@ def exercise(text: str) -> None:
         assert exc.render()
         return
     out = format_script(ast)
-    assert parse(out, "fuzz.motion") == ast
+    again = parse(out, "fuzz.motion")
+    assert again == ast  # parse(print(ast)) == ast
+    assert format_script(again) == out  # formatting is idempotent
     try:
         check_text(text, str(WORKDIR / "fuzz.motion"))
     except MscriptError as exc:
