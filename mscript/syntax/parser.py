@@ -55,6 +55,7 @@ def _parser() -> Lark:
         keep_all_tokens=True,
         maybe_placeholders=False,
         transformer=_TRANSFORMER,
+        cache=True,  # the LALR tables, in the temp folder, keyed by grammar and options
     )
 
 
