@@ -117,8 +117,19 @@ def signed_distance(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     return np.where(inside, dist, -dist)
 
 
+_POLYGONS: dict[tuple[str, int], "SupportPolygon"] = {}
+
+
 def support_polygon(robot: Robot, cm: CollisionModel) -> SupportPolygon:
-    """The support polygon of ``robot`` standing (see the module docstring)."""
+    """The support polygon of ``robot`` standing (see the module docstring);
+    computed once per collision model and process."""
+    key = (robot.name, id(cm))
+    if key not in _POLYGONS:
+        _POLYGONS[key] = _support_polygon(robot, cm)
+    return _POLYGONS[key]
+
+
+def _support_polygon(robot: Robot, cm: CollisionModel) -> SupportPolygon:
     model = robot.model
     data = model.createData()
     gd = pin.GeometryData(cm.mesh)

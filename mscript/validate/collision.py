@@ -108,13 +108,20 @@ class _Checker:
         self.cm, self.model, self.margin = cm, model, margin
         self.data = model.createData()
         self.hd = pin.GeometryData(cm.hull)
-        self.md = pin.GeometryData(cm.mesh)
-        for req in self.md.collisionRequests:
-            req.security_margin = margin
-            req.enable_contact = True
-            req.num_max_contacts = 1
+        self._md = None  # the exact meshes are loaded only if a refinement needs them
         self.n_hull = 0
         self.n_mesh = 0
+
+    @property
+    def md(self) -> pin.GeometryData:
+        if self._md is None:
+            md = pin.GeometryData(self.cm.mesh)
+            for req in md.collisionRequests:
+                req.security_margin = self.margin
+                req.enable_contact = True
+                req.num_max_contacts = 1
+            self._md = md
+        return self._md
 
     def place(self, q: np.ndarray, mesh: bool) -> None:
         pin.forwardKinematics(self.model, self.data, q)
@@ -203,7 +210,8 @@ def check_collisions(cm: CollisionModel, model: pin.Model, q: np.ndarray, rate: 
     direct = cm.hull_overlaps_at_standing[act]
     ga, gb = cm.pairs[act, 0], cm.pairs[act, 1]
     rsum = cm.sphere_radii[ga] + cm.sphere_radii[gb]
-    gjoint = np.array([g.parentJoint for g in cm.mesh.geometryObjects], dtype=int)
+    # the hull model has the mesh model's geometry objects, in the same order
+    gjoint = np.array([g.parentJoint for g in cm.hull.geometryObjects], dtype=int)
 
     # Step 3's travel bound per interval and pair, metres (n_intervals, n_active).
     cum = np.vstack([np.zeros((1, q.shape[1])), np.cumsum(np.abs(np.diff(q, axis=0)), axis=0)])
