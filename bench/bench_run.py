@@ -53,6 +53,44 @@ def csv_limits(path: Path, robot) -> dict[str, float]:
     return out
 
 
+def _children_cpu() -> float:
+    import os
+
+    t = os.times()
+    return t.children_user + t.children_system
+
+
+def _stages(script: Path) -> None:
+    """Where a cold run's time goes: imports and each stage, in a fresh process."""
+    code = r"""
+import sys, time
+t0 = time.perf_counter()
+import mscript
+from mscript.compose import BuildContext, fill, flatten
+from mscript.compose.timed import time_pieces
+from mscript.semantics.lower import lower_script
+from mscript.validate import validate
+t1 = time.perf_counter()
+interp = mscript.Interpreter()
+checked = interp.check(sys.argv[1]); t2 = time.perf_counter()
+robot = interp.robot(None, checked.robot); t3 = time.perf_counter()
+pieces = fill(flatten(lower_script(checked), BuildContext(robot=robot, cache=interp.cache())), robot.standing_q)
+t4 = time.perf_counter()
+traj, _ = time_pieces(pieces, robot); t5 = time.perf_counter()
+from mscript.validate.geometry import collision_model
+cm = collision_model(robot); t6 = time.perf_counter()
+cm.mesh; t7 = time.perf_counter()
+report = validate(traj, robot); t8 = time.perf_counter()
+print(f"  stages in a cold process: imports {t1 - t0:.2f} s, check {t2 - t1:.2f} s, robot {t3 - t2:.2f} s, "
+      f"clips (cache) {t4 - t3:.2f} s, timing incl. key frames {t5 - t4:.2f} s, collision geometry "
+      f"{t6 - t5:.2f} s + its meshes {t7 - t6:.2f} s, validate {t8 - t7:.2f} s "
+      f"(limits {report.seconds.get('limits', 0):.2f}, collision {report.seconds.get('collision', 0):.2f}, "
+      f"balance {report.seconds.get('balance', 0):.2f})")
+"""
+    r = subprocess.run([sys.executable, "-c", code, str(script)], cwd=REPO, capture_output=True, text=True)
+    print(r.stdout.rstrip() if r.returncode == 0 else f"  (stage breakdown failed: {r.stderr.strip()[-200:]})")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--robots", default="g1,talos,romeo,icub")
@@ -88,18 +126,28 @@ def main() -> int:
                   f"pos {ratios['position']:+.3f}  v {ratios['velocity']:.3f}  a {ratios['acceleration']:.3f}  "
                   f"j {ratios['jerk']:.3f}  {'ok' if ok else 'VIOLATION'}")
 
-    # speed: cold process, cache warm
+    # speed: cold process, cache warm (the first run fills the retargeting,
+    # collision-geometry and key-frame caches; it is not timed)
     cmd = [sys.executable, "-m", "mscript", "run", "stdlib_motions/welcome.motion", "-o",
            str(out_dir / "w.csv")]
-    subprocess.run(cmd, cwd=REPO, capture_output=True)
-    walls = []
+    warm = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+    walls, cpus, codes = [], [], set()
     for _ in range(5):
         t0 = time.perf_counter()
-        subprocess.run(cmd, cwd=REPO, capture_output=True)
+        c0 = _children_cpu()
+        r = subprocess.run(cmd, cwd=REPO, capture_output=True)
         walls.append(time.perf_counter() - t0)
+        cpus.append(_children_cpu() - c0)
+        codes.add(r.returncode)
     cold = statistics.median(walls)
     print(f"\nmscript run stdlib_motions/welcome.motion, cold process, cache warm: {cold:.2f} s "
+          f"(median of 5; min {min(walls):.2f}, max {max(walls):.2f}; CPU {statistics.median(cpus):.2f} s) "
           f"(target < 2 s) {'PASS' if cold < 2 else 'FAIL'}")
+    if codes != {0}:
+        errors = [l for l in warm.stderr.splitlines() if ": error: " in l or l.startswith("error:")]
+        print(f"  note: the run exits with {sorted(codes)} (validation refused the motion, so nothing was written;"
+              f" the time covers every stage but the export): {errors[0][:120] if errors else ''}")
+    _stages(REPO / "stdlib_motions" / "welcome.motion")
 
     # the timing stage alone
     import mscript

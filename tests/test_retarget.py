@@ -105,13 +105,16 @@ def test_fk_of_output_matches_targets_on_a_reachable_motion(robot_name, tol):
     exactly reachable; G1's shoulder frame moves ~4 mm with shoulder pitch,
     which shifts the demo's shoulder (and body frame) by ~1% of the arm.
     """
-    robot = load_robot(robot_name)
+    import dataclasses
+    # an IK accuracy test: the made-up joint trajectory may bring a hand near the hips,
+    # which the keep-out would (rightly) refuse to follow
+    robot = dataclasses.replace(load_robot(robot_name), keepout=None)
     arms = list(robot.limbs["left_arm"]) + list(robot.limbs["right_arm"])
     lo, hi = robot.lower[arms], robot.upper[arms]
     times = np.arange(150) / 30.0
     # a smooth, slow trajectory well inside the limits
     phase = np.linspace(0, 2 * np.pi, len(times))[:, None]
-    amp = 0.2 * (hi - lo) * np.array([0.5, 0.3, 0.4, 0.3] * 2)
+    amp = 0.2 * np.minimum(hi - lo, 3.0) * np.array([0.5, 0.3, 0.4, 0.3] * 2)   # (g1's 5.2 rad yaw range: 3)
     centre = np.clip(robot.standing_q[arms], lo + amp + 0.1, hi - amp - 0.1)
     q_true = centre + amp * np.sin(phase + np.arange(len(arms)))
     assert np.all(np.abs(np.diff(q_true, axis=0)) < np.outer(np.diff(times), robot.velocity[arms]))
@@ -272,3 +275,64 @@ def test_bounded_qp_matches_a_generic_solver_and_is_exactly_feasible():
     assert 0.5 * np.sum((x - y) ** 2) <= ref.fun + 1e-7
     # deterministic
     assert np.array_equal(x, best_bounded_path(y, lo, hi, step))
+
+
+def _through_the_torso(robot):
+    """The heart's targets with the left wrist target swept from the side, through the
+    chest, to the far side and back: a motion that would put the hand in the torso."""
+    import dataclasses
+    from mscript.retarget.normalize import ArmTargets
+    targets = normalize(read_demo(Path(__file__).resolve().parents[1] / "library" / "demos" / "heart.bvh"))
+    n = targets.n_frames
+    s = 0.5 - 0.5 * np.cos(np.linspace(0, 2 * np.pi, n))[:, None]      # 0 -> 1 -> 0
+    side = np.array([0.05, 0.25, -0.85])                                  # hanging, a little out
+    across = np.array([0.05, -1.1, -0.45])                                # wrist across the body
+    wrist = side + s * (across - side)
+    elbow = wrist * 0.5 + np.array([0.0, 0.05, -0.1]) * (1 - s)
+    arms = dict(targets.arms)
+    arms["left"] = ArmTargets(wrist=wrist, elbow=elbow)
+    return dataclasses.replace(targets, arms=arms)
+
+
+def test_keepout_keeps_control_points_outside_on_a_motion_through_the_torso():
+    import dataclasses
+    import warnings
+    from mscript.retarget.ik import KeepoutWarning, keepout_clearance
+
+    g1 = load_robot("g1")
+    targets = _through_the_torso(g1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", KeepoutWarning)
+        path = solve(targets, g1, limbs=("left_arm",))
+    _check_path(path, g1, ("left_arm",))
+    clear = keepout_clearance(path, g1)["left"]
+    # The target sits deep in the chest and the step bound holds the arm back: the
+    # bounded path leaves a point at most ~5 mm into a volume (which is padded by 5 mm
+    # over the mesh's hull), on a few frames; most frames keep the margin.
+    assert clear.min() > -0.008
+    assert np.mean(clear > 0.0) > 0.6 and np.mean(clear > g1.keepout.margin - 0.003) > 0.6
+    # without the keep-out the same targets drive the hand into the body
+    bare = solve(targets, dataclasses.replace(g1, keepout=None), limbs=("left_arm",))
+    assert keepout_clearance(bare, g1)["left"].min() < -0.01
+    # deterministic
+    assert np.array_equal(solve(targets, g1, limbs=("left_arm",)).q, path.q)
+
+
+def test_heart_is_tracked_better_than_with_the_narrowed_limits():
+    """The keep-out replaced g1's old content limits (roll >= 0.2, yaw >= -0.3), which
+    pinned the shoulder roll on most of the heart and flattened it."""
+    import dataclasses
+    g1 = load_robot("g1")
+    targets = normalize(read_demo(Path(__file__).resolve().parents[1] / "library" / "demos" / "heart.bvh"))
+    lower = np.array(g1.lower)
+    upper = np.array(g1.upper)
+    lower[g1.joint_index("left_shoulder_roll_joint")] = 0.2
+    lower[g1.joint_index("left_shoulder_yaw_joint")] = -0.3
+    old = dataclasses.replace(g1, lower=lower, upper=upper, keepout=None)
+    before = solve(targets, old, limbs=("left_arm",))
+    after = solve(targets, g1, limbs=("left_arm",))
+    _check_path(after, g1, ("left_arm",))
+    wb, wa = before.wrist_error["left"], after.wrist_error["left"]
+    assert wa.mean() < 0.7 * wb.mean() and wa.max() < 0.8 * wb.max()
+    arm = list(g1.limbs["left_arm"])
+    assert (after.bound[:, arm] == 1).any(axis=1).sum() < 0.5 * (before.bound[:, arm] == 1).any(axis=1).sum()

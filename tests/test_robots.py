@@ -137,13 +137,15 @@ def test_frames_follow_the_kinematics():
 
 
 def test_position_table_narrows_the_urdf_limits():
-    """[position] ranges are intersected with the URDF's (g1: shoulder roll >= 0.2,
+    """[position] ranges are intersected with the URDF's (g1: shoulder roll >= 0,
     elbow <= pi/2); joints without an entry keep the URDF's limits."""
     g1 = load_robot("g1")
     roll = g1.joint_index("left_shoulder_roll_joint")
-    assert g1.lower[roll] == pytest.approx(0.2) and g1.upper[roll] == g1.urdf_upper[roll]
-    assert g1.urdf_lower[roll] < 0.2
-    assert g1.upper[g1.joint_index("right_shoulder_roll_joint")] == pytest.approx(-0.2)
+    assert g1.lower[roll] == pytest.approx(0.0) and g1.upper[roll] == g1.urdf_upper[roll]
+    assert g1.urdf_lower[roll] < 0.0
+    assert g1.upper[g1.joint_index("right_shoulder_roll_joint")] == pytest.approx(0.0)
+    yaw = g1.joint_index("left_shoulder_yaw_joint")            # the keep-out replaced its narrowing
+    assert (g1.lower[yaw], g1.upper[yaw]) == (g1.urdf_lower[yaw], g1.urdf_upper[yaw])
     elbow = g1.joint_index("left_elbow_joint")
     assert g1.upper[elbow] == pytest.approx(np.pi / 2, abs=1e-4)
     assert g1.upper[elbow] < g1.urdf_upper[elbow]
@@ -162,9 +164,9 @@ def test_position_limb_entry_and_joint_override(tmp_path):
     i = robot.joint_index("right_shoulder_pitch_joint")      # only the limb's entry
     assert (robot.lower[i], robot.upper[i]) == (-0.5, 0.5)
     i = robot.joint_index("right_shoulder_roll_joint")       # its own entry beats the limb's
-    assert (robot.lower[i], robot.upper[i]) == (robot.urdf_lower[i], pytest.approx(-0.2))
-    i = robot.joint_index("right_shoulder_yaw_joint")
-    assert (robot.lower[i], robot.upper[i]) == (robot.urdf_lower[i], pytest.approx(0.3))
+    assert (robot.lower[i], robot.upper[i]) == (robot.urdf_lower[i], pytest.approx(0.0))
+    i = robot.joint_index("right_shoulder_yaw_joint")       # no entry of its own: the limb's
+    assert (robot.lower[i], robot.upper[i]) == (-0.5, 0.5)
     i = robot.joint_index("right_elbow_joint")
     assert (robot.lower[i], robot.upper[i]) == (0.1, 1.4)
 
@@ -184,8 +186,8 @@ def test_bad_position_entry_is_an_error(tmp_path, entry, match):
 
 
 def test_standing_outside_narrowed_limits_is_an_error(tmp_path):
-    bad = _write_profile(tmp_path, "left_shoulder_roll_joint = 0.2\n", "left_shoulder_roll_joint = 0.1\n")
-    with pytest.raises(RobotError, match=r"left_shoulder_roll_joint = 0.1 rad is outside its limits.*narrowed"):
+    bad = _write_profile(tmp_path, "left_shoulder_roll_joint = 0.2\n", "left_shoulder_roll_joint = -0.1\n")
+    with pytest.raises(RobotError, match=r"left_shoulder_roll_joint = -0.1 rad is outside its limits.*narrowed"):
         load_robot(bad)
 
 
@@ -255,3 +257,40 @@ def test_icub_collision_meshes_follow_the_joints():
     for arm in ("l_upper_arm", "l_forearm", "l_hand", "r_upper_arm", "r_forearm", "r_hand"):
         for body in ("root_link", "torso_1", "chest", "l_upper_leg", "r_upper_leg"):
             assert frozenset((arm, body)) not in touching
+
+
+@pytest.mark.parametrize("name", ["g1", "romeo"])
+def test_keepout_table_loads(name):
+    robot = load_robot(name)
+    ko = robot.keepout
+    assert ko is not None and 0 <= ko.margin <= 0.05
+    assert len(ko.volume_names) >= 6 and ko.volume_a.shape == ko.volume_b.shape == (len(ko.volume_names), 3)
+    assert np.all(ko.volume_radius > 0) and np.all(ko.volume_radius < 0.2)
+    for side in ("left", "right"):
+        assert len(ko.point_names[side]) >= 3
+        assert ko.point_at[side].shape == (len(ko.point_names[side]), 3)
+        assert np.all(ko.point_radius[side] > 0)
+    # at standing every control point clears every volume by the margin (the IK would
+    # otherwise push a resting arm out)
+    from mscript.robots import clearances
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, robot.standing_q)
+    a, b = ko.volumes_world(robot.model, data)
+    for side in ("left", "right"):
+        c, _ = clearances(ko.points_world(side, robot.model, data), ko.point_radius[side], a, b, ko.volume_radius)
+        assert c.min() >= ko.margin - 1e-3, side
+
+
+
+@pytest.mark.parametrize("old, new, match", [
+    ('link = "torso_link", a = [0.0100', 'link = "torso_lnk", a = [0.0100', "torso_lnk"),
+    ('l_knee = { link = "left_knee_link"', 'l_knee = { link = "left_elbow_link"', "which an arm moves"),
+    ('hand = { link = "left_elbow_link"', 'hand = { link = "right_elbow_link"', "do not move"),
+    ('margin = 0.01', 'margin = -0.01', "margin"),
+    ('radius = 0.0876 }', 'radius = 0 }', "radius"),
+])
+def test_bad_keepout_entry_is_a_robot_error(tmp_path, old, new, match):
+    with pytest.raises(RobotError, match=match) as exc:
+        load_robot(_write_profile(tmp_path, old, new))
+    if "lnk" in new:
+        assert exc.value.hint == "did you mean 'torso_link'?"

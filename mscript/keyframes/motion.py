@@ -202,18 +202,43 @@ def interpolate(key_times: np.ndarray, key_q: np.ndarray, times: np.ndarray, kin
     cubic. With two keys, both are the smooth (zero-end-slope) cubic step.
     Outside the key times the end values are held.
     """
-    from scipy.interpolate import CubicSpline, PchipInterpolator
-
     key_times = np.asarray(key_times, dtype=float)
     key_q = np.asarray(key_q, dtype=float)
     t = np.clip(np.asarray(times, dtype=float), key_times[0], key_times[-1])
     if len(key_times) == 1:
         return np.tile(key_q[0], (len(t), 1))
     if kind == "pchip" and len(key_times) > 2:
+        from scipy.interpolate import PchipInterpolator
+
         return PchipInterpolator(key_times, key_q, axis=0, extrapolate=False)(t)
     if kind not in INTERPOLATIONS:
         raise MscriptError(f"unknown interpolation '{kind}' (expected one of: {', '.join(INTERPOLATIONS)})")
-    return CubicSpline(key_times, key_q, axis=0, bc_type="clamped")(t)
+    return _clamped_cubic(key_times, key_q, t)
+
+
+def _clamped_cubic(key_times: np.ndarray, key_q: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The clamped (zero end slopes) C2 cubic spline through ``(k, n)`` keys,
+    at ``(m,)`` times inside ``[key_times[0], key_times[-1]]``.
+
+    The same curve as ``scipy.interpolate.CubicSpline(..., bc_type="clamped")``
+    (equal to ~1e-12 of the values' scale), without importing scipy: the knot
+    slopes come from the timing stage's solver
+    (:func:`mscript.timing.pathtime._clamped_spline`), and each interval is
+    evaluated as scipy's piecewise polynomial is, Horner in ``t - t_i``.
+    """
+    from mscript.timing.pathtime import _clamped_spline
+
+    y = key_q.reshape(len(key_times), -1)
+    slope, _ = _clamped_spline(key_times, y)
+    h = np.diff(key_times)[:, None]
+    delta = np.diff(y, axis=0) / h
+    s0, s1 = slope[:-1], slope[1:]
+    c3 = (s0 + s1 - 2 * delta) / h ** 2          # coefficients per interval, highest power first
+    c2 = (3 * delta - 2 * s0 - s1) / h
+    i = np.clip(np.searchsorted(key_times, t, side="right") - 1, 0, len(key_times) - 2)
+    dx = (t - key_times[i])[:, None]
+    out = ((c3[i] * dx + c2[i]) * dx + s0[i]) * dx + y[:-1][i]
+    return out.reshape((len(t),) + key_q.shape[1:])
 
 
 def _errors(times, q, keys, kind):

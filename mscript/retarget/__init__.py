@@ -10,17 +10,36 @@
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
-from mscript.demos.types import Demo
 from mscript.errors import MscriptError, did_you_mean
 from mscript.retarget.cache import Cache, cache_key
-from mscript.retarget.ik import JointPath, RetargetOptions, solve
 from mscript.retarget.normalize import ArmTargets, LimbTargets, normalize
-from mscript.robots import LIMBS, Robot, load_robot
+from mscript.retarget.path import JointPath
+from mscript.robots.profile import LIMBS
+
+if TYPE_CHECKING:  # pragma: no cover
+    from mscript.demos.types import Demo
+    from mscript.retarget.ik import RetargetOptions
+    from mscript.robots import Robot
 
 __all__ = ["retarget", "normalize", "solve", "JointPath", "LimbTargets", "ArmTargets",
            "RetargetOptions", "Cache", "LIMBS", "USING"]
+
+# The solver (mscript.retarget.ik: Pinocchio, scipy) is imported only when it
+# is used: reading a cached path needs only JointPath and the cache.
+_LAZY = {"RetargetOptions": "mscript.retarget.ik", "solve": "mscript.retarget.ik"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 #: What ``--using`` (and ``using`` in scripts) accepts -> limbs.
 USING: dict[str, tuple[str, ...]] = {
@@ -40,10 +59,10 @@ def limbs_for(using: str) -> tuple[str, ...]:
     return USING[key]
 
 
-def retarget(demo: Demo, robot: Robot | str, limbs: Sequence[str] = LIMBS,
-             options: RetargetOptions | None = None, *,
+def retarget(demo: "Demo", robot: "Robot | str", limbs: Sequence[str] = LIMBS,
+             options: "RetargetOptions | None" = None, *,
              progress: Callable[[int, int], None] | None = None,
-             cache: Cache | None = None) -> JointPath:
+             cache: "Cache | None" = None) -> JointPath:
     """Retarget ``demo`` onto ``robot`` with the given limbs.
 
     Args:
@@ -56,6 +75,9 @@ def retarget(demo: Demo, robot: Robot | str, limbs: Sequence[str] = LIMBS,
         progress: called as ``progress(done, total)`` while solving.
         cache: where to look up and store the result; None computes afresh.
     """
+    from mscript.retarget.ik import RetargetOptions, solve
+    from mscript.robots import Robot, load_robot
+
     if not isinstance(robot, Robot):
         robot = load_robot(robot)
     options = options or RetargetOptions()

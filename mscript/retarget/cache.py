@@ -1,6 +1,6 @@
 """On-disk cache of retargeted demonstrations.
 
-A :class:`~mscript.retarget.ik.JointPath` is stored as ``<key>.npz`` where the
+A :class:`~mscript.retarget.path.JointPath` is stored as ``<key>.npz`` where the
 key is a SHA-256 over everything the result depends on: the demonstration's
 content (its arrays, which is what the IK reads; this also covers demos
 edited in memory or built by hand), the profile TOML bytes, the URDF bytes,
@@ -17,19 +17,22 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
 from mscript import __version__
-from mscript.demos.types import Demo
-from mscript.retarget.ik import JointPath, RetargetOptions
-from mscript.robots.model import Robot
+from mscript.retarget.path import JointPath
+
+if TYPE_CHECKING:  # pragma: no cover - annotations only: a cache hit needs no solver
+    from mscript.demos.types import Demo
+    from mscript.retarget.ik import RetargetOptions
+    from mscript.robots.model import Robot
 
 __all__ = ["Cache", "cache_key", "default_cache_dir", "save_path", "load_path"]
 
 #: Bump when the retargeting maths changes, so old cache entries are not reused.
-ALGORITHM_VERSION = "retarget-2"
+ALGORITHM_VERSION = "retarget-3"
 
 
 def default_cache_dir() -> Path:

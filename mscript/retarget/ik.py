@@ -45,10 +45,11 @@ import pinocchio as pin
 from mscript.errors import MscriptError, RobotError, did_you_mean
 from mscript.retarget.bounded import best_bounded_path
 from mscript.retarget.normalize import LimbTargets
-from mscript.robots.model import Robot
+from mscript.robots.model import Robot, clearances
 from mscript.robots.profile import LIMBS
 
-__all__ = ["RetargetOptions", "JointPath", "ArmProblem", "arm_problem", "solve", "BOUND_POSITION", "BOUND_VELOCITY"]
+__all__ = ["RetargetOptions", "JointPath", "ArmProblem", "arm_problem", "solve", "BOUND_POSITION", "BOUND_VELOCITY",
+           "keepout_volumes", "keepout_clearance", "KeepoutWarning", "KEEPOUT_WEIGHT"]
 
 #: Codes in :attr:`JointPath.bound`.
 BOUND_FREE, BOUND_POSITION, BOUND_VELOCITY = 0, 1, 2
@@ -61,6 +62,27 @@ BOUND_REGULARIZATION = 1e-3
 
 #: Gauss-Newton rounds of the bounded path re-linearized at itself (true forward kinematics).
 RELINEARIZE = 1
+
+#: Weight of a keep-out row (see :meth:`ArmProblem.augmented`): a control point ``x`` metres
+#: too close to a keep-out volume costs like a wrist ``KEEPOUT_WEIGHT * x`` off target (both
+#: as fractions of the arm length), so the equilibrium against a target pull of ``e`` is about
+#: ``e / KEEPOUT_WEIGHT^2`` arm lengths inside the margin (0.3 -> 0.3 mm on a 0.4 m arm).
+KEEPOUT_WEIGHT = 30.0
+
+#: The ideal path is re-solved with the keep-out rows on frames where a control point is
+#: closer than margin + this (metres) to a volume.
+KEEPOUT_BUFFER = 0.0
+
+#: Metres outside the margin within which a point's keep-out row enters the bounded path's
+#: linearization (a point resting against a volume has a zero one-sided row).
+KEEPOUT_NEAR = 0.005
+
+#: Metres a control point may end up inside the margin before another round is spent on it.
+KEEPOUT_TOLERANCE = 0.003
+
+#: Gauss-Newton rounds beyond :data:`RELINEARIZE` spent on frames where the bounded path
+#: still lets a control point into the margin (re-linearized there with the keep-out rows).
+KEEPOUT_ROUNDS = 4
 
 #: Ideal-path residual cost (``|r|^2``) above which a frame is optimized even if its steps are
 #: within the bound (the ideal path is stuck there: ~5% of the arm length or ~10 deg).
@@ -103,58 +125,9 @@ class RetargetOptions:
         return repr(sorted(dataclasses.asdict(self).items()))
 
 
-@dataclass(frozen=True, eq=False)
-class JointPath:
-    """Dense robot joint angles for a retargeted demonstration.
-
-    Attributes:
-        robot: the robot's name.
-        times: ``(n_frames,)`` seconds from 0 (the demo's frame times).
-        joint_names: ``(n_joints,)`` every actuated URDF joint, in the robot's order.
-        q: ``(n_frames, n_joints)`` rad; joints no limb drives stay at standing.
-        limbs: the limbs that were driven.
-        wrist_error: side -> ``(n_frames,)`` distance between the robot's wrist
-            (forward kinematics of ``q``) and its target, as a fraction of the
-            robot's arm length; only for driven arms.
-        elbow_error: side -> ``(n_frames,)`` angle between the robot's and the
-            target's shoulder -> elbow directions, degrees.
-        bound: ``(n_frames, n_joints)`` int8: 0 free, 1 at a position limit,
-            2 at the per-frame step bound (velocity limit x frame time), for
-            driven joints.
-    """
-
-    robot: str
-    times: np.ndarray
-    joint_names: tuple[str, ...]
-    q: np.ndarray
-    limbs: tuple[str, ...]
-    wrist_error: Mapping[str, np.ndarray]
-    elbow_error: Mapping[str, np.ndarray]
-    bound: np.ndarray
-
-    @property
-    def n_frames(self) -> int:
-        return int(self.times.shape[0])
-
-    @property
-    def duration(self) -> float:
-        return float(self.times[-1] - self.times[0]) if self.n_frames else 0.0
-
-    @property
-    def frame_rate(self) -> float:
-        return (self.n_frames - 1) / self.duration if self.n_frames > 1 and self.duration > 0 else 0.0
-
-    @property
-    def bound_frames(self) -> tuple[int, ...]:
-        """Frames where a position limit or the step bound held some joint."""
-        return tuple(int(i) for i in np.where(np.any(self.bound != BOUND_FREE, axis=1))[0])
-
-    def column(self, joint: str) -> np.ndarray:
-        """``(n_frames,)`` angles of one joint, rad."""
-        try:
-            return self.q[:, self.joint_names.index(joint)]
-        except ValueError:
-            raise RobotError(f"no joint '{joint}' in this path", hint=did_you_mean(joint, self.joint_names)) from None
+# JointPath (the result type) lives in mscript.retarget.path, so that loading a cached
+# path does not import the solver; re-exported here.
+from mscript.retarget.path import JointPath  # noqa: E402,F401
 
 
 # --------------------------------------------------------------------------- arms
@@ -182,6 +155,12 @@ class ArmProblem:
         length: upper + lower arm length, metres.
         upper_length: upper arm length, metres.
         standing: ``(k,)`` standing angles, rad.
+        cp_frames: Pinocchio frame ids in ``model`` of the arm's keep-out control
+            points (frames added at the profile's points); empty without ``[keepout]``.
+        cp_radius: ``(P,)`` their radii, metres.
+        vol_a, vol_b: ``(V, 3)`` keep-out capsule end points at standing, base frame, metres.
+        vol_radius: ``(V,)`` metres.
+        margin: metres a control point sphere keeps from every volume.
     """
 
     side: str
@@ -197,6 +176,86 @@ class ArmProblem:
     length: float
     upper_length: float
     standing: np.ndarray
+    cp_frames: tuple[int, ...] = ()
+    cp_radius: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    vol_a: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
+    vol_b: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
+    vol_radius: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    margin: float = 0.0
+
+    @property
+    def n_rows(self) -> int:
+        """Residual rows: wrist (3), elbow (3), one per control point."""
+        return 6 + len(self.cp_frames)
+
+    def control_points(self, q: np.ndarray) -> np.ndarray:
+        """``(P, 3)`` control point centres (base frame, m) for arm angles ``q``."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        oMf = self.data.oMf
+        return np.array([oMf[f].translation for f in self.cp_frames]).reshape(-1, 3)
+
+    def clearance(self, points: np.ndarray, vol_a: np.ndarray | None = None,
+                  vol_b: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(..., P, V)`` distance between control point and volume surfaces, minus the margin
+        (negative: too close), and the unit directions that increase it."""
+        va = self.vol_a if vol_a is None else vol_a
+        vb = self.vol_b if vol_b is None else vol_b
+        c, nrm = clearances(points, self.cp_radius, va, vb, self.vol_radius)
+        return c - self.margin, nrm
+
+    def augmented(self, q: np.ndarray, wrist: np.ndarray, elbow_point: np.ndarray, weight: float,
+                  vol_a: np.ndarray | None = None, vol_b: np.ndarray | None = None,
+                  force: np.ndarray | None = None, within: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`residual_and_jacobian` plus one keep-out row per control point:
+        ``(n_rows,)``, ``(n_rows, k)``.
+
+        A control point's row is ``KEEPOUT_WEIGHT / L`` times how far it is inside the
+        margin of its nearest volume (0 when it is clear: a one-sided residual); its
+        Jacobian is that volume's outward direction times the point's frame Jacobian.
+        ``force`` ``(P,)`` bool: rows kept for those points even when clear (then the row
+        is negative: the bounded path's Gauss-Newton rounds keep a row once it was
+        needed, so that it does not switch on and off from round to round); ``within``:
+        rows also for points less than that many metres outside the margin (a linearization
+        for the bounded path must see the volume a point rests against).
+        """
+        m, d = self.model, self.data
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        oMf = d.oMf
+        _, fe, fw = self.frames
+        we = weight / self.upper_length
+        k = len(q)
+        r = np.zeros(self.n_rows)
+        J = np.zeros((self.n_rows, k))
+        r[:3] = (wrist - oMf[fw].translation) / self.length
+        r[3:6] = (elbow_point - oMf[fe].translation) * we
+        LWA = pin.LOCAL_WORLD_ALIGNED
+        J[:3] = pin.getFrameJacobian(m, d, fw, LWA)[:3] / self.length
+        J[3:6] = pin.getFrameJacobian(m, d, fe, LWA)[:3] * we
+        if self.cp_frames:
+            va = self.vol_a if vol_a is None else vol_a
+            ab = (self.vol_b if vol_b is None else vol_b) - va
+            pts = np.array([oMf[f].translation for f in self.cp_frames])
+            # nearest point of every segment to every control point, (P, V)
+            ap = pts[:, None, :] - va
+            sc = ((ap * ab).sum(axis=2) / np.maximum((ab * ab).sum(axis=1), 1e-18)).clip(0.0, 1.0)
+            diff = ap - sc[:, :, None] * ab
+            dist = np.sqrt((diff * diff).sum(axis=2))
+            c = dist - self.vol_radius - (self.cp_radius + self.margin)[:, None]
+            j = c.argmin(axis=1)
+            ci = c[self._cp_range, j]
+            on = ci < within if force is None else (ci < within) | force
+            if on.any():
+                wk = KEEPOUT_WEIGHT / self.length
+                for i in np.flatnonzero(on):
+                    nrm = diff[i, j[i]] / max(dist[i, j[i]], 1e-12)
+                    r[6 + i] = -wk * ci[i]
+                    J[6 + i] = wk * (nrm @ pin.getFrameJacobian(m, d, self.cp_frames[i], LWA)[:3])
+        return r, J
+
+    @property
+    def _cp_range(self) -> np.ndarray:
+        return np.arange(len(self.cp_frames))
 
     def targets(self, targets: LimbTargets) -> tuple[np.ndarray, np.ndarray]:
         """Paper eq. 4: ``(n, 3)`` wrist positions (base frame, m) and ``(n, 3)`` unit elbow directions."""
@@ -247,7 +306,7 @@ def arm_problem(robot: Robot, side: str) -> ArmProblem:
     The returned problem's ``data`` is a shared workspace: do not solve the
     same robot from two threads at once.
     """
-    key = (str(robot.urdf_path), robot.profile.text, side,
+    key = (str(robot.urdf_path), robot.profile.text + (b"" if robot.keepout is not None else b"#no keepout"), side,
            b"".join(np.asarray(a).tobytes() for a in (robot.standing_q, robot.lower, robot.upper, robot.velocity)))
     problem = _ARM_CACHE.get(key)
     if problem is None:
@@ -267,12 +326,101 @@ def _build_arm_problem(robot: Robot, side: str) -> ArmProblem:
         name = robot.frame_names[f"{side}_{role}"]
         frames.append(reduced.getFrameId(name))
     ro = lambda a: _ro(np.array(a, dtype=float))  # noqa: E731
+    keep: dict = {}
+    ko = robot.keepout
+    if ko is not None:
+        cps = []
+        for name, fid, at in zip(ko.point_names[side], ko.point_frames[side], ko.point_at[side]):
+            rf = reduced.getFrameId(model.frames[int(fid)].name)
+            fr = reduced.frames[rf]
+            placement = fr.placement * pin.SE3(np.eye(3), np.asarray(at, dtype=float))
+            cps.append(reduced.addFrame(pin.Frame(f"keepout_{side}_{name}", fr.parentJoint, rf, placement,
+                                                  pin.FrameType.OP_FRAME)))
+        va, vb = _volumes_at(robot, np.asarray(robot.standing_q, dtype=float))
+        keep = dict(cp_frames=tuple(int(f) for f in cps), cp_radius=ro(ko.point_radius[side]),
+                    vol_a=ro(va), vol_b=ro(vb), vol_radius=ro(ko.volume_radius), margin=float(ko.margin))
     return ArmProblem(
         side=side, joints=tuple(arm), model=reduced, data=reduced.createData(), frames=tuple(frames),
         lower=ro(robot.lower[arm]), upper=ro(robot.upper[arm]), velocity=ro(robot.velocity[arm]),
         shoulder=ro(robot.shoulders[side]), axes=ro(robot.body_axes), length=robot.arm_length(side),
-        upper_length=robot.arm_lengths[side][0], standing=ro(robot.standing_q[arm]),
+        upper_length=robot.arm_lengths[side][0], standing=ro(robot.standing_q[arm]), **keep,
     )
+
+
+def _volumes_at(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(V, 3)`` keep-out segment end points (base frame) for the full configuration ``q``."""
+    model = robot.model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    return robot.keepout.volumes_world(model, data)
+
+
+def _arm_root(robot: Robot) -> int:
+    """The joint the arms hang from (parent of the first arm joint)."""
+    model = robot.model
+    first = min(model.getJointId(robot.joint_names[i]) for i in robot.limbs["left_arm"])
+    return int(model.parents[first])
+
+
+def keepout_volumes(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Per frame keep-out segment end points ``(n, V, 3)`` in the arms' reduced-model frame
+    (the base frame with the arms' root link at standing), for full configurations ``q``
+    ``(n, nq)`` in which head and torso may move (arm joints are ignored); None if every
+    frame gives the standing volumes (then :attr:`ArmProblem.vol_a` / ``vol_b`` hold).
+
+    The arm models lock everything but the arm at standing, so a volume on a link that
+    moves relative to the arms' root (torso joints move the pelvis and thighs relative to
+    the chest, head joints move the head) is brought into that frame:
+    ``T_root(standing) T_root(q)^-1 oMf(q)``.
+    """
+    ko = robot.keepout
+    model = robot.model
+    arms = list(robot.limbs["left_arm"]) + list(robot.limbs["right_arm"])
+    other = np.ones(robot.n_joints, dtype=bool)
+    other[arms] = False
+    q = np.asarray(q, dtype=float)
+    std = np.asarray(robot.standing_q, dtype=float)
+    if ko is None or not len(q) or np.all(q[:, other] == std[other]):
+        return None
+    data = model.createData()
+    root = _arm_root(robot)
+    pin.forwardKinematics(model, data, std)
+    T0 = data.oMi[root].copy()
+    joints = sorted({int(model.frames[int(f)].parentJoint) for f in ko.volume_frames})
+    # volume end points in their parent joints' frames
+    local_a = np.empty_like(ko.volume_a)
+    local_b = np.empty_like(ko.volume_b)
+    vj = np.empty(len(ko.volume_frames), dtype=int)
+    for v, f in enumerate(ko.volume_frames):
+        fr = model.frames[int(f)]
+        local_a[v] = fr.placement.act(ko.volume_a[v])
+        local_b[v] = fr.placement.act(ko.volume_b[v])
+        vj[v] = joints.index(int(fr.parentJoint))
+    n = len(q)
+    js = [root, *joints]
+    R = np.empty((n, len(js), 3, 3))
+    t = np.empty((n, len(js), 3))
+    key = q[:, other]
+    qi = std.copy()
+    oMi = data.oMi
+    for i in range(n):
+        if i and np.array_equal(key[i], key[i - 1]):
+            R[i], t[i] = R[i - 1], t[i - 1]
+            continue
+        qi[other] = key[i]
+        pin.forwardKinematics(model, data, qi)
+        for c, j in enumerate(js):
+            M = oMi[j]
+            R[i, c], t[i, c] = M.rotation, M.translation
+    # T0 T_root^-1 T_j, vectorized over frames
+    Rr, tr = R[:, 0], t[:, 0]
+    Rrel = np.einsum("ij,nkj->nik", T0.rotation, Rr)                   # R0 Rr^T
+    trel = T0.translation - np.einsum("nij,nj->ni", Rrel, tr)
+    Rv = np.einsum("nij,nvjk->nvik", Rrel, R[:, 1:][:, vj])
+    tv = np.einsum("nij,nvj->nvi", Rrel, t[:, 1:][:, vj]) + trel[:, None]
+    a = np.einsum("nvij,vj->nvi", Rv, local_a) + tv
+    b = np.einsum("nvij,vj->nvi", Rv, local_b) + tv
+    return a, b
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -289,17 +437,22 @@ def _starts(problem: ArmProblem, count: int, seed: int) -> np.ndarray:
 
 
 def _polish(problem: ArmProblem, q: np.ndarray, wrist: np.ndarray, elbow_point: np.ndarray,
-            options: RetargetOptions, iterations: int) -> tuple[np.ndarray, float]:
-    """Levenberg-Marquardt with accept/reject from ``q``, clipped to the limits; returns (q, cost)."""
+            options: RetargetOptions, iterations: int, vol_a: np.ndarray | None = None,
+            vol_b: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Levenberg-Marquardt with accept/reject from ``q``, clipped to the limits, on the
+    residual with the keep-out rows (:meth:`ArmProblem.augmented`); returns (q, cost)."""
     lo, hi = problem.lower, problem.upper
     lam = options.damping
     w = options.elbow_weight
-    r, J = problem.residual_and_jacobian(q, wrist, elbow_point, w)
+    aug = problem.augmented
+    r, J = aug(q, wrist, elbow_point, w, vol_a, vol_b)
     cost = float(r @ r)
     eye = np.eye(len(q))
+    dot = np.dot
     for _ in range(iterations):
-        cand = (q + np.linalg.solve(J.T @ J + lam * eye, J.T @ r)).clip(lo, hi)
-        r2, J2 = problem.residual_and_jacobian(cand, wrist, elbow_point, w)
+        Jt = J.T
+        cand = (q + _spd_solve(dot(Jt, J) + lam * eye, dot(Jt, r))).clip(lo, hi)
+        r2, J2 = aug(cand, wrist, elbow_point, w, vol_a, vol_b)
         c2 = float(r2 @ r2)
         if c2 < cost:
             done = cost - c2 < 1e-10
@@ -314,15 +467,91 @@ def _polish(problem: ArmProblem, q: np.ndarray, wrist: np.ndarray, elbow_point: 
     return q, cost
 
 
+try:
+    from scipy.linalg.lapack import dposv as _dposv
+except ImportError:  # pragma: no cover
+    _dposv = None
+
+
+def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``A^-1 b`` for a small symmetric positive definite ``A`` (LAPACK dposv)."""
+    if _dposv is not None:
+        x, info = _dposv(A, b)[1:]
+        if info == 0:
+            return x
+    return np.linalg.solve(A, b)
+
+
 def _global(problem: ArmProblem, starts: np.ndarray, wrist: np.ndarray, elbow_point: np.ndarray,
-            options: RetargetOptions, iterations: int) -> tuple[np.ndarray, float]:
+            options: RetargetOptions, iterations: int, vol_a: np.ndarray | None = None,
+            vol_b: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Best of :func:`_polish` from every start ``(m, k)``."""
     best, best_cost = starts[0], np.inf
     for q0 in starts:
-        q, cost = _polish(problem, np.array(q0), wrist, elbow_point, options, iterations)
+        q, cost = _polish(problem, np.array(q0), wrist, elbow_point, options, iterations, vol_a, vol_b)
         if cost < best_cost - 1e-12:
             best, best_cost = q, cost
     return best, best_cost
+
+
+def _volumes_of(problem: ArmProblem, volumes, t: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Frame ``t``'s keep-out end points (None: the standing ones)."""
+    if volumes is None:
+        return None, None
+    return volumes[0][t], volumes[1][t]
+
+
+def _fk_points(problem: ArmProblem, q: np.ndarray, frames: np.ndarray | None = None,
+               out: np.ndarray | None = None) -> np.ndarray:
+    """``(n, 3 + P, 3)`` shoulder, elbow, wrist and control point positions (base frame, m)
+    by forward kinematics of ``q`` ``(n, k)``; only ``frames`` (into ``out``) if given."""
+    ids = (*problem.frames, *problem.cp_frames)
+    if out is None:
+        out = np.empty((len(q), len(ids), 3))
+    m, d = problem.model, problem.data
+    oMf = d.oMf
+    fk = pin.framesForwardKinematics
+    for t in (range(len(q)) if frames is None else frames):
+        fk(m, d, q[t])
+        for c, f in enumerate(ids):
+            out[t, c] = oMf[f].translation
+    return out
+
+
+def _min_clearance(problem: ArmProblem, pts: np.ndarray, volumes, frames: np.ndarray | None = None) -> np.ndarray:
+    """Per frame the smallest control point clearance (metres, margin subtracted) for points
+    ``pts`` from :func:`_fk_points` (only ``frames`` if given)."""
+    idx = slice(None) if frames is None else frames
+    if volumes is None:
+        c, _ = problem.clearance(pts[idx, 3:])
+    else:
+        c, _ = problem.clearance(pts[idx, 3:], volumes[0][idx], volumes[1][idx])
+    return c.min(axis=(1, 2))
+
+
+def _keepout_fix(problem: ArmProblem, ideal: np.ndarray, Js: np.ndarray, rs: np.ndarray, pts: np.ndarray,
+                 wrist: np.ndarray, elbow_pts: np.ndarray, volumes, options: RetargetOptions) -> np.ndarray:
+    """Re-solve, in time order, the ideal path's frames where a control point comes within
+    ``margin + KEEPOUT_BUFFER`` of a volume, with the keep-out rows (in place); returns those frames.
+
+    Each such frame is polished from its own (unconstrained) posture and from the previous
+    frame's (already re-solved) one; the lower cost wins, so the arm slides along the
+    volume's surface instead of through it.
+    """
+    near = np.flatnonzero(_min_clearance(problem, pts, volumes) < KEEPOUT_BUFFER)
+    w = options.elbow_weight
+    iters = options.iterations + 1
+    prev = -2
+    for t in near:
+        va, vb = _volumes_of(problem, volumes, t)
+        # inside a run, the previous (re-solved) frame is the start; entering one, also its own posture
+        starts = [ideal[t]] if t == 0 else [ideal[t - 1]] if prev == t - 1 else [ideal[t], ideal[t - 1]]
+        prev = t
+        q, _ = _global(problem, np.array(starts), wrist[t], elbow_pts[t], options, iters, va, vb)
+        ideal[t] = q
+        rs[t], Js[t] = problem.augmented(q, wrist[t], elbow_pts[t], w, va, vb, within=KEEPOUT_NEAR)
+        _fk_points(problem, ideal, (t,), pts)
+    return near
 
 
 def solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times: np.ndarray,
@@ -339,10 +568,29 @@ def solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times: 
     linearized residual ``sum_t |r_t - J_t (q_t - ideal_t)|^2 + damping |q_t -
     ideal_t|^2`` under those bounds (:func:`~mscript.retarget.bounded.best_bounded_path`).
     """
-    ideal, J, r = _ideal_arm(problem, wrist, elbow, times, options, progress)
+    return _solve_arm(problem, wrist, elbow, times, options, progress)[0]
+
+
+def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times: np.ndarray,
+               options: RetargetOptions, progress: Callable[[int], None] | None = None,
+               volumes: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`solve_arm`, also returning the output's :func:`_fk_points` ``(n, 3 + P, 3)``.
+
+    ``volumes``: per-frame keep-out end points (:func:`keepout_volumes`), or None for the
+    standing ones. With keep-out control points, the ideal path is re-solved with the
+    keep-out rows where a point comes near a volume (:func:`_keepout_fix`), those rows
+    enter the bounded path's metric, and the Gauss-Newton rounds continue (up to
+    :data:`KEEPOUT_ROUNDS` more) while the bounded path lets a point into the margin.
+    """
+    elbow_pts = problem.elbow_points(elbow)
+    ideal, J, r = _ideal_arm(problem, wrist, elbow, times, options, progress, volumes)
+    pts = _fk_points(problem, ideal)
+    keepout = bool(problem.cp_frames)
+    if keepout:
+        _keepout_fix(problem, ideal, J, r, pts, wrist, elbow_pts, volumes, options)
     n = len(times)
     if n < 2:
-        return ideal
+        return ideal, pts
     steps = np.outer(np.diff(times), problem.velocity * options.velocity_scale)
     mu = BOUND_REGULARIZATION * np.eye(len(problem.joints))
     stuck = np.einsum("tr,tr->t", r, r) > _STUCK
@@ -354,29 +602,43 @@ def solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times: 
     # Gauss-Newton about the ideal path: minimize |r - J d|^2 + mu |d|^2, d = q - ideal
     gradient = np.einsum("tri,tr->ti", J, r)
     q = best_bounded_path(ideal, problem.lower, problem.upper, steps, hessian, gradient, also=stuck)
-    elbow_pts = problem.elbow_points(elbow)
-    for _ in range(RELINEARIZE):
+    w = options.elbow_weight
+    rounds = RELINEARIZE + (KEEPOUT_ROUNDS if keepout else 0)
+    sticky = r[:, 6:] != 0.0                  # keep-out rows once used stay on
+    for rnd in range(rounds):
         # once more, linearized (true forward kinematics) where the bounded path left the ideal one
         moved = np.flatnonzero(np.any(q != ideal, axis=1))
         if not moved.size:
             break
+        if rnd >= RELINEARIZE:
+            qpts = _fk_points(problem, q, moved, pts.copy())
+            if not np.any(_min_clearance(problem, qpts, volumes, moved) < -KEEPOUT_TOLERANCE):
+                break
         for t in moved:
-            r[t], J[t] = problem.residual_and_jacobian(q[t], wrist[t], elbow_pts[t], options.elbow_weight)
+            va, vb = _volumes_of(problem, volumes, t)
+            r[t], J[t] = problem.augmented(q[t], wrist[t], elbow_pts[t], w, va, vb, sticky[t] if keepout else None)
+        if keepout:
+            sticky |= r[:, 6:] != 0.0
         gradient = np.einsum("tri,tr->ti", J, r + np.einsum("tri,ti->tr", J, q - ideal))
         q = best_bounded_path(ideal, problem.lower, problem.upper, steps, hessian, gradient, also=stuck)
-    return q
+    moved = np.flatnonzero(np.any(q != ideal, axis=1))
+    return q, _fk_points(problem, q, moved, pts)
 
 
 def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times: np.ndarray,
                options: RetargetOptions, progress: Callable[[int], None] | None = None,
+               volumes: tuple[np.ndarray, np.ndarray] | None = None,
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The ideal (position-limited, not step-bounded) path ``(n, k)``, with per frame the
-    Jacobian ``(n, 6, k)`` of its last step and the residual ``(n, 6)`` that step predicts."""
+    Jacobian ``(n, R, k)`` of its last step and the residual ``(n, R)`` that step predicts
+    (``R = problem.n_rows``; the keep-out rows are zero here except on the first frame and
+    where a search jumped: the searches use them, the per-frame steps do not; see
+    :func:`_keepout_fix`)."""
     n = len(times)
     k = len(problem.joints)
     out = np.empty((n, k))
-    Js = np.empty((n, 6, k))
-    rs = np.empty((n, 6))
+    Js = np.zeros((n, problem.n_rows, k))
+    rs = np.zeros((n, problem.n_rows))
     if n == 0:
         return out, Js, rs
     elbow_pts = problem.elbow_points(elbow)
@@ -395,16 +657,14 @@ def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
     J = np.empty((6, k))
     r = np.empty(6)
     dot = np.dot
-    try:
-        from scipy.linalg.lapack import dposv
-    except ImportError:  # pragma: no cover
-        dposv = None
+    dposv = _dposv
 
     starts = np.vstack([problem.standing[None], _starts(problem, options.first_frame_starts, options.seed)])
     recover_starts = starts[: 1 + min(options.first_frame_starts, 2)]
-    ideal, _ = _global(problem, starts, wrist[0], elbow_pts[0], options, options.first_frame_iterations)
+    ideal, _ = _global(problem, starts, wrist[0], elbow_pts[0], options, options.first_frame_iterations,
+                       *_volumes_of(problem, volumes, 0))
     out[0] = ideal
-    rs[0], Js[0] = problem.residual_and_jacobian(ideal, wrist[0], elbow_pts[0], w)
+    rs[0], Js[0] = problem.augmented(ideal, wrist[0], elbow_pts[0], w, *_volumes_of(problem, volumes, 0))
     ideal_prev = ideal
     threshold = 0.05 ** 2        # residual cost that triggers a search: ~5% of arm length or ~10 deg
     cooldown, next_search = 8, 0
@@ -434,13 +694,14 @@ def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
             qi = (qi + dq).clip(lower, upper)
             if abs(dq).max() < tol:
                 break
-        Js[t] = J
-        rs[t] = r - dot(J, qi - q0)      # the residual the last (clipped) step predicts at qi
+        Js[t, :6] = J
+        rs[t, :6] = r - dot(J, qi - q0)      # the residual the last (clipped) step predicts at qi
         if cost > threshold and t >= next_search:
-            cand, c2 = _global(problem, np.vstack([qi[None], recover_starts]), pt, et, options, 10)
+            vab = _volumes_of(problem, volumes, t)
+            cand, c2 = _global(problem, np.vstack([qi[None], recover_starts]), pt, et, options, 10, *vab)
             if c2 < 0.5 * cost:
                 qi, ideal = cand, cand       # jump the ideal path; reset its velocity
-                rs[t], Js[t] = problem.residual_and_jacobian(qi, pt, et, w)
+                rs[t], Js[t] = problem.augmented(qi, pt, et, w, *vab)
                 cooldown = 8
             else:
                 cooldown = min(cooldown * 2, 64)
@@ -454,22 +715,39 @@ def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
 
 def _arm_errors(problem: ArmProblem, q: np.ndarray, wrist: np.ndarray, elbow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame wrist error (fraction of arm length) and elbow direction error (degrees), by FK."""
-    n = len(q)
-    pts = np.empty((n, 3, 3))
-    m, d = problem.model, problem.data
-    oMf = d.oMf
-    fs, fe, fw = problem.frames
-    fk = pin.framesForwardKinematics
-    for t in range(n):
-        fk(m, d, q[t])
-        pts[t, 0] = oMf[fs].translation
-        pts[t, 1] = oMf[fe].translation
-        pts[t, 2] = oMf[fw].translation
+    return _errors_of_points(problem, _fk_points(problem, q), wrist, elbow)
+
+
+def _errors_of_points(problem: ArmProblem, pts: np.ndarray, wrist: np.ndarray,
+                      elbow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_arm_errors` from :func:`_fk_points`' output."""
     werr = np.linalg.norm(pts[:, 2] - wrist, axis=1) / problem.length
     u = pts[:, 1] - pts[:, 0]
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     cosang = np.clip(np.sum(u * elbow, axis=1), -1.0, 1.0)
     return werr, np.degrees(np.arccos(cosang))
+
+
+class KeepoutWarning(UserWarning):
+    """A retargeted arm's control point ended inside a keep-out volume."""
+
+
+def keepout_clearance(path: JointPath, robot: Robot) -> dict[str, np.ndarray]:
+    """Per driven arm, ``(n_frames,)`` the smallest distance (metres) between any of its
+    control point spheres and any keep-out volume, by forward kinematics of ``path.q``
+    (head and torso as in the path); negative: inside. Empty without ``[keepout]``."""
+    out: dict[str, np.ndarray] = {}
+    if robot.keepout is None:
+        return out
+    volumes = keepout_volumes(robot, path.q)
+    for limb in path.limbs:
+        if not limb.endswith("_arm"):
+            continue
+        side = limb[: -len("_arm")]
+        problem = arm_problem(robot, side)
+        pts = _fk_points(problem, np.asarray(path.q)[:, list(problem.joints)])
+        out[side] = _min_clearance(problem, pts, volumes) + problem.margin
+    return out
 
 
 # ------------------------------------------------------------------ head and torso
@@ -538,18 +816,7 @@ def solve(targets: LimbTargets, robot: Robot, limbs: Sequence[str] = LIMBS,
     elbow_err: dict[str, np.ndarray] = {}
     dts = np.diff(times)
 
-    for a, limb in enumerate(arms):
-        side = limb[: -len("_arm")]
-        problem = arm_problem(robot, side)
-        wrist, elbow = problem.targets(targets)
-        cb = None
-        if progress is not None:
-            cb = lambda t, base=a * n: progress(base + t, total)  # noqa: E731
-        qa = solve_arm(problem, wrist, elbow, times, options, cb)
-        q[:, list(problem.joints)] = qa
-        werr, eerr = _arm_errors(problem, qa, wrist, elbow)
-        wrist_err[side], elbow_err[side] = _ro(werr), _ro(eerr)
-
+    # head and torso first: they move the keep-out volumes the arms must avoid
     oriented = []
     if "torso" in limbs and robot.limbs["torso"]:
         oriented.append((robot.limbs["torso"], targets.torso))
@@ -560,6 +827,26 @@ def solve(targets: LimbTargets, robot: Robot, limbs: Sequence[str] = LIMBS,
         raw = _orientation_angles(robot, joints, R)
         step = np.outer(dts, robot.velocity[idx] * options.velocity_scale)
         q[:, idx] = _bounded(raw, robot.lower[idx], robot.upper[idx], step)
+
+    volumes = keepout_volumes(robot, q) if arms and robot.keepout is not None else None
+    for a, limb in enumerate(arms):
+        side = limb[: -len("_arm")]
+        problem = arm_problem(robot, side)
+        wrist, elbow = problem.targets(targets)
+        cb = None
+        if progress is not None:
+            cb = lambda t, base=a * n: progress(base + t, total)  # noqa: E731
+        qa, pts = _solve_arm(problem, wrist, elbow, times, options, cb, volumes)
+        q[:, list(problem.joints)] = qa
+        werr, eerr = _errors_of_points(problem, pts, wrist, elbow)
+        wrist_err[side], elbow_err[side] = _ro(werr), _ro(eerr)
+        if problem.cp_frames and n:
+            inside = np.flatnonzero(_min_clearance(problem, pts, volumes) + problem.margin < 0.0)
+            if inside.size:
+                import warnings
+                warnings.warn(f"{targets.source}: {robot.name} {side} arm: a keep-out control point is inside "
+                              f"a keep-out volume on {inside.size} frame(s), first {int(inside[0])}",
+                              KeepoutWarning, stacklevel=2)
 
     driven = sorted(i for l in limbs for i in robot.limbs[l])
     if driven and n:

@@ -6,8 +6,8 @@
 (29, 0.32)
 """
 
-from mscript.robots.model import Robot, known_robots, load_robot, profile_path, robot_data_dir
+from mscript.robots.model import Keepout, Robot, clearances, known_robots, load_robot, profile_path, robot_data_dir
 from mscript.robots.profile import LIMBS, SIDES, Profile, parse_profile
 
-__all__ = ["Robot", "Profile", "LIMBS", "SIDES", "load_robot", "known_robots", "parse_profile",
+__all__ = ["Robot", "Keepout", "clearances", "Profile", "LIMBS", "SIDES", "load_robot", "known_robots", "parse_profile",
            "profile_path", "robot_data_dir"]

@@ -20,12 +20,81 @@ import pinocchio as pin
 
 from mscript.errors import RobotError, did_you_mean
 from mscript.resources import library_dir
-from mscript.robots.profile import ARM_ROLES, LIMBS, SIDES, Profile, parse_profile
+from mscript.robots.profile import ARM_ROLES, LIMBS, SIDES, KeepoutSpec, Profile, parse_profile
 
-__all__ = ["Robot", "load_robot", "known_robots", "robot_data_dir", "profile_path"]
+__all__ = ["Robot", "Keepout", "load_robot", "known_robots", "robot_data_dir", "profile_path"]
 
 #: The in-process model cache: (urdf path, mtime, size) -> pinocchio.Model.
 _MODEL_CACHE: dict[tuple[str, int, int], pin.Model] = {}
+
+
+@dataclass(frozen=True, eq=False)
+class Keepout:
+    """The profile's ``[keepout]`` table, checked against the URDF. Arrays are read-only.
+
+    Attributes:
+        margin: metres a control point sphere keeps from every volume.
+        volume_names: ``(V,)`` the volumes' names.
+        volume_frames: ``(V,)`` Pinocchio frame ids of the links the volumes are attached to.
+        volume_a, volume_b: ``(V, 3)`` segment end points in the link frames, metres
+            (``a == b``: a sphere).
+        volume_radius: ``(V,)`` metres.
+        point_names, point_frames, point_at, point_radius: side -> ``(P,)`` names,
+            ``(P,)`` frame ids, ``(P, 3)`` centres in the link frames and ``(P,)`` radii
+            of that arm's control points.
+    """
+
+    margin: float
+    volume_names: tuple[str, ...]
+    volume_frames: np.ndarray
+    volume_a: np.ndarray
+    volume_b: np.ndarray
+    volume_radius: np.ndarray
+    point_names: Mapping[str, tuple[str, ...]]
+    point_frames: Mapping[str, np.ndarray]
+    point_at: Mapping[str, np.ndarray]
+    point_radius: Mapping[str, np.ndarray]
+
+    def volumes_world(self, model: pin.Model, data: pin.Data) -> tuple[np.ndarray, np.ndarray]:
+        """``(V, 3)`` end points a, b in the base frame, for frame placements already in ``data``."""
+        a = np.empty((len(self.volume_names), 3))
+        b = np.empty_like(a)
+        for v, f in enumerate(self.volume_frames):
+            M = data.oMf[int(f)]
+            a[v] = M.rotation @ self.volume_a[v] + M.translation
+            b[v] = M.rotation @ self.volume_b[v] + M.translation
+        return a, b
+
+    def points_world(self, side: str, model: pin.Model, data: pin.Data) -> np.ndarray:
+        """``(P, 3)`` control point centres in the base frame, for frame placements in ``data``."""
+        at = self.point_at[side]
+        out = np.empty((len(at), 3))
+        for i, f in enumerate(self.point_frames[side]):
+            M = data.oMf[int(f)]
+            out[i] = M.rotation @ at[i] + M.translation
+        return out
+
+
+def clearances(points: np.ndarray, point_radius: np.ndarray, a: np.ndarray, b: np.ndarray,
+               volume_radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Surface distances between control point spheres and volumes, metres (negative: overlap).
+
+    Args:
+        points: ``(..., P, 3)`` sphere centres; point_radius: ``(P,)``.
+        a, b: ``(..., V, 3)`` capsule segment end points; volume_radius: ``(V,)``.
+    Returns:
+        ``(..., P, V)`` distances and ``(..., P, V, 3)`` unit directions from the
+        nearest point of each segment to each centre (the direction that
+        increases the distance).
+    """
+    ab = (b - a)[..., None, :, :]                               # (..., 1, V, 3)
+    ap = points[..., :, None, :] - a[..., None, :, :]           # (..., P, V, 3)
+    den = np.maximum(np.einsum("...i,...i->...", ab, ab), 1e-18)
+    s = np.clip(np.einsum("...i,...i->...", ap, ab) / den, 0.0, 1.0)
+    diff = ap - s[..., None] * ab
+    dist = np.sqrt(np.einsum("...i,...i->...", diff, diff))
+    normal = diff / np.maximum(dist, 1e-12)[..., None]
+    return dist - point_radius[:, None] - volume_radius, normal
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +128,8 @@ class Robot:
             ``left_shoulder`` ... ``right_wrist``, and ``left_foot``/``right_foot``
             when the profile names the sole links).
         frame_ids: role -> Pinocchio frame id.
+        keepout: the profile's ``[keepout]`` volumes and control points
+            (:class:`Keepout`), or None when the profile has none.
         standing_q: ``(n_joints,)`` standing posture, rad.
         arm_lengths: side (``left``/``right``) -> (upper, lower) arm segment
             lengths in metres, measured between the profile's frames at the
@@ -91,6 +162,7 @@ class Robot:
     body_axes: np.ndarray
     urdf_lower: np.ndarray | None = None
     urdf_upper: np.ndarray | None = None
+    keepout: Keepout | None = None
 
     @property
     def n_joints(self) -> int:
@@ -342,6 +414,8 @@ def _make_robot(profile: Profile, urdf_path: Path) -> Robot:
     forward = np.cross(left, up_axis)
     body_axes = np.column_stack([forward, left, up_axis])
 
+    keepout = _keepout(profile.keepout, model, where, urdf_name, limbs, joint_names) if profile.keepout else None
+
     return Robot(
         name=profile.name, profile=profile, urdf_path=urdf_path,
         package_dir=_package_dir(urdf_path), model=model,
@@ -353,8 +427,68 @@ def _make_robot(profile: Profile, urdf_path: Path) -> Robot:
         arm_lengths=MappingProxyType(arm_lengths),
         shoulders=MappingProxyType({s: _readonly(pos[f"{s}_shoulder"]) for s in SIDES}),
         body_axes=_readonly(body_axes),
-        urdf_lower=_readonly(urdf_lower), urdf_upper=_readonly(urdf_upper),
+        urdf_lower=_readonly(urdf_lower), urdf_upper=_readonly(urdf_upper), keepout=keepout,
     )
+
+
+def _keepout(spec: KeepoutSpec, model: pin.Model, where: str, urdf_name: str,
+             limbs: Mapping[str, tuple[int, ...]], joint_names: list[str]) -> Keepout:
+    """Check ``[keepout]`` against the URDF: every link a frame of it, volumes on links no arm
+    joint moves, each side's control points on links that side's arm joints move."""
+    bodies = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
+    frame_names_all = [f.name for f in model.frames]
+    arm_joints = {side: {model.getJointId(joint_names[i]) for i in limbs[f"{side}_arm"]} for side in SIDES}
+
+    def frame(link: str, what: str) -> int:
+        if not model.existFrame(link):
+            raise RobotError(f"{where}: {what} link '{link}' is not a frame of {urdf_name} "
+                             f"(valid frames: {_names_list(bodies)})", hint=did_you_mean(link, frame_names_all))
+        return int(model.getFrameId(link))
+
+    def moved_by(fid: int) -> set[str]:
+        sides = set()
+        j = int(model.frames[fid].parentJoint)
+        while j > 0:
+            for side in SIDES:
+                if j in arm_joints[side]:
+                    sides.add(side)
+            j = int(model.parents[j])
+        return sides
+
+    vframes = []
+    for v in spec.volumes:
+        fid = frame(v.link, f"[keepout.volumes] {v.name}")
+        if moved_by(fid):
+            raise RobotError(f"{where}: [keepout.volumes] {v.name} is on '{v.link}', which an arm moves; "
+                             "keep-out volumes belong on the body (torso, pelvis, hips, thighs, head)")
+        vframes.append(fid)
+    names, frames, at, radius = {}, {}, {}, {}
+    for side in SIDES:
+        pts = spec.points[side]
+        fids = []
+        for p in pts:
+            fid = frame(p.link, f"[keepout.{side}] {p.name}")
+            if side not in moved_by(fid):
+                raise RobotError(f"{where}: [keepout.{side}] {p.name} is on '{p.link}', which the {side} arm's "
+                                 f"joints ({', '.join(joint_names[i] for i in limbs[f'{side}_arm'])}) do not move")
+            fids.append(fid)
+        names[side] = tuple(p.name for p in pts)
+        frames[side] = _readonly_int(fids)
+        at[side] = _readonly([p.at for p in pts])
+        radius[side] = _readonly([p.radius for p in pts])
+    ro = MappingProxyType
+    return Keepout(
+        margin=spec.margin, volume_names=tuple(v.name for v in spec.volumes), volume_frames=_readonly_int(vframes),
+        volume_a=_readonly([v.a for v in spec.volumes]), volume_b=_readonly([v.b for v in spec.volumes]),
+        volume_radius=_readonly([v.radius for v in spec.volumes]),
+        point_names=ro(names), point_frames=ro(frames), point_at=ro(at), point_radius=ro(radius),
+    )
+
+
+def _readonly_int(a) -> np.ndarray:
+    a = np.array(a, dtype=int)
+    a.setflags(write=False)
+    return a
 
 
 def _narrow_position(profile: Profile, where: str, urdf_name: str, joint_names: list[str],

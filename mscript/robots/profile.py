@@ -21,7 +21,8 @@ from typing import Mapping
 
 from mscript.errors import RobotError
 
-__all__ = ["Profile", "LIMBS", "SIDES", "ARM_ROLES", "FOOT_ROLE", "COLLISION_KEYS", "parse_profile"]
+__all__ = ["Profile", "LIMBS", "SIDES", "ARM_ROLES", "FOOT_ROLE", "COLLISION_KEYS", "KeepoutVolume",
+           "ControlPoint", "KeepoutSpec", "parse_profile"]
 
 #: The limbs a profile defines, in this order.
 LIMBS: tuple[str, ...] = ("left_arm", "right_arm", "head", "torso")
@@ -37,6 +38,45 @@ COLLISION_KEYS: Mapping[str, tuple[str, ...]] = MappingProxyType({
     # in the link frame, as the URDF author meant (see docs/robots.md, iCub).
     "collada_up_axis": ("apply", "ignore"),
 })
+
+
+@dataclass(frozen=True)
+class KeepoutVolume:
+    """One keep-out volume of ``[keepout.volumes]``: a capsule (segment ``a``-``b``
+    swept by a sphere of ``radius``) or a sphere (``b == a``), in the frame of ``link``, metres."""
+
+    name: str
+    link: str
+    a: tuple[float, float, float]
+    b: tuple[float, float, float]
+    radius: float
+
+    @property
+    def is_sphere(self) -> bool:
+        return self.a == self.b
+
+
+@dataclass(frozen=True)
+class ControlPoint:
+    """One arm control point of ``[keepout.left]``/``[keepout.right]``: a sphere of
+    ``radius`` centred at ``at`` in the frame of ``link`` (a link the arm carries), metres."""
+
+    name: str
+    link: str
+    at: tuple[float, float, float]
+    radius: float
+
+
+@dataclass(frozen=True)
+class KeepoutSpec:
+    """The ``[keepout]`` table: volumes on the body, control points on the arms.
+
+    Every control point sphere must stay ``margin`` metres outside every volume.
+    """
+
+    margin: float
+    volumes: tuple[KeepoutVolume, ...]
+    points: Mapping[str, tuple[ControlPoint, ...]]
 
 
 @dataclass(frozen=True)
@@ -63,6 +103,7 @@ class Profile:
             or a limb name (joints override limbs); empty when absent.
         collision: ``[collision]`` settings, key -> value (see
             :data:`COLLISION_KEYS`); empty when absent.
+        keepout: the ``[keepout]`` table (:class:`KeepoutSpec`), or None when absent.
     """
 
     path: Path | None
@@ -77,6 +118,7 @@ class Profile:
     jerk: Mapping[str, float]
     position: Mapping[str, tuple[float, float]] = field(default_factory=lambda: MappingProxyType({}))
     collision: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+    keepout: KeepoutSpec | None = None
 
 
 def _fail(where: str, message: str, hint: str | None = None) -> RobotError:
@@ -91,7 +133,7 @@ def parse_profile(text: bytes, path: Path | None = None) -> Profile:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise _fail(where, f"not valid TOML ({exc})") from None
 
-    known = {"name", "urdf", "frames", "limbs", "standing", "position", "collision", *_LIMIT_TABLES}
+    known = {"name", "urdf", "frames", "limbs", "standing", "position", "collision", "keepout", *_LIMIT_TABLES}
     for key in data:
         if key not in known:
             from mscript.errors import did_you_mean
@@ -198,10 +240,84 @@ def parse_profile(text: bytes, path: Path | None = None) -> Profile:
                                f"got {value!r}")
         collision[key] = value
 
+    keepout = _parse_keepout(data.get("keepout"), where)
+
     ro = MappingProxyType
     return Profile(
         path=path, text=text, name=str(name), urdf=urdf, frames=ro(frames),
         limbs=ro(limbs), standing=ro(standing), velocity=ro(limits["velocity"]),
         acceleration=ro(limits["acceleration"]), jerk=ro(limits["jerk"]),
-        position=ro(position), collision=ro(collision),
+        position=ro(position), collision=ro(collision), keepout=keepout,
     )
+
+
+def _vec3(value, where: str, what: str) -> tuple[float, float, float]:
+    if (not isinstance(value, list) or len(value) != 3
+            or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
+        raise _fail(where, f"{what} must be [x, y, z] in metres, got {value!r}")
+    return (float(value[0]), float(value[1]), float(value[2]))
+
+
+def _radius(value, where: str, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise _fail(where, f"{what} radius must be a positive number of metres, got {value!r}")
+    return float(value)
+
+
+def _entry(value, where: str, what: str, allowed: tuple[str, ...], required: tuple[str, ...]) -> dict:
+    if not isinstance(value, dict):
+        raise _fail(where, f"{what} must be an inline table {{ {', '.join(f'{k} = ...' for k in required)} }}")
+    for key in value:
+        if key not in allowed:
+            from mscript.errors import did_you_mean
+            raise _fail(where, f"unknown key '{key}' in {what}", did_you_mean(key, allowed))
+    for key in required:
+        if key not in value:
+            raise _fail(where, f"{what} needs '{key}'")
+    if not isinstance(value["link"], str) or not value["link"]:
+        raise _fail(where, f"{what} link must be a link name")
+    return value
+
+
+def _parse_keepout(tbl, where: str) -> KeepoutSpec | None:
+    """``[keepout]``: ``margin``, ``[keepout.volumes]`` (name = { link, a, b, radius } capsules
+    or { link, center, radius } spheres), ``[keepout.left]``/``[keepout.right]`` (name = { link, at, radius })."""
+    if tbl is None:
+        return None
+    if not isinstance(tbl, dict):
+        raise _fail(where, "[keepout] must be a table (margin, [keepout.volumes], [keepout.left], [keepout.right])")
+    allowed = ("margin", "volumes", *SIDES)
+    for key in tbl:
+        if key not in allowed:
+            from mscript.errors import did_you_mean
+            raise _fail(where, f"unknown key '{key}' in [keepout]", did_you_mean(key, allowed))
+    margin = tbl.get("margin", 0.02)
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not margin >= 0:
+        raise _fail(where, f"[keepout] margin must be a non-negative number of metres, got {margin!r}")
+    vol_tbl = tbl.get("volumes")
+    if not isinstance(vol_tbl, dict) or not vol_tbl:
+        raise _fail(where, "[keepout] needs a [keepout.volumes] table with at least one volume")
+    volumes = []
+    for name, value in vol_tbl.items():
+        what = f"[keepout.volumes] {name}"
+        if isinstance(value, dict) and "center" in value:
+            v = _entry(value, where, what, ("link", "center", "radius"), ("link", "center", "radius"))
+            a = b = _vec3(v["center"], where, f"{what} center")
+        else:
+            v = _entry(value, where, what, ("link", "a", "b", "radius"), ("link", "a", "b", "radius"))
+            a, b = _vec3(v["a"], where, f"{what} a"), _vec3(v["b"], where, f"{what} b")
+        volumes.append(KeepoutVolume(str(name), v["link"], a, b, _radius(v["radius"], where, what)))
+    points: dict[str, tuple[ControlPoint, ...]] = {}
+    for side in SIDES:
+        pts_tbl = tbl.get(side)
+        if not isinstance(pts_tbl, dict) or not pts_tbl:
+            raise _fail(where, f"[keepout] needs a [keepout.{side}] table of control points "
+                               "(name = { link = \"...\", at = [x, y, z], radius = r })")
+        pts = []
+        for name, value in pts_tbl.items():
+            what = f"[keepout.{side}] {name}"
+            v = _entry(value, where, what, ("link", "at", "radius"), ("link", "at", "radius"))
+            pts.append(ControlPoint(str(name), v["link"], _vec3(v["at"], where, f"{what} at"),
+                                    _radius(v["radius"], where, what)))
+        points[side] = tuple(pts)
+    return KeepoutSpec(float(margin), tuple(volumes), MappingProxyType(points))

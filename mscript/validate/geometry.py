@@ -15,6 +15,21 @@ minus, in this order:
 What was removed, and why, is kept in :class:`CollisionModel` so reports and
 the benchmark can show it.
 
+**Disk cache.** Building this takes about a second on g1 (assimp loading
+170,000 triangles, building their BVHs, mesh tests at standing, Qhull), so
+what it derives is kept in ``$MSCRIPT_CACHE/geometry`` (default
+``~/.cache/mscript/geometry``), keyed by a SHA-256 of the URDF bytes, the
+profile text, the SRDF bytes, the mesh files' sizes and times, the standing
+posture, the Pinocchio and coal versions and :data:`GEOMETRY_VERSION`: an
+``.npz`` (the pairs kept and removed, lever arms, bounding spheres, standing
+overlaps, the hull vertices), the hull model as Pinocchio's own binary
+serialization (``.hull.bin``: the coal convex objects exactly as built, with
+their vertex order, faces, normals and neighbours, so every GJK query gives
+the same bits) and the exact meshes likewise (``.mesh.bin``, with their
+BVHs). Files are written atomically and checked (size, CRC-32, consistency
+with the ``.npz``) when read; a damaged or stale file is ignored and the
+model is rebuilt. :attr:`CollisionModel.mesh` is loaded on first use only.
+
 A profile may say ``[collision] collada_up_axis = "ignore"``: COLLADA meshes
 that declare ``<up_axis>Y_UP</up_axis>`` are then read with their coordinates
 as written in the link frame (the loader, assimp, would rotate them by 90
@@ -26,11 +41,17 @@ This module (with the rest of ``mscript.validate``) may import pinocchio.
 
 from __future__ import annotations
 
+import hashlib
+import mmap
+import os
 import re
-from dataclasses import dataclass
+import tempfile
+import threading
+import zlib
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Mapping
+from typing import Callable, Mapping
 
 import numpy as np
 import pinocchio as pin
@@ -57,7 +78,8 @@ class CollisionModel:
     Attributes:
         robot: the robot's name.
         mesh: Pinocchio geometry model with the URDF's collision shapes; its
-            collision pairs are the candidates.
+            collision pairs are the candidates. Loaded on first use (from
+            the disk cache when it has it, else from the URDF).
         hull: the same objects with every mesh replaced by its convex hull
             (primitives kept); same pairs, same order.
         body_names: ``(n_geoms,)`` the link each geometry object belongs to.
@@ -84,7 +106,6 @@ class CollisionModel:
     """
 
     robot: str
-    mesh: pin.GeometryModel
     hull: pin.GeometryModel
     body_names: tuple[str, ...]
     pairs: np.ndarray
@@ -96,6 +117,24 @@ class CollisionModel:
     n_all_pairs: int
     removed: Mapping[str, tuple[tuple[str, str], ...]]
     srdf_path: Path | None
+    #: Makes :attr:`mesh` (called once, on first use).
+    mesh_loader: Callable[[], pin.GeometryModel] = field(repr=False)
+    _loaded: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def mesh(self) -> pin.GeometryModel:
+        mesh = self._loaded.get("mesh")
+        if mesh is None:
+            with _MESH_LOCK:
+                mesh = self._loaded.get("mesh")
+                if mesh is None:
+                    mesh = self._loaded["mesh"] = self.mesh_loader()
+        return mesh
+
+    @property
+    def mesh_loaded(self) -> bool:
+        """Whether :attr:`mesh` has been loaded yet."""
+        return "mesh" in self._loaded
 
     @property
     def n_pairs(self) -> int:
@@ -115,6 +154,10 @@ class CollisionModel:
 
 #: The in-process cache: robot key -> CollisionModel.
 _CACHE: dict[tuple, CollisionModel] = {}
+_MESH_LOCK = threading.RLock()
+
+#: Bump when what :func:`collision_model` derives changes, so old disk entries are not reused.
+GEOMETRY_VERSION = "collision-geometry-1"
 
 
 def _robot_key(robot: Robot, srdf: Path | None) -> tuple:
@@ -311,8 +354,11 @@ def _standing_collisions(robot: Robot, gm: pin.GeometryModel) -> np.ndarray:
     return np.array([gd.collisionResults[k].isCollision() for k in range(len(gm.collisionPairs))], dtype=bool)
 
 
-def collision_model(robot: Robot) -> CollisionModel:
+def collision_model(robot: Robot, *, disk_cache: bool = True) -> CollisionModel:
     """The robot's :class:`CollisionModel`, built once per process.
+
+    With ``disk_cache`` (the default) it is read from, or written to, the
+    disk cache (see the module documentation); the result is the same.
 
     Raises :class:`RobotError` if the URDF's collision meshes cannot be loaded.
     """
@@ -321,14 +367,36 @@ def collision_model(robot: Robot) -> CollisionModel:
     cached = _CACHE.get(key)
     if cached is not None:
         return cached
-    model = robot.model
+    folder = _disk_folder() if disk_cache else None
+    cm = None
+    if folder is not None:
+        dkey = disk_key(robot, srdf)
+        cm = _load(folder, dkey, robot, srdf)
+    if cm is None:
+        cm = _build(robot, srdf)
+        if folder is not None:
+            _store(folder, dkey, cm)
+    _CACHE[key] = cm
+    return cm
+
+
+def _load_urdf_meshes(robot: Robot) -> pin.GeometryModel:
+    """The URDF's collision shapes (no collision pairs)."""
     dirs = [str(robot.package_dir)] if robot.package_dir is not None else []
     try:
-        mesh = pin.buildGeomFromUrdf(model, str(robot.urdf_path), pin.GeometryType.COLLISION, package_dirs=dirs)
+        mesh = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.COLLISION,
+                                     package_dirs=dirs)
     except (RuntimeError, ValueError) as exc:
         raise RobotError(f"cannot load the collision geometry of {robot.urdf_path.name}: {exc}") from None
     if getattr(robot.profile, "collision", {}).get("collada_up_axis") == "ignore":
         _ignore_collada_up_axis(mesh)
+    return mesh
+
+
+def _build(robot: Robot, srdf: Path | None) -> CollisionModel:
+    """Build the collision model from the URDF (the slow path)."""
+    model = robot.model
+    mesh = _load_urdf_meshes(robot)
     body = tuple(model.frames[g.parentFrame].name for g in mesh.geometryObjects)
 
     def names(gm: pin.GeometryModel) -> set[tuple[int, int]]:
@@ -378,11 +446,267 @@ def collision_model(robot: Robot) -> CollisionModel:
     pairs = np.array(keep, dtype=int).reshape(-1, 2)
     pairs.setflags(write=False)
     cm = CollisionModel(
-        robot=robot.name, mesh=mesh, hull=hull, body_names=body, pairs=pairs,
+        robot=robot.name, hull=hull, body_names=body, pairs=pairs,
         pair_joints=pair_joints, lever=lever, hull_overlaps_at_standing=hull_overlap,
         sphere_centres=centres, sphere_radii=radii,
         n_all_pairs=n_all, removed=MappingProxyType({k: tuple(v) for k, v in removed.items()}),
-        srdf_path=srdf,
+        srdf_path=srdf, mesh_loader=lambda: mesh,
     )
-    _CACHE[key] = cm
+    cm.mesh  # noqa: B018 - built here: load it now
     return cm
+
+
+
+# ------------------------------------------------------------------ the disk cache
+
+def _disk_folder() -> Path:
+    """``$MSCRIPT_CACHE/geometry`` (default ``~/.cache/mscript/geometry``)."""
+    env = os.environ.get("MSCRIPT_CACHE")
+    return (Path(env).expanduser() if env else Path.home() / ".cache" / "mscript") / "geometry"
+
+
+_MESH_REF = re.compile(rb'filename\s*=\s*"([^"]+)"')
+
+
+def _mesh_files(robot: Robot, urdf: bytes) -> list[str]:
+    """``path size mtime`` of every file the URDF names (the meshes), as found
+    on disk the way the loader looks for them (``package://`` in the package
+    directory, relative paths beside the URDF)."""
+    out = []
+    for ref in sorted(set(_MESH_REF.findall(urdf))):
+        name = ref.decode("utf-8", "replace")
+        if name.startswith("package://"):
+            cands = [Path(robot.package_dir) / name[len("package://"):]] if robot.package_dir is not None else []
+        elif name.startswith("file://"):
+            cands = [Path(name[len("file://"):])]
+        else:
+            cands = [Path(name) if os.path.isabs(name) else robot.urdf_path.parent / name]
+        stat = "missing"
+        for c in cands:
+            try:
+                st = c.stat()
+            except OSError:
+                continue
+            stat = f"{c} {st.st_size} {st.st_mtime_ns}"
+            break
+        out.append(f"{name} -> {stat}")
+    return out
+
+
+def disk_key(robot: Robot, srdf: Path | None) -> str:
+    """Hex SHA-256 of everything :func:`collision_model` derives its result from."""
+    h = hashlib.sha256()
+
+    def part(b: bytes | str) -> None:
+        h.update(b if isinstance(b, bytes) else b.encode())
+        h.update(b"\0")
+
+    urdf = robot.urdf_path.read_bytes()
+    text = robot.profile.text
+    part(GEOMETRY_VERSION)
+    part(getattr(pin, "__version__", "?"))
+    part(str(getattr(coal, "__version__", "?")))
+    part(robot.name)
+    part(urdf)
+    part(text if isinstance(text, bytes) else str(text))
+    part(srdf.read_bytes() if srdf is not None else b"no srdf")
+    part(str(robot.package_dir))
+    part(np.asarray(robot.standing_q, dtype=float).tobytes())
+    part(repr(tuple(robot.joint_names)))
+    part(repr(sorted(getattr(robot.profile, "collision", {}).items())))
+    for line in _mesh_files(robot, urdf):
+        part(line)
+    return h.hexdigest()
+
+
+def _files(folder: Path, robot_name: str, key: str) -> tuple[Path, Path, Path]:
+    stem = re.sub(r"[^A-Za-z0-9_.-]", "_", robot_name) + "-" + key
+    return folder / f"{stem}.npz", folder / f"{stem}.hull.bin", folder / f"{stem}.mesh.bin"
+
+
+def _crc(file: Path) -> tuple[int, int]:
+    """(size, CRC-32) of a file."""
+    with open(file, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        if size == 0:
+            return 0, 0
+        with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+            return size, zlib.crc32(mm)
+
+
+def _replace_atomically(folder: Path, target: Path, write: Callable[[str], None]) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=target.name + ".", suffix=".tmp", dir=folder)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, target)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def _pairs_of(gm: pin.GeometryModel) -> np.ndarray:
+    return np.array([(cp.first, cp.second) for cp in gm.collisionPairs], dtype=int).reshape(-1, 2)
+
+
+def _convex_points(hull: pin.GeometryModel) -> tuple[np.ndarray, np.ndarray]:
+    """Per geometry object: its convex hull's vertices (none for primitives);
+    ``(points (p, 3), counts (n_geoms,))``."""
+    pts, counts = [], []
+    for g in hull.geometryObjects:
+        geo = g.geometry
+        if coal is not None and isinstance(geo, coal.ConvexBase):
+            p = np.asarray(geo.points(), dtype=float).reshape(-1, 3)
+        else:
+            p = np.zeros((0, 3))
+        pts.append(p)
+        counts.append(len(p))
+    return (np.vstack(pts) if pts else np.zeros((0, 3))), np.array(counts, dtype=np.int64)
+
+
+def _names_array(pairs) -> np.ndarray:
+    return np.array([list(p) for p in pairs], dtype=str).reshape(-1, 2)
+
+
+def _store(folder: Path, key: str, cm: CollisionModel) -> None:
+    """Write ``cm`` to the disk cache; a cache that cannot be written is skipped."""
+    npz, hull_file, mesh_file = _files(folder, cm.robot, key)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        _replace_atomically(folder, mesh_file, cm.mesh.saveToBinary)
+        _replace_atomically(folder, hull_file, cm.hull.saveToBinary)
+        mesh_size, mesh_crc = _crc(mesh_file)
+        hull_size, hull_crc = _crc(hull_file)
+        points, counts = _convex_points(cm.hull)
+        arrays = {
+            "version": np.array(GEOMETRY_VERSION), "key": np.array(key), "robot": np.array(cm.robot),
+            "body_names": np.array(cm.body_names, dtype=str), "pairs": np.asarray(cm.pairs),
+            "pair_joints": np.asarray(cm.pair_joints), "lever": np.asarray(cm.lever),
+            "hull_overlaps_at_standing": np.asarray(cm.hull_overlaps_at_standing),
+            "sphere_centres": np.asarray(cm.sphere_centres), "sphere_radii": np.asarray(cm.sphere_radii),
+            "n_all_pairs": np.array(cm.n_all_pairs), "srdf_path": np.array(str(cm.srdf_path or "")),
+            "removed_reasons": np.array(list(cm.removed), dtype=str),
+            "hull_points": points, "hull_point_counts": counts,
+            "files": np.array([hull_file.name, mesh_file.name]),
+            "sizes": np.array([hull_size, mesh_size], dtype=np.int64),
+            "crcs": np.array([hull_crc, mesh_crc], dtype=np.int64),
+        }
+        for reason, pairs in cm.removed.items():
+            arrays[f"removed_{reason}"] = _names_array(pairs)
+
+        def write(tmp: str) -> None:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **arrays)
+
+        _replace_atomically(folder, npz, write)
+        _prune(folder, npz)
+    except (OSError, RuntimeError, ValueError):
+        pass
+
+
+#: Entries kept per robot name (the meshes of g1 take 93 MB): older ones, for
+#: URDFs or profiles since changed, are removed when a new one is written.
+KEEP_PER_ROBOT = 2
+
+
+def _prune(folder: Path, newest: Path) -> None:
+    prefix = newest.name.rsplit("-", 1)[0] + "-"
+    entries = []
+    for f in folder.glob(prefix + "*.npz"):
+        if len(f.name) - len(prefix) != 64 + len(".npz"):  # another robot whose name starts alike
+            continue
+        try:
+            entries.append((f.stat().st_mtime_ns, f))
+        except OSError:
+            pass
+    entries.sort(reverse=True)
+    for _, f in entries[KEEP_PER_ROBOT:]:
+        if f == newest:
+            continue
+        stem = f.name[: -len(".npz")]
+        for g in (f, folder / f"{stem}.hull.bin", folder / f"{stem}.mesh.bin"):
+            try:
+                g.unlink()
+            except OSError:
+                pass
+
+
+def _read_binary(file: Path, size: int, crc: int) -> pin.GeometryModel:
+    """A GeometryModel saved by :func:`_store`; raises if the file is not the one written."""
+    if _crc(file) != (size, crc):
+        raise ValueError(f"{file.name} is damaged")
+    gm = pin.GeometryModel()
+    gm.loadFromBinary(str(file))
+    return gm
+
+
+def _load(folder: Path, key: str, robot: Robot, srdf: Path | None) -> CollisionModel | None:
+    """The cached model, or None when absent or unusable (damaged files are removed)."""
+    npz, hull_file, mesh_file = _files(folder, robot.name, key)
+    if not npz.is_file():
+        return None
+    try:
+        with np.load(npz, allow_pickle=False) as z:
+            a = {k: z[k] for k in z.files}
+        if str(a["version"]) != GEOMETRY_VERSION or str(a["key"]) != key:
+            raise ValueError("another version")
+        names = tuple(str(x) for x in a["files"])
+        if names != (hull_file.name, mesh_file.name):
+            raise ValueError("other files")
+        sizes, crcs = [int(x) for x in a["sizes"]], [int(x) for x in a["crcs"]]
+        body = tuple(str(x) for x in a["body_names"])
+        pairs = np.asarray(a["pairs"], dtype=int).reshape(-1, 2)
+        n_geoms = len(body)
+        n_pairs = len(pairs)
+        hull = _read_binary(hull_file, sizes[0], crcs[0])
+        points, counts = _convex_points(hull)
+        if (hull.ngeoms != n_geoms or not np.array_equal(_pairs_of(hull), pairs)
+                or not np.array_equal(counts, a["hull_point_counts"]) or not np.array_equal(points, a["hull_points"])
+                or a["pair_joints"].shape != (n_pairs, robot.n_joints) or a["lever"].shape != (robot.n_joints,)
+                or a["hull_overlaps_at_standing"].shape != (n_pairs,)
+                or a["sphere_centres"].shape != (n_geoms, 3) or a["sphere_radii"].shape != (n_geoms,)):
+            raise ValueError("inconsistent")
+        removed = {str(r): tuple((str(x), str(y)) for x, y in a[f"removed_{r}"]) for r in a["removed_reasons"]}
+        stored_srdf = str(a["srdf_path"])
+        if stored_srdf != str(srdf or ""):
+            raise ValueError("another SRDF")
+    except Exception:  # noqa: BLE001 - any damage means "not cached"
+        for f in (npz, hull_file):
+            try:
+                f.unlink()
+            except OSError:
+                pass
+        return None
+
+    def ro(x, dtype):
+        x = np.array(x, dtype=dtype)
+        x.setflags(write=False)
+        return x
+
+    def load_mesh() -> pin.GeometryModel:
+        try:
+            mesh = _read_binary(mesh_file, sizes[1], crcs[1])
+            if mesh.ngeoms == n_geoms and np.array_equal(_pairs_of(mesh), pairs):
+                return mesh
+        except Exception:  # noqa: BLE001 - damaged: load the URDF's meshes instead
+            pass
+        try:
+            mesh_file.unlink()
+        except OSError:
+            pass
+        mesh = _load_urdf_meshes(robot)
+        for ga, gb in pairs:
+            mesh.addCollisionPair(pin.CollisionPair(int(ga), int(gb)))
+        return mesh
+
+    return CollisionModel(
+        robot=robot.name, hull=hull, body_names=body, pairs=ro(pairs, int),
+        pair_joints=ro(a["pair_joints"], bool), lever=ro(a["lever"], float),
+        hull_overlaps_at_standing=ro(a["hull_overlaps_at_standing"], bool),
+        sphere_centres=ro(a["sphere_centres"], float), sphere_radii=ro(a["sphere_radii"], float),
+        n_all_pairs=int(a["n_all_pairs"]), removed=MappingProxyType(removed), srdf_path=srdf,
+        mesh_loader=load_mesh,
+    )

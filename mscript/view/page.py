@@ -30,14 +30,22 @@ from pathlib import Path
 __all__ = ["page_html", "meshcat_bundle"]
 
 
+#: (path, mtime, size) -> the inline-safe bundle text (read once per process).
+_BUNDLE: dict[tuple, str] = {}
+
+
 def meshcat_bundle() -> str:
     """Meshcat's viewer JavaScript (the bundle its static HTML inlines)."""
     import meshcat
 
     path = Path(meshcat.__file__).resolve().parent / "viewer" / "dist" / "main.min.js"
-    text = path.read_text(encoding="utf-8")
-    # Inline-safe: a literal '</script' would end the script element.
-    return text.replace("</script", "<\\/script")
+    st = path.stat()
+    key = (str(path), st.st_mtime_ns, st.st_size)
+    text = _BUNDLE.get(key)
+    if text is None:
+        # Inline-safe: a literal '</script' would end the script element.
+        text = _BUNDLE[key] = path.read_text(encoding="utf-8").replace("</script", "<\\/script")
+    return text
 
 
 def _json_script(value) -> str:
@@ -193,7 +201,8 @@ _APPLY_JS = r"""
 
 def page_html(scene, info: dict, title: str) -> str:
     """The whole page for a :class:`~mscript.view.scene.Scene` and the overlay's ``info``."""
-    blobs = [base64.b64encode(c).decode("ascii") for c in scene.commands]
+    encoded = getattr(scene, "encoded", None) or {}
+    blobs = [encoded.get(i) or base64.b64encode(c).decode("ascii") for i, c in enumerate(scene.commands)]
     info = dict(info)
     info.update(duration=scene.duration, fps=scene.fps, camera=[float(x) for x in scene.camera],
                 target=[float(x) for x in scene.target])

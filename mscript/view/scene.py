@@ -22,13 +22,20 @@ a demo is given, beside the robot on its left.
 
 from __future__ import annotations
 
+import base64
+import hashlib
+import os
+import re
+import tempfile
+import threading
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from mscript.errors import MscriptError
 
-__all__ = ["Scene", "build_scene", "import_meshcat", "DEFAULT_FPS", "DEFAULT_MESH_RESOLUTION"]
+__all__ = ["Scene", "build_scene", "static_scene", "import_meshcat", "DEFAULT_FPS", "DEFAULT_MESH_RESOLUTION"]
 
 #: Animation frames per second (the trajectory is sub-sampled to this).
 DEFAULT_FPS = 25.0
@@ -83,6 +90,9 @@ class Scene:
     n_animated: int = 0
     mesh_bytes: int = 0
     animation_bytes: int = 0
+    #: command index -> its base64 text, for commands that were encoded before
+    #: (the robot's meshes, from :func:`static_scene`); the page reuses them.
+    encoded: dict[int, str] = field(default_factory=dict)
 
 
 class _Recorder:
@@ -177,6 +187,239 @@ def visual_model(robot):
     return gm
 
 
+# ------------------------------------------------------------------ the robot's static part
+
+#: Bump when the static part of a scene (the meshes' commands) changes.
+SCENE_VERSION = "view-static-1"
+
+
+@dataclass(frozen=True)
+class _StaticItem:
+    """One drawn visual geometry: its packed ``set_object`` command(s)."""
+
+    index: int                      # in the visual GeometryModel
+    name: str
+    blobs: tuple[bytes, ...]        # msgpack-packed Meshcat commands
+    encoded: tuple[str, ...]        # the same, base64
+    points: np.ndarray | None       # (p, 3) local points for the bounds, or None
+
+
+@dataclass(frozen=True)
+class _StaticScene:
+    """What a scene of a robot has whatever the motion: the meshes, packed,
+    and a light model of the visual geometries' placements (no meshes)."""
+
+    placements: object              # pin.GeometryModel, tiny placeholder shapes
+    items: tuple[_StaticItem, ...]
+
+
+_STATIC: dict[tuple, _StaticScene] = {}
+_STATIC_LOCK = threading.Lock()
+
+
+def _light_model(gm):
+    """A GeometryModel with ``gm``'s objects (names, joints, frames,
+    placements) and a tiny sphere for every shape: what
+    ``updateGeometryPlacements`` needs, without the meshes."""
+    import coal
+    import pinocchio as pin
+
+    light = pin.GeometryModel()
+    for obj in gm.geometryObjects:
+        light.addGeometryObject(pin.GeometryObject(obj.name, int(obj.parentJoint), int(obj.parentFrame),
+                                                   pin.SE3(obj.placement), coal.Sphere(1e-3)))
+    return light
+
+
+def _build_static(robot, mesh_resolution: float) -> _StaticScene:
+    meshcat = import_meshcat()
+    import meshcat.geometry as mg
+
+    rec = _Recorder()
+    vis = meshcat.Visualizer(window=rec)
+    gm = visual_model(robot)
+    items = []
+    for g, obj in enumerate(gm.geometryObjects):
+        geom = None
+        pts = None
+        arrays = _mesh_arrays(obj.geometry)
+        if arrays is not None:
+            verts, faces = _weld(*arrays, mesh_resolution)
+            if np.linalg.det(np.diag(np.asarray(obj.meshScale, dtype=float))) < 0:
+                faces = faces[:, ::-1].copy()  # a mirrored mesh: keep the faces outward
+            if len(faces):
+                geom = mg.TriangularMeshGeometry(verts, faces)
+                pts = verts
+        if geom is None:
+            try:
+                from pinocchio.visualize.meshcat_visualizer import loadPrimitive
+
+                geom = loadPrimitive(obj)
+            except Exception:  # noqa: BLE001 - an unsupported shape is skipped, not fatal
+                geom = None
+            pts = None
+            if geom is not None:
+                try:
+                    from mscript.validate.geometry import geometry_points
+
+                    pts = geometry_points(obj.geometry)
+                except Exception:  # noqa: BLE001
+                    pts = None
+        if geom is None:
+            continue
+        color, opacity = _color(obj.meshColor)
+        material = mg.MeshPhongMaterial(color=color, shininess=30.0)
+        if opacity < 1.0:
+            material.transparent = True
+            material.opacity = opacity
+        before = len(rec.commands)
+        vis[f"robot/visuals/{obj.name}"].set_object(geom, material)
+        blobs = tuple(rec.commands[before:])
+        items.append(_StaticItem(g, obj.name, blobs, tuple(base64.b64encode(b).decode("ascii") for b in blobs),
+                                 None if pts is None else np.asarray(pts, dtype=float)))
+    return _StaticScene(_light_model(gm), tuple(items))
+
+
+def _cache_folder() -> Path:
+    env = os.environ.get("MSCRIPT_CACHE")
+    return (Path(env).expanduser() if env else Path.home() / ".cache" / "mscript") / "view"
+
+
+def _disk_key(robot, mesh_resolution: float) -> str:
+    import meshcat  # noqa: F401
+    import pinocchio as pin
+    import umsgpack
+
+    from mscript.validate.geometry import _mesh_files
+
+    urdf = Path(robot.urdf_path).read_bytes()
+    h = hashlib.sha256()
+    for part in (SCENE_VERSION, getattr(pin, "__version__", "?"), repr(getattr(umsgpack, "version", "?")),
+                 _meshcat_version(), robot.name, repr(float(mesh_resolution)), str(robot.package_dir),
+                 repr(sorted(getattr(robot.profile, "collision", {}).items())), *_mesh_files(robot, urdf)):
+        h.update(part.encode())
+        h.update(b"\0")
+    h.update(urdf)
+    return h.hexdigest()
+
+
+def _meshcat_version() -> str:
+    try:
+        import importlib.metadata
+
+        return importlib.metadata.version("meshcat")
+    except Exception:  # noqa: BLE001
+        return "?"
+
+
+def _store_static(file: Path, key: str, st: _StaticScene) -> None:
+    """Write the static part to ``file`` (npz) atomically; skipped if it cannot be written."""
+    gm = st.placements
+    blobs = [b for it in st.items for b in it.blobs]
+    pts = [it.points for it in st.items if it.points is not None]
+    arrays = {
+        "version": np.array(SCENE_VERSION), "key": np.array(key),
+        "geom_names": np.array([o.name for o in gm.geometryObjects], dtype=str),
+        "geom_joints": np.array([int(o.parentJoint) for o in gm.geometryObjects], dtype=np.int64),
+        "geom_frames": np.array([int(o.parentFrame) for o in gm.geometryObjects], dtype=np.int64),
+        "geom_placements": np.array([np.asarray(o.placement.homogeneous) for o in gm.geometryObjects]).reshape(-1, 4, 4),
+        "item_index": np.array([it.index for it in st.items], dtype=np.int64),
+        "item_blobs": np.array([len(it.blobs) for it in st.items], dtype=np.int64),
+        "blob_sizes": np.array([len(b) for b in blobs], dtype=np.int64),
+        "blobs": np.frombuffer(b"".join(blobs), dtype=np.uint8),
+        "item_points": np.array([-1 if it.points is None else len(it.points) for it in st.items], dtype=np.int64),
+        "points": np.vstack(pts) if pts else np.zeros((0, 3)),
+    }
+    try:
+        file.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=file.name + ".", suffix=".tmp", dir=file.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, **arrays)
+            os.replace(tmp, file)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise
+    except OSError:
+        pass
+
+
+def _load_static(file: Path, key: str) -> _StaticScene | None:
+    """The static part written by :func:`_store_static`, or None (a damaged file is removed)."""
+    if not file.is_file():
+        return None
+    try:
+        import coal
+        import pinocchio as pin
+
+        with np.load(file, allow_pickle=False) as z:
+            a = {k: z[k] for k in z.files}
+        if str(a["version"]) != SCENE_VERSION or str(a["key"]) != key:
+            raise ValueError("another version")
+        light = pin.GeometryModel()
+        for name, j, f, M in zip(a["geom_names"], a["geom_joints"], a["geom_frames"], a["geom_placements"]):
+            light.addGeometryObject(pin.GeometryObject(str(name), int(j), int(f), pin.SE3(np.asarray(M, dtype=float)),
+                                                       coal.Sphere(1e-3)))
+        raw = a["blobs"].tobytes()
+        sizes = a["blob_sizes"].tolist()
+        if sum(sizes) != len(raw) or sum(a["item_blobs"].tolist()) != len(sizes):
+            raise ValueError("inconsistent")
+        offsets = np.concatenate([[0], np.cumsum(sizes)]).tolist()
+        all_blobs = [raw[offsets[i]:offsets[i + 1]] for i in range(len(sizes))]
+        points = a["points"]
+        items, b, p = [], 0, 0
+        for index, nb, npts in zip(a["item_index"].tolist(), a["item_blobs"].tolist(), a["item_points"].tolist()):
+            blobs = tuple(all_blobs[b:b + nb])
+            b += nb
+            pts = None
+            if npts >= 0:
+                pts = points[p:p + npts]
+                p += npts
+            items.append(_StaticItem(int(index), str(a["geom_names"][index]), blobs,
+                                     tuple(base64.b64encode(x).decode("ascii") for x in blobs), pts))
+        if p != len(points):
+            raise ValueError("inconsistent")
+        return _StaticScene(light, tuple(items))
+    except Exception:  # noqa: BLE001 - any damage means "not cached"
+        try:
+            file.unlink()
+        except OSError:
+            pass
+        return None
+
+
+def static_scene(robot, mesh_resolution: float = DEFAULT_MESH_RESOLUTION, *, disk_cache: bool = True) -> _StaticScene:
+    """The part of a robot's scene that does not depend on the motion (its
+    meshes as packed Meshcat commands), built once per process and robot and
+    kept on disk (``$MSCRIPT_CACHE/view``, keyed by the URDF, its meshes'
+    sizes and times, the resolution and the versions)."""
+    st = Path(robot.urdf_path).stat()
+    key = (str(robot.urdf_path), st.st_mtime_ns, st.st_size, str(robot.package_dir), robot.name,
+           repr(sorted(getattr(robot.profile, "collision", {}).items())), float(mesh_resolution), disk_cache)
+    cached = _STATIC.get(key)
+    if cached is not None:
+        return cached
+    with _STATIC_LOCK:
+        cached = _STATIC.get(key)
+        if cached is not None:
+            return cached
+        static = None
+        file = None
+        if disk_cache:
+            dkey = _disk_key(robot, mesh_resolution)
+            file = _cache_folder() / f"{re.sub(r'[^A-Za-z0-9_.-]', '_', robot.name)}-{dkey}.npz"
+            static = _load_static(file, dkey)
+        if static is None:
+            static = _build_static(robot, mesh_resolution)
+            if file is not None:
+                _store_static(file, dkey, static)
+        _STATIC[key] = static
+        return static
+
+
 def _full_q(traj, robot, q_traj: np.ndarray) -> np.ndarray:
     """Trajectory joint columns -> the robot model's configuration vectors
     (joints the trajectory lacks stay at the standing posture)."""
@@ -227,16 +470,16 @@ def build_scene(traj, robot, *, demo=None, demo_offset: float = 0.0, fps: float 
     ``t + demo_offset``.
     """
     meshcat = import_meshcat()
-    import meshcat.geometry as mg
     import pinocchio as pin
 
     if not fps > 0:
         raise MscriptError(f"the viewer's frame rate must be more than 0, not {fps}")
+    static = static_scene(robot, mesh_resolution)
     rec = _Recorder()
     vis = meshcat.Visualizer(window=rec)
     scene = Scene(fps=float(fps))
 
-    gm = visual_model(robot)
+    gm = static.placements
     model = robot.model
     data = model.createData()
     gdata = pin.GeometryData(gm)
@@ -264,47 +507,18 @@ def build_scene(traj, robot, *, demo=None, demo_offset: float = 0.0, fps: float 
     lows, highs = [], []
     drawn: list[int] = []
     mesh_bytes = 0
-    for g, obj in enumerate(gm.geometryObjects):
-        geom = None
-        arrays = _mesh_arrays(obj.geometry)
-        if arrays is not None:
-            verts, faces = _weld(*arrays, mesh_resolution)
-            if np.linalg.det(np.diag(np.asarray(obj.meshScale, dtype=float))) < 0:
-                faces = faces[:, ::-1].copy()  # a mirrored mesh: keep the faces outward
-            if len(faces):
-                geom = mg.TriangularMeshGeometry(verts, faces)
-                pts = verts
-        if geom is None:
-            try:
-                from pinocchio.visualize.meshcat_visualizer import loadPrimitive
-
-                geom = loadPrimitive(obj)
-            except Exception:  # noqa: BLE001 - an unsupported shape is skipped, not fatal
-                geom = None
-            pts = None
-            if geom is not None:
-                try:
-                    from mscript.validate.geometry import geometry_points
-
-                    pts = geometry_points(obj.geometry)
-                except Exception:  # noqa: BLE001
-                    pts = None
-        if geom is None:
-            continue
-        color, opacity = _color(obj.meshColor)
-        material = mg.MeshPhongMaterial(color=color, shininess=30.0)
-        if opacity < 1.0:
-            material.transparent = True
-            material.opacity = opacity
-        node = vis[f"{root}/visuals/{obj.name}"]
-        before = len(rec.commands)
-        node.set_object(geom, material)
-        mesh_bytes += sum(len(b) for b in rec.commands[before:])
+    for item in static.items:
+        g = item.index
+        for blob, text in zip(item.blobs, item.encoded):
+            scene.encoded[len(rec.commands)] = text
+            rec.commands.append(blob)
+            mesh_bytes += len(blob)
+        node = vis[f"{root}/visuals/{item.name}"]
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = rot[0, g], pos[0, g]
         node.set_transform(T)
-        if pts is not None and len(pts):
-            world = np.asarray(pts) @ rot[0, g].T + pos[0, g]
+        if item.points is not None and len(item.points):
+            world = np.asarray(item.points) @ rot[0, g].T + pos[0, g]
             lows.append(world.min(axis=0))
             highs.append(world.max(axis=0))
         drawn.append(g)
