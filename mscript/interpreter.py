@@ -155,7 +155,8 @@ class Interpreter:
         self.warnings.extend(ctx.warnings)
         traj, timing_warnings = time_pieces(pieces, robot, rate=self.options.rate,
                                             velocity_scale=self.options.velocity_scale,
-                                            fastest=self.options.fastest)
+                                            fastest=self.options.fastest,
+                                            check_collisions=self.options.collision)
         self.warnings.extend(timing_warnings)
         self.warnings = self._dedupe(self.warnings)
         return self._validate(traj, robot)

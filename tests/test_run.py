@@ -94,8 +94,12 @@ def test_cli_writes_every_format_and_the_same_bytes_twice(tmp_path: Path) -> Non
     assert again.read_bytes() == outs[".csv"].read_bytes()
 
 
-# the raise turned 90 degrees about the forward axis brings the hand through the head
-COLLIDING = 'robot g1\naction up from "demos/raise_left.bvh" using left arm\nplay up rotate 90deg about x\n'
+# Both arms extended and turned 45 degrees towards the midline: the left hand
+# is driven into the pelvis and torso (the IK's keep-out volumes are soft:
+# they steer the arm away but cannot undo a target inside the body).
+COLLIDING = ('robot g1\naction shake from "demos/handshake.bvh" using right arm\n'
+             'behaviour cross:\n    together:\n        shake rotate 45deg\n'
+             '        shake mirror rotate -45deg\nplay cross\n')
 
 
 def test_an_arm_through_the_body_is_refused_and_nothing_written(tmp_path: Path) -> None:
@@ -108,7 +112,7 @@ def test_an_arm_through_the_body_is_refused_and_nothing_written(tmp_path: Path) 
     assert not list(tmp_path.glob(".out.csv*")), "no temporary file is left behind"
     errors = [l for l in r.stderr.splitlines() if ": error: " in l and "collide" in l]
     assert errors, r.stderr
-    assert any(l.startswith(f"{script}:3:6:") and "head_link" in l and "left_wrist" in l for l in errors), errors
+    assert any(l.startswith(f"{script}:4:5:") and " and " in l and "left_wrist" in l for l in errors), errors
     # an existing output is left untouched
     out.write_text("keep me")
     assert run_cli(str(script), "-o", str(out)).returncode == 1

@@ -297,7 +297,7 @@ def flatten(ir: L.MotionIR, ctx: BuildContext, trail: str = "", site: Span | Non
     if isinstance(ir, L.Together):
         children = [flatten(c, ctx, "", None) for c in ir.items]
         labels = " + ".join(p[0].label for p in children if p)
-        return [_merge_together(children, n_joints, _join(trail, f"together({labels})"), site or ir.span, ir)]
+        return [_merge_together(children, n_joints, _join(trail, f"together({labels})"), ir.span or site, ir)]
     if isinstance(ir, L.Retime):
         pieces = flatten(ir.child, ctx, trail, site)
         if ir.kind == "speed":
@@ -337,11 +337,76 @@ class _PathView:
         return float(self.times[-1] - self.times[0])
 
 
+#: Key frames of stochastic sources, in-process: content hash -> key-frame indices.
+_KEYFRAME_MEMO: dict[str, np.ndarray] = {}
+_KEYFRAME_CODE: list[bytes] = []
+
+
+def _keyframe_code_digest() -> bytes:
+    """A digest of the key-frame extractor's code (its package's sources), so a change invalidates the cache."""
+    if not _KEYFRAME_CODE:
+        import mscript.keyframes as kf
+
+        h = hashlib.sha256()
+        for f in sorted(Path(kf.__file__).parent.glob("*.py")):
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+        _KEYFRAME_CODE.append(h.digest())
+    return _KEYFRAME_CODE[0]
+
+
+def _source_keyframes(view: "_PathView", label: str, ctx: BuildContext):
+    """``extract_keyframes(view)``, cached in-process and on disk next to the retargeting cache
+    (``<cache>/keyframes/<key>.npy``: the key frames' indices), keyed by the piece's content
+    (times, postures, joint names, robot) and the extractor's code."""
+    from mscript.keyframes.motion import KeyframeMotion, extract_keyframes
+
+    h = hashlib.sha256()
+    h.update(_keyframe_code_digest())
+    for a in (np.ascontiguousarray(view.times, float), np.ascontiguousarray(view.q, float)):
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    h.update("\0".join((view.robot,) + tuple(view.joint_names)).encode())
+    key = h.hexdigest()
+    keys = _KEYFRAME_MEMO.get(key)
+    folder = getattr(ctx.cache, "folder", None) if ctx.cache is not None else None
+    file = Path(folder) / "keyframes" / f"{key}.npy" if folder is not None else None
+    if keys is None and file is not None and file.is_file():
+        try:
+            keys = np.load(file, allow_pickle=False).astype(np.int64)
+            if keys.ndim != 1 or len(keys) == 0 or keys.min() < 0 or keys.max() >= view.n_frames \
+                    or np.any(np.diff(keys) <= 0):
+                keys = None
+        except (OSError, ValueError):
+            keys = None
+    if keys is None:
+        kf = extract_keyframes(view, source=label)
+        keys = np.asarray(kf.indices, dtype=np.int64)
+        if file is not None:
+            try:
+                file.parent.mkdir(parents=True, exist_ok=True)
+                tmp = file.with_name(f"{file.name}.{id(keys)}.tmp")
+                with open(tmp, "wb") as fh:
+                    np.save(fh, keys)
+                tmp.replace(file)
+            except OSError:
+                pass
+        _KEYFRAME_MEMO[key] = keys
+        return kf
+    _KEYFRAME_MEMO[key] = keys
+    times = np.asarray(view.times, float)[keys] - float(view.times[0])
+    q = np.array(view.q[keys], dtype=float)
+    for a in (times, q):
+        a.setflags(write=False)
+    return KeyframeMotion(times=times, q=q, joint_names=tuple(view.joint_names), limbs=tuple(view.limbs),
+                          source=label, robot=view.robot, indices=keys, frames=view.n_frames)
+
+
 def learn_stochastic(ir: L.Stochastic, ctx: BuildContext):
     """The stochastic model of ``ir`` on ``ctx.robot`` (paper 5.2): key frames
-    of every source piece (paper 4.1), clustered with Gaussian ART, and the
-    transition graph. Returns ``(StochasticModel, driven (n_joints,) bool)``."""
-    from mscript.keyframes.motion import extract_keyframes
+    of every source piece (paper 4.1; cached, see :func:`_source_keyframes`),
+    clustered with Gaussian ART, and the transition graph. Returns
+    ``(StochasticModel, driven (n_joints,) bool)``."""
     from mscript.models.stochastic import learn
 
     robot = ctx.robot
@@ -352,7 +417,7 @@ def learn_stochastic(ir: L.Stochastic, ctx: BuildContext):
             if p.hold or len(p.times) < 3:
                 continue
             view = _PathView(robot.name, p.times - p.times[0], p.q, tuple(robot.joint_names), ())
-            sequences.append(extract_keyframes(view, source=p.label))
+            sequences.append(_source_keyframes(view, p.label, ctx))
             driven |= p.driven
     if not sequences:
         raise MscriptError(f"stochastic '{ir.name}' has no motion to learn from", ir.span)
@@ -363,7 +428,9 @@ def learn_stochastic(ir: L.Stochastic, ctx: BuildContext):
 
 
 def _stochastic(ir: L.Stochastic, ctx: BuildContext, trail: str, site: Span | None) -> Piece:
-    """A stochastic motion (paper 6.2): a seeded walk on the learned graph."""
+    """A stochastic motion (paper 6.2): a seeded walk on the learned graph, its key postures and the
+    moves between them kept clear of self-collision (:mod:`mscript.models.safety`)."""
+    from mscript.models.safety import Clearance
     from mscript.models.stochastic import generate_motion, resolve_seed
 
     model, driven = learn_stochastic(ir, ctx)
@@ -373,7 +440,12 @@ def _stochastic(ir: L.Stochastic, ctx: BuildContext, trail: str, site: Span | No
         ctx.warnings.append(Diagnostic(
             f"stochastic '{ir.name}' used seed {seed}", ir.span,
             f"add 'seed {seed}' to its block to get this motion again", "note"))
-    gen = generate_motion(model, ir.seconds, seed)
+    clearance = Clearance.for_model(ctx.robot, model, driven)
+    gen = generate_motion(model, ir.seconds, seed, clearance=clearance, initial=ctx.robot.standing_q)
+    if gen.stats.get("unsafe"):
+        ctx.warn(f"stochastic '{ir.name}': no collision-free posture found for every step; "
+                 "some key postures were accepted unchecked", ir.span,
+                 "try another seed, or a higher vigilance")
     return Piece(np.asarray(gen.times, float), np.array(gen.postures, float), driven,
                  _join(trail, ir.name), site or ir.span, keyframes=True)
 

@@ -55,10 +55,69 @@ def _keyframes(piece: Piece, robot) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(kf.times, float) + float(piece.times[0]), np.asarray(kf.q, float)
 
 
+#: Rate (Hz) at which a planned transition is checked for self-collision.
+TRANSITION_CHECK_RATE = 50.0
+
+
+def _transition_collides(seg, robot) -> bool:
+    """Whether a transition segment brings two bodies of ``robot`` together."""
+    from mscript.validate import check_collisions, collision_model
+
+    n = max(2, int(np.ceil(seg.duration * TRANSITION_CHECK_RATE)) + 1)
+    q, _, _ = seg.evaluate(np.linspace(0.0, seg.duration, n))
+    check = check_collisions(collision_model(robot), robot.model, np.asarray(q, float),
+                             TRANSITION_CHECK_RATE, margin=0.0, check_rate=TRANSITION_CHECK_RATE)
+    return bool(check.hits)
+
+
+def _waypoints(q0: np.ndarray, q1: np.ndarray, robot, limits) -> list[np.ndarray]:
+    """Candidate postures to go through when the direct move collides: the
+    standing posture, then the midpoint of the move with one moving arm
+    joint pushed 0.35 rad either way (in joint order), inside the limits."""
+    home = np.asarray(robot.standing_q, float)
+    mid = 0.5 * (q0 + q1)
+    lo, hi = np.asarray(limits.q_min, float), np.asarray(limits.q_max, float)
+    arm = sorted({i for limb in ("left_arm", "right_arm") for i in robot.limbs.get(limb, ())})
+    moving = [i for i in arm if abs(q1[i] - q0[i]) > 1e-3] or arm
+    out = [home]
+    for i in moving:
+        for sign in (1.0, -1.0):
+            w = mid.copy()
+            w[i] = np.clip(w[i] + sign * 0.35, lo[i], hi[i])
+            out.append(w)
+    return out
+
+
+def _safe_transition(q0, q1, limits, robot, label: str, check: bool) -> list:
+    """The shortest jerk-limited move from ``q0`` to ``q1`` — or, when that
+    straight move in joint space would make the robot hit itself, two moves
+    through the first candidate posture (:func:`_waypoints`) that keeps both
+    clear, so that no inserted move is what makes a motion unsafe. When none
+    does, the direct move is kept and validation reports it.
+    """
+    from mscript.timing import transition
+
+    direct = transition(q0, q1, limits, label=label, span=None)
+    if not check or not _transition_collides(direct, robot):
+        return [direct]
+    for w in _waypoints(np.asarray(q0, float), np.asarray(q1, float), robot, limits):
+        legs = []
+        for a, b in ((q0, w), (w, q1)):
+            if np.max(np.abs(np.asarray(b) - np.asarray(a))) > JOIN_TOLERANCE:
+                legs.append(transition(a, b, limits, label=f"{label} (around the body)", span=None))
+        if legs and not any(_transition_collides(leg, robot) for leg in legs):
+            return legs
+    return [direct]
+
+
 def time_pieces(pieces: list[Piece], robot, *, rate: float = 100.0, velocity_scale: float = 1.0,
-                fastest: bool = False):
-    """Time filled pieces on ``robot``; returns ``(Trajectory, warnings)``."""
-    from mscript.timing import Limits, sample, time_segment, transition
+                fastest: bool = False, check_collisions: bool = True):
+    """Time filled pieces on ``robot``; returns ``(Trajectory, warnings)``.
+
+    ``check_collisions``: plan around self-collisions in the inserted
+    transitions (see :func:`_safe_transition`).
+    """
+    from mscript.timing import Limits, sample, time_segment
 
     limits = Limits.from_robot(robot, velocity_scale)
     names = tuple(robot.joint_names)
@@ -70,9 +129,8 @@ def time_pieces(pieces: list[Piece], robot, *, rate: float = 100.0, velocity_sca
         start = piece.q[0]
         if np.max(np.abs(start - state)) > JOIN_TOLERANCE:
             last = lambda text: text.rsplit(" > ", 1)[-1]  # noqa: E731
-            segments.append(transition(state, start, limits,
-                                       label=f"the move from {last(prev_label)} to {last(piece.label)}",
-                                       span=None))
+            label = f"the move from {last(prev_label)} to {last(piece.label)}"
+            segments.extend(_safe_transition(state, start, limits, robot, label, check_collisions))
         if piece.hold:
             segments.append(hold_segment(start, piece.duration, names, piece.label, piece.span))
         else:
