@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
+
+from mscript.fileio import save_npz_atomic
 
 from mscript import __version__
 from mscript.retarget.path import JointPath
@@ -76,18 +77,7 @@ def save_path(path: JointPath, file: Path) -> None:
     for side in path.wrist_error:
         arrays[f"wrist_error_{side}"] = path.wrist_error[side]
         arrays[f"elbow_error_{side}"] = path.elbow_error[side]
-    file.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=file.name + ".", suffix=".tmp", dir=file.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-        os.replace(tmp, file)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    save_npz_atomic(file, **arrays)
 
 
 def load_path(file: Path) -> JointPath:

@@ -45,7 +45,6 @@ import hashlib
 import mmap
 import os
 import re
-import tempfile
 import threading
 import zlib
 from dataclasses import dataclass, field
@@ -535,17 +534,9 @@ def _crc(file: Path) -> tuple[int, int]:
 
 
 def _replace_atomically(folder: Path, target: Path, write: Callable[[str], None]) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=target.name + ".", suffix=".tmp", dir=folder)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, target)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    from mscript.fileio import replace_atomically
+
+    replace_atomically(target, write)
 
 
 def _pairs_of(gm: pin.GeometryModel) -> np.ndarray:

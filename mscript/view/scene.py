@@ -26,7 +26,6 @@ import base64
 import hashlib
 import os
 import re
-import tempfile
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -331,18 +330,9 @@ def _store_static(file: Path, key: str, st: _StaticScene) -> None:
         "points": np.vstack(pts) if pts else np.zeros((0, 3)),
     }
     try:
-        file.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=file.name + ".", suffix=".tmp", dir=file.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **arrays)
-            os.replace(tmp, file)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        from mscript.fileio import save_npz_atomic
+
+        save_npz_atomic(file, **arrays)
     except OSError:
         pass
 
