@@ -7,24 +7,31 @@ Per clip (retargeted to g1, cached; key frames from ``mscript.keyframes``):
 - clusters (Gaussian ART, per-joint geometric-mean match, features in
   spreads), key frames -> visits (consecutive repeats merged), the share of
   self-transitions among consecutive *key frames* (what merging removes);
-- TV: per 60 s generated motion, the total-variation distance between its
-  transition frequencies between visits and the learned walk
-  (:attr:`StochasticModel.walk`: the graph plus the source-end jumps), row by
-  row ``1/2 sum_j |f(j|i) - P(j|i)|`` weighted by how often the motion left
-  ``i``; mean over seeds 0-19, and the same on the 20 motions' transitions
-  pooled (the frequencies averaged over the seeds); target < 0.15;
+- TV (target < 0.15, seeds 0-19 x 60 s), two definitions, both reported:
+  *per motion*: for one generated motion, its transition frequencies between
+  visits against the learned walk (:attr:`StochasticModel.walk`: the graph
+  plus the source-end jumps), row by row ``1/2 sum_j |f(j|i) - P(j|i)|``
+  weighted by how often the motion left ``i``; the mean over the 20 seeds.
+  *pooled*: the same on the 20 motions' transition counts added together
+  (the frequencies averaged over the seeds);
 - whether every generated key posture lies within the demonstrated range of
   every joint (and the joint limits);
 - verbatim: the longest run of consecutive visits of a generated motion
   whose merged cluster sequence occurs in the source's merged cluster
   sequence (longest common substring), max and mean over the seeds, target <= 5;
-- time (dance): learning from the clip's key frames, generating 60 s and
-  timing it (``mscript.compose.timed.time_pieces``: toppra + ruckig + sampling
-  at 100 Hz), median of 5, one core; key-frame extraction from the cached
-  retargeted path is reported apart;
-- safety: ``--seeds-safety`` (default 100) seeds per clip, each generated,
-  timed and validated (``mscript.validate.validate``: limits,
-  self-collision, balance), counting violations by kind.
+- time (dance), one core, median of 5: key frames of the source (first
+  extraction, and from the key-frame cache ``mscript.compose._source_keyframes``:
+  in-process memo / disk), learning, the clearance set-up
+  (:meth:`mscript.models.safety.Clearance.for_model`), generating 60 s with
+  and without the clearance checks, and timing: a stochastic piece is key
+  frames already (``Piece.keyframes``), so ``mscript.timing.time_segment`` on
+  them plus ``mscript.timing.sample`` at 100 Hz (``time_pieces`` adds only the
+  move from standing); the 300 ms budget is learn + generate + timing;
+- safety: ``--seeds-safety`` (default 100) seeds per clip, each generated
+  with the clearance checks, timed and validated
+  (``mscript.validate.validate``: limits, self-collision, balance), counting
+  limit violations and self-collisions (and, apart, balance) and the seeds
+  with any.
 """
 
 from __future__ import annotations
@@ -44,12 +51,14 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mscript.compose import Piece  # noqa: E402
+from mscript.compose import BuildContext, Piece, _PathView, _source_keyframes  # noqa: E402
 from mscript.compose.timed import time_pieces  # noqa: E402
 from mscript.demos import read_demo  # noqa: E402
 from mscript.errors import MscriptError  # noqa: E402
 from mscript.keyframes.motion import extract_keyframes  # noqa: E402
 from mscript.models import DEFAULT_GAMMA, DEFAULT_VIGILANCE, generate_motion, learn, verbatim_run  # noqa: E402
+from mscript.models.safety import Clearance  # noqa: E402
+from mscript.timing import Limits, sample, time_segment  # noqa: E402
 from mscript.retarget import Cache, retarget  # noqa: E402
 from mscript.robots import load_robot  # noqa: E402
 from mscript.validate import validate  # noqa: E402
@@ -75,12 +84,13 @@ def tv_distance(counts: np.ndarray, walk: np.ndarray) -> float:
 
 def evaluate(name: str, keys, robot, vigilance: float, gamma: float, verbose: bool = True) -> dict:
     model = learn([keys], vigilance, gamma=gamma, lower=robot.lower, upper=robot.upper)
+    clearance = Clearance.for_model(robot, model)
     tvs, runs, inside, n_keys, n_visits = [], [], True, [], []
     pooled = np.zeros((model.k, model.k))
     q = np.asarray(keys.q)
     lo, hi = np.maximum(q.min(axis=0), robot.lower), np.minimum(q.max(axis=0), robot.upper)
     for seed in SEEDS:
-        g = generate_motion(model, DURATION, seed)
+        g = generate_motion(model, DURATION, seed, clearance=clearance, initial=robot.standing_q)
         c = transition_counts(g.visits, model.k)
         pooled += c
         tvs.append(tv_distance(c, model.walk))
@@ -99,7 +109,7 @@ def evaluate(name: str, keys, robot, vigilance: float, gamma: float, verbose: bo
               f"{len(model.sequences[0])} visits after merging repeats ({selfs:.0%} of consecutive key frames "
               f"were in the same cluster), {int(model.counts.sum())} transitions, "
               f"dead ends: {model.dead_ends.tolist() or 'none'}")
-        print(f"  60 s motions, seeds 0-19: {res['visits']:.0f} visits, {res['keys']:.0f} key frames each on average")
+        print(f"  60 s motions (with the clearance checks), seeds 0-19: {res['visits']:.0f} visits, {res['keys']:.0f} key frames each on average")
         print(f"  TV distance to the learned graph: mean per motion {res['tv']:.3f}, "
               f"20 motions pooled {res['tv_pooled']:.3f} (target < 0.15)")
         print(f"  all key postures within the demonstrated range of every joint (and the limits): {inside}")
@@ -109,40 +119,58 @@ def evaluate(name: str, keys, robot, vigilance: float, gamma: float, verbose: bo
 
 
 def piece_of(g, driven) -> Piece:
-    return Piece(np.asarray(g.times, float), np.array(g.postures, float), driven, "stochastic")
+    return Piece(np.asarray(g.times, float), np.array(g.postures, float), driven, "stochastic", keyframes=True)
 
 
-def timing(path, robot, vigilance: float, gamma: float) -> dict:
+def timing(path, robot, vigilance: float, gamma: float, cache) -> dict:
     """Median seconds of each stage on the dance, one core."""
-    driven = np.asarray(path.q).max(axis=0) - np.asarray(path.q).min(axis=0) > 1e-9
-    out: dict[str, list[float]] = {"keyframes": [], "learn": [], "generate": [], "time": []}
+    out: dict[str, list[float]] = {k: [] for k in ("keyframes", "keyframes_cached", "learn", "clearance",
+                                                   "generate_free", "generate", "time_segment", "sample")}
+    view = _PathView(robot.name, np.asarray(path.times) - path.times[0], np.asarray(path.q),
+                     tuple(robot.joint_names), ())
+    ctx = BuildContext(robot=robot, cache=cache)
+    limits = Limits.from_robot(robot)
     for seed in range(5):
         t0 = time.perf_counter()
-        keys = extract_keyframes(path)
+        extract_keyframes(path)
         t1 = time.perf_counter()
-        m = learn([keys], vigilance, gamma=gamma, lower=robot.lower, upper=robot.upper)
+        keys = _source_keyframes(view, "dance", ctx)
         t2 = time.perf_counter()
-        g = generate_motion(m, DURATION, seed)
+        m = learn([keys], vigilance, gamma=gamma, lower=robot.lower, upper=robot.upper)
         t3 = time.perf_counter()
+        clearance = Clearance.for_model(robot, m)
+        t4 = time.perf_counter()
+        generate_motion(m, DURATION, seed)
+        t5 = time.perf_counter()
+        g = generate_motion(m, DURATION, seed, clearance=clearance, initial=robot.standing_q)
+        t6 = time.perf_counter()
         try:
-            time_pieces([piece_of(g, driven)], robot)
+            seg = time_segment(np.array(g.postures), np.array(g.times), limits, label="stochastic")
+            t7 = time.perf_counter()
+            sample([seg], limits, rate=100.0, robot_name=robot.name)
         except MscriptError as exc:
             print(f"  (timing seed {seed} failed: {exc})")
-        t4 = time.perf_counter()
-        for key, dt in zip(out, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+            t7 = time.perf_counter()
+        t8 = time.perf_counter()
+        for key, dt in zip(out, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t7 - t6, t8 - t7)):
             out[key].append(dt)
     return {k: statistics.median(v) for k, v in out.items()}
 
 
-def safety(keys, path, robot, vigilance: float, gamma: float, n: int) -> tuple[Counter, int, float]:
-    """Violations by kind over ``n`` seeds (generate, time, validate); seeds with any; seconds per seed."""
+def safety(keys, robot, vigilance: float, gamma: float, n: int) -> tuple[Counter, int, int, float, Counter]:
+    """Over ``n`` seeds (generate with the clearance checks, time, validate): violations by kind, seeds
+    with a limit violation or self-collision, seeds with a balance violation, seconds per seed, and the
+    generation's clearance statistics summed."""
     model = learn([keys], vigilance, gamma=gamma, lower=robot.lower, upper=robot.upper)
-    driven = np.asarray(path.q).max(axis=0) - np.asarray(path.q).min(axis=0) > 1e-9
+    clearance = Clearance.for_model(robot, model)
+    driven = model.active
     kinds: Counter = Counter()
-    bad = 0
+    stats: Counter = Counter()
+    bad = unbalanced = 0
     t0 = time.perf_counter()
     for seed in range(n):
-        g = generate_motion(model, DURATION, seed)
+        g = generate_motion(model, DURATION, seed, clearance=clearance, initial=robot.standing_q)
+        stats.update(dict(g.stats))
         try:
             traj, _ = time_pieces([piece_of(g, driven)], robot)
         except MscriptError as exc:
@@ -152,8 +180,9 @@ def safety(keys, path, robot, vigilance: float, gamma: float, n: int) -> tuple[C
         report = validate(traj, robot)
         for v in report.violations:
             kinds[v.kind] += 1
-        bad += bool(report.violations)
-    return kinds, bad, (time.perf_counter() - t0) / max(n, 1)
+        bad += any(v.kind != "balance" for v in report.violations)
+        unbalanced += any(v.kind == "balance" for v in report.violations)
+    return kinds, bad, unbalanced, (time.perf_counter() - t0) / max(n, 1), stats
 
 
 def main() -> int:
@@ -176,18 +205,26 @@ def main() -> int:
         print(f"\n{name} ({file}, {path.duration:.1f} s, {path.n_frames} frames)")
         evaluate(name, keys, robot, args.vigilance, args.gamma)
 
-    t = timing(data["dance"][1], robot, args.vigilance, args.gamma)
-    total = t["learn"] + t["generate"] + t["time"]
-    print(f"\ndance, one core, median of 5: key frames from the cached retargeted path {t['keyframes'] * 1e3:.0f} ms; "
-          f"learn {t['learn'] * 1e3:.1f} ms + generate 60 s {t['generate'] * 1e3:.1f} ms + timing "
-          f"(time_pieces) {t['time'] * 1e3:.0f} ms = {total * 1e3:.0f} ms (budget 300 ms; with key frames "
-          f"{(total + t['keyframes']) * 1e3:.0f} ms)")
+    t = timing(data["dance"][1], robot, args.vigilance, args.gamma, cache)
+    budget = t["learn"] + t["generate"] + t["time_segment"] + t["sample"]
+    print(f"\ndance, 60 s, one core, median of 5 (ms):")
+    print(f"  key frames of the 63 s source: first extraction {t['keyframes'] * 1e3:.0f}, "
+          f"from the key-frame cache {t['keyframes_cached'] * 1e3:.2f}")
+    print(f"  learn {t['learn'] * 1e3:.1f} + generate {t['generate'] * 1e3:.0f} (with the clearance checks; "
+          f"{t['generate_free'] * 1e3:.1f} without; clearance set-up {t['clearance'] * 1e3:.0f} more) "
+          f"+ timing: time_segment {t['time_segment'] * 1e3:.0f} + sample {t['sample'] * 1e3:.0f} "
+          f"= {budget * 1e3:.0f} ms (budget 300 ms)")
 
     if args.seeds_safety:
         for name, (keys, path) in data.items():
-            kinds, bad, per = safety(keys, path, robot, args.vigilance, args.gamma, args.seeds_safety)
-            print(f"{name}: {args.seeds_safety} seeds generated, timed and validated: {bad} with violations "
-                  f"{dict(kinds) or ''}({per:.2f} s per seed)")
+            kinds, bad, unbalanced, per, stats = safety(keys, robot, args.vigilance, args.gamma, args.seeds_safety)
+            limits_n = sum(v for k, v in kinds.items() if k in ("position", "velocity", "acceleration", "jerk"))
+            print(f"{name}: {args.seeds_safety} seeds generated (clearance checks), timed and validated: "
+                  f"{limits_n} limit violations, {kinds.get('collision', 0)} self-collisions "
+                  f"({bad} seeds with either); balance: {kinds.get('balance', 0)} ({unbalanced} seeds); "
+                  f"other: {dict((k, v) for k, v in kinds.items() if k.startswith('timing')) or 'none'} "
+                  f"({per:.2f} s per seed)")
+            print(f"  clearance, summed over the seeds: {dict(stats)}")
 
     if args.sweep:
         print("\nsweep: clip, gamma, vigilance -> clusters, TV mean/pooled, verbatim max/mean")

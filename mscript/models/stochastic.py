@@ -21,11 +21,26 @@ sequence: key times and key postures of one demo or action):
 Generation (:func:`generate`, paper 6.2): a start cluster, then each next
 cluster drawn from the current one's outgoing transition probabilities
 (with a limit on verbatim copies of the sources, below); per visit one
-observed run of that cluster is drawn (its dwell and move), its entry posture
-from the cluster's Gaussian and its exit posture = entry + move (a visit
-with dwell 0 is one key frame), all kept inside the joint limits and the
-demonstrated range of every joint; every interval drawn uniformly from the
-intervals observed on that edge; until the requested duration is reached.
+observed run of that cluster is drawn and **replayed from a drawn entry
+posture**: its entry is the run's demonstrated entry plus noise from the
+cluster's spread, and every key frame of the run follows at the run's
+offsets, entry + the run's demonstrated deltas (all kept inside the joint
+limits and the demonstrated range of every joint); every interval drawn
+uniformly from the intervals observed on that edge; until the requested
+duration is reached. (Replaying only a run's first and last key frame left
+seconds-long gaps between fast moves, and the timing stage's C2 spline
+through them swung by up to 13 rad.)
+
+**Safety** (``clearance=``, a :class:`mscript.models.safety.Clearance`):
+each visit's key postures must keep the key margin between every pair of
+bodies and the straight moves between consecutive ones the chord margin;
+a visit that does not is redrawn (:data:`POSTURE_REDRAWS` entry draws),
+then the cluster's demonstrated runs are tried noise-free, then the cluster
+is excluded at that step and the next cluster redrawn (backtracking as for
+the verbatim limit). Last, the spline the timing stage will play through the
+key postures is checked; where it comes closer than the path margin, the
+chord's midpoint is inserted as a key frame (:data:`PATH_ROUNDS` rounds).
+Every draw still comes from the one seeded generator.
 
 **Posture features and scale.** Gaussian ART sees the joints that *shape*
 the motion, each in units of its own demonstrated spread: a joint's spread
@@ -86,7 +101,7 @@ again to repeat a motion.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Mapping, Sequence
 
@@ -124,6 +139,12 @@ LIMIT_MARGIN = 0.01
 SPEED_QUANTILE = 0.9
 #: Redraws of an out-of-range joint value before it is clipped.
 RESAMPLE_ROUNDS = 8
+#: With a clearance check: draws of a visit's entry before the cluster's demonstrated runs are tried.
+POSTURE_REDRAWS = 6
+#: With a clearance check: rounds of key frames inserted where the timed spline comes too close.
+PATH_ROUNDS = 6
+#: Key intervals on either side of an inserted key frame checked again in the next round.
+PATH_RECHECK = 3
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -192,6 +213,10 @@ class StochasticModel:
             ``c`` (0: a single key frame), in order.
         moves: ``c`` -> ``(r, d)`` rad, each visit's last minus first key posture.
         entries: ``c`` -> ``(r, d)`` rad, each visit's first key posture.
+        runs: ``c`` -> per observed visit ``(offsets (n,) s, deltas (n, d) rad)``: every key
+            frame of the visit, seconds after its first and posture minus its first
+            (``offsets[0] == 0``, ``deltas[0] == 0``; ``offsets[-1]`` is the dwell,
+            ``deltas[-1]`` the move). Generation replays them from the drawn entry.
         sequences: per source, ``(v_i,)`` int, its merged cluster sequence (one entry per visit).
         keyframe_sequences: per source, ``(k_i,)`` int, the cluster of every key frame.
         demo_min, demo_max: ``(d,)`` rad, the demonstrated range of every joint.
@@ -220,6 +245,7 @@ class StochasticModel:
     dwells: Mapping[int, np.ndarray]
     moves: Mapping[int, np.ndarray]
     entries: Mapping[int, np.ndarray]
+    runs: Mapping[int, tuple[tuple[np.ndarray, np.ndarray], ...]]
     sequences: tuple[np.ndarray, ...]
     keyframe_sequences: tuple[np.ndarray, ...]
     demo_min: np.ndarray
@@ -287,6 +313,10 @@ class Generated:
             (a visit with a dwell gives two key frames of its cluster).
         visits: ``(v,)`` int, the merged cluster sequence (one entry per visit).
         seed: the seed used (an int, also when a fresh one was chosen).
+        stats: what the clearance check did: ``redraws`` (entry postures drawn again),
+            ``fallbacks`` (demonstrated runs used), ``bans`` (clusters excluded at a step),
+            ``backtracks``, ``inserted`` (key frames added on the spline), ``unsafe``
+            (1 when the search gave up and accepted unchecked postures).
     """
 
     times: np.ndarray
@@ -294,6 +324,7 @@ class Generated:
     cluster_ids: np.ndarray
     visits: np.ndarray
     seed: int
+    stats: Mapping[str, int] = field(default_factory=lambda: MappingProxyType({}))
 
 
 def _source_arrays(source: Any, index: int) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
@@ -410,6 +441,7 @@ def learn(sequences: Sequence[Any], vigilance: float = DEFAULT_VIGILANCE, *,
     dwell_l: list[list[float]] = [[] for _ in range(k)]
     move_l: list[list[np.ndarray]] = [[] for _ in range(k)]
     entry_l: list[list[np.ndarray]] = [[] for _ in range(k)]
+    run_l: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(k)]
     for (times, q, _), a, b in zip(sources, bounds[:-1], bounds[1:]):
         lab = labels[a:b]
         key_seqs.append(_readonly(lab))
@@ -419,6 +451,7 @@ def learn(sequences: Sequence[Any], vigilance: float = DEFAULT_VIGILANCE, *,
             dwell_l[int(c)].append(float(times[l] - times[f]))
             move_l[int(c)].append(q[l] - q[f])
             entry_l[int(c)].append(q[f])
+            run_l[int(c)].append((_readonly(times[f:l + 1] - times[f]), _readonly(q[f:l + 1] - q[f])))
         src_l.append(states[:-1])
         dst_l.append(states[1:])
         dt_l.append(times[first[1:]] - times[last[:-1]])
@@ -435,6 +468,7 @@ def learn(sequences: Sequence[Any], vigilance: float = DEFAULT_VIGILANCE, *,
     dwells = MappingProxyType({c: _readonly(np.asarray(dwell_l[c])) for c in range(k)})
     moves = MappingProxyType({c: _readonly(np.asarray(move_l[c]).reshape(-1, d)) for c in range(k)})
     entries = MappingProxyType({c: _readonly(np.asarray(entry_l[c]).reshape(-1, d)) for c in range(k)})
+    runs = MappingProxyType({c: tuple(run_l[c]) for c in range(k)})
 
     vel = [np.abs(np.diff(q, axis=0)) / np.diff(t)[:, None] for t, q, _ in sources if len(t) > 1]
     speed = np.quantile(np.concatenate(vel), SPEED_QUANTILE, axis=0)
@@ -453,7 +487,7 @@ def learn(sequences: Sequence[Any], vigilance: float = DEFAULT_VIGILANCE, *,
     return StochasticModel(
         clusters=clusters, means=_readonly(means), stds=_readonly(stds), counts=_readonly(counts),
         transitions=_readonly(transitions), ends=_readonly(ends), jumps=_readonly(jumps), walk=_readonly(walk),
-        start=_readonly(start), intervals=intervals, dwells=dwells, moves=moves, entries=entries, sequences=tuple(seqs),
+        start=_readonly(start), intervals=intervals, dwells=dwells, moves=moves, entries=entries, runs=runs, sequences=tuple(seqs),
         keyframe_sequences=tuple(key_seqs), demo_min=_readonly(demo_min), demo_max=_readonly(demo_max),
         lower=_readonly(_limits(lower, d, -np.inf, "lower")), upper=_readonly(_limits(upper, d, np.inf, "upper")),
         active=_readonly(active), features=_readonly(features), center=_readonly(center),
@@ -515,26 +549,35 @@ def _pick(cum: np.ndarray, x: float) -> int:
 
 def generate_motion(model: StochasticModel, duration_s: float, seed: int | None = None,
                     lower: np.ndarray | None = None, upper: np.ndarray | None = None, *,
-                    start: int | None = None, max_verbatim: int | None = DEFAULT_MAX_VERBATIM) -> Generated:
+                    start: int | None = None, max_verbatim: int | None = DEFAULT_MAX_VERBATIM,
+                    clearance: Any = None, initial: np.ndarray | None = None) -> Generated:
     """Walk the model's graph for ``duration_s`` seconds (paper 6.2).
 
     Args:
         model: a learned :class:`StochasticModel`.
-        duration_s: seconds, ``> 0``; the last key frame is the first at or
-            after it.
+        duration_s: seconds, ``> 0``; the last visit is the first to reach it.
         seed: for ``Generator(PCG64(seed))``; None: a fresh one (in the result).
         lower, upper: ``(d,)`` joint limits, rad; default: the model's.
             Postures stay inside them and inside the demonstrated range.
         start: the first cluster; None: drawn from the start distribution.
         max_verbatim: the longest run of the merged cluster sequence allowed
             to copy a source's (see the module docs); None: no limit.
+        clearance: a :class:`mscript.models.safety.Clearance` for the robot
+            (postures are its ``(n_joints,)`` vectors), or None: no collision
+            checks. With it, every key posture keeps the key margin, every move
+            between consecutive key postures the chord margin, and the spline
+            the timing stage plays through them the path margin (see the
+            module docs: redraws, demonstrated fallbacks, bans, inserted key frames).
+        initial: ``(d,)`` rad, where the robot is before the motion (the move
+            from it to the first key posture is checked too); None: not checked.
 
     Draws, in this order: the start cluster (one uniform, unless given) and
-    its visit's run (one uniform); then per step three uniforms: the next
-    cluster, the interval, the run of the next visit; then the entry
-    postures as one ``(v, d)`` standard-normal block; then, for up to
-    :data:`RESAMPLE_ROUNDS` rounds, a redraw of every entry value outside its
-    bounds; values still outside (and exit postures) are clipped.
+    its visit's run (one uniform), then that visit's entry noise; then per
+    step three uniforms (the next cluster, the interval, the run of the next
+    visit) and the next visit's entry noise: a ``(d,)`` standard-normal vector,
+    then for up to :data:`RESAMPLE_ROUNDS` rounds a redraw of every value
+    outside its bounds (the rest clipped); a posture redrawn for clearance
+    draws again in the same way.
     """
     duration_s = float(duration_s)
     if not (duration_s > 0 and np.isfinite(duration_s)):
@@ -566,89 +609,183 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
     # The sources' merged sequences, one array with -1 between sources, for the verbatim limit.
     src = np.concatenate([np.r_[s, -1] for s in model.sequences]).astype(np.int64)
     limit = None if max_verbatim is None else int(max_verbatim)
-
     rng = np.random.Generator(np.random.PCG64(seed))
-    c = int(start) if start is not None else _pick(np.cumsum(model.start), rng.random())
+    stats = {"redraws": 0, "fallbacks": 0, "bans": 0, "backtracks": 0, "inserted": 0, "unsafe": 0}
+    forced = [False]  # once the search is exhausted, postures are accepted unchecked
+
+    def draw_entry(c: int, r: int) -> np.ndarray:
+        mean = model.entries[c][r]
+        std = NOISE_FRACTION * model.stds[c]
+        q = mean + std * rng.standard_normal(d)
+        for _ in range(RESAMPLE_ROUNDS):
+            bad = (q < lo) | (q > hi)
+            n_bad = int(bad.sum())
+            if not n_bad:
+                break
+            q[bad] = mean[bad] + std[bad] * rng.standard_normal(n_bad)
+        return np.clip(q, lo, hi)
+
+    def keys_of(c: int, r: int, entry: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        offsets, deltas = model.runs[c][r]
+        q = np.clip(entry[None, :] + deltas, lo, hi)
+        q[0] = entry
+        return np.asarray(offsets, float), q
+
+    def check(q: np.ndarray, prev, key_level: str):
+        """Distances of every key posture if ``q`` (and the move from ``prev``) is clear, else None."""
+        dist = []
+        for x in q:
+            ok, dx = clearance.posture_clear(x, key_level)
+            if not ok:
+                return None
+            dist.append(dx)
+        if prev is not None and not clearance.chord_clear(prev[0], prev[1], q[0], dist[0]):
+            return None
+        for i in range(1, len(q)):
+            if not clearance.chord_clear(q[i - 1], dist[i - 1], q[i], dist[i]):
+                return None
+        return dist
+
+    def place(c: int, r: int, prev):
+        """``(run, offsets, key postures, distances or None)`` of a visit of ``c`` from the drawn run ``r``,
+        or None when no clear placement was found."""
+        if clearance is None or forced[0]:
+            off, q = keys_of(c, r, draw_entry(c, r))
+            return r, off, q, None
+        for attempt in range(POSTURE_REDRAWS):
+            off, q = keys_of(c, r, draw_entry(c, r))
+            dist = check(q, prev, "key")
+            if dist is not None:
+                stats["redraws"] += attempt
+                return r, off, q, dist
+        stats["redraws"] += POSTURE_REDRAWS
+        # The demonstrated runs of the cluster, noise-free (they came from a validated retargeting).
+        for j in range(n_runs[c]):
+            rr = (r + j) % n_runs[c]
+            off, q = keys_of(c, rr, np.clip(model.entries[c][rr], lo, hi))
+            dist = check(q, prev, "chord")
+            if dist is not None:
+                stats["fallbacks"] += 1
+                return rr, off, q, dist
+        return None
+
+    init = None
+    if clearance is not None and initial is not None:
+        init = (np.asarray(initial, float), clearance.distances(initial))
+
+    # The first visit: from the start distribution, another start where no clear posture was found.
+    start_bans = np.zeros(k, dtype=bool)
+    while True:
+        if start is not None:
+            c = int(start)
+        else:
+            p0 = model.start * ~start_bans
+            if p0.sum() == 0:
+                p0 = np.where(~start_bans, 1.0, 0.0)
+            if p0.sum() == 0:
+                forced[0] = True
+                start_bans[:] = False
+                p0 = model.start
+            c = _pick(np.cumsum(p0 / p0.sum()), rng.random())
+        r0 = min(int(rng.random() * n_runs[c]), n_runs[c] - 1)
+        placed = place(c, r0, init)
+        if placed is not None:
+            break
+        stats["bans"] += 1
+        if start is not None:
+            forced[0] = True
+        start_bans[c] = True
+
     visits = [c]
-    runs = [min(int(rng.random() * n_runs[c]), n_runs[c] - 1)]
-    gaps = [0.0]  # interval before each visit (0 before the first)
-    ends_at = [float(model.dwells[c][runs[0]])]  # time at the end of each visit
+    placements = [placed]            # per visit: (run, offsets, key postures, distances)
+    begins = [0.0]                   # time of each visit's first key frame
+    ends_at = [float(placed[1][-1])]  # time of each visit's last key frame
     matches = [(src == c).astype(np.int64)]  # per visit: length of the copied run ending at each source position
-    bans = [np.zeros(k, dtype=bool)]  # per visit: successors excluded by backtracking
+    bans = [np.zeros(k, dtype=bool)]  # per visit: successors excluded by backtracking or clearance
     backtracks = 0
     while ends_at[-1] < duration_s:
         u = rng.random(3)
         c = visits[-1]
         p = walk[c]
+        banned = bans[-1].copy()
         if limit is not None:
             cand = np.r_[0, matches[-1][:-1]] + 1
             ext = np.zeros(k, dtype=np.int64)  # the copied run's length if the next visit were j
             np.maximum.at(ext, src[src >= 0], cand[src >= 0])
-            banned = (ext > limit) | bans[-1]
-            if banned.any():
-                p = p * ~banned
-                if p.sum() == 0:  # every learned edge copies: jump instead
-                    p = model.jumps[c] * ~banned
-                if p.sum() == 0:
-                    if len(visits) > 1 and backtracks < MAX_BACKTRACKS:
-                        # A corner: every way on copies the source. Undo the last visit, exclude it, redraw.
-                        backtracks += 1
-                        bad = visits.pop()
-                        for stack in (runs, gaps, ends_at, matches, bans):
-                            stack.pop()
-                        bans[-1] = bans[-1].copy()
-                        bans[-1][bad] = True
-                        continue
-                    p = walk[c]  # out of backtracks: copying allowed for this step
+            banned |= ext > limit
+        if banned.any():
+            p = p * ~banned
+            if p.sum() == 0:  # every learned edge is excluded: jump instead
+                p = model.jumps[c] * ~banned
+            if p.sum() == 0:
+                if len(visits) > 1 and backtracks < MAX_BACKTRACKS:
+                    # A corner: every way on copies the source or collides. Undo the last visit,
+                    # exclude it, redraw.
+                    backtracks += 1
+                    bad = visits.pop()
+                    for stack in (placements, begins, ends_at, matches, bans):
+                        stack.pop()
+                    bans[-1] = bans[-1].copy()
+                    bans[-1][bad] = True
+                    continue
+                p = walk[c]  # out of backtracks: copying (and, with clearance, anything) allowed
+                if clearance is not None and backtracks >= MAX_BACKTRACKS:
+                    forced[0] = True
         nxt = _pick(np.cumsum(p / p.sum()), u[0])
         edge = model.intervals.get((c, nxt))
         ivals = edge if edge is not None else pooled
         gap = float(ivals[min(int(u[1] * len(ivals)), len(ivals) - 1)])
         run = min(int(u[2] * n_runs[nxt]), n_runs[nxt] - 1)
+        prev = placements[-1]
+        placed = place(nxt, run, None if prev[3] is None else (prev[2][-1], prev[3][-1]))
+        if placed is None:  # no clear posture of nxt from here: exclude it at this step
+            stats["bans"] += 1
+            bans[-1] = bans[-1].copy()
+            bans[-1][nxt] = True
+            continue
+        # An interval is at least what the move between the two postures takes at the demonstrated speed.
+        gap = max(gap, float(np.max(np.abs(placed[2][0] - prev[2][-1]) / model.speed)))
         visits.append(nxt)
-        runs.append(run)
-        gaps.append(gap)
-        ends_at.append(ends_at[-1] + gap + float(model.dwells[nxt][run]))
+        placements.append(placed)
+        begins.append(ends_at[-1] + gap)
+        ends_at.append(begins[-1] + float(placed[1][-1]))
         matches.append(np.where(src == nxt, np.r_[0, matches[-1][:-1]] + 1, 0) if limit is not None else matches[-1])
         bans.append(np.zeros(k, dtype=bool))
+    stats["backtracks"] = backtracks
+    stats["unsafe"] = int(forced[0])
     v = np.asarray(visits, dtype=np.int64)
 
-    # Entry postures: the drawn run's demonstrated entry, varied by NOISE_FRACTION of the cluster's
-    # standard deviation (a kernel estimate of the cluster's distribution: joints stay coordinated).
-    mean = np.array([model.entries[c][r] for c, r in zip(v, runs)])
-    std = NOISE_FRACTION * model.stds[v]
-    q = mean + std * rng.standard_normal(mean.shape)
-    for _ in range(RESAMPLE_ROUNDS):
-        bad = (q < lo) | (q > hi)
-        n_bad = int(bad.sum())
-        if not n_bad:
-            break
-        q[bad] = mean[bad] + std[bad] * rng.standard_normal(n_bad)
-    q = np.clip(q, lo, hi)
-
-    # Key frames: each visit's entry, and its exit (entry + the run's move) when it dwells.
-    # An interval is at least what the move between the two postures takes at the demonstrated speed.
-    times_l, q_l, ids_l = [], [], []
-    t = 0.0
-    used = 0
-    for i, (c, r) in enumerate(zip(v, runs)):
-        if i:
-            if times_l[-1] >= duration_s:  # stretched past the duration: the rest is not needed
+    times = np.concatenate([b + pl[1] for b, pl in zip(begins, placements)])
+    q = np.concatenate([pl[2] for pl in placements])
+    ids = np.concatenate([np.full(len(pl[1]), c, dtype=np.int64) for c, pl in zip(v, placements)])
+    if clearance is not None:
+        # The curve the timing stage plays (the spline through the key postures) must keep the path
+        # margin too: where it does not, the chord's midpoint (clear) becomes a key frame, which pulls
+        # the spline onto the chord.
+        dist = []
+        for pl in placements:
+            dist.extend(pl[3] if pl[3] is not None else [clearance.distances(x) for x in pl[2]])
+        only = None
+        for _ in range(PATH_ROUNDS):
+            bad = clearance.path_clear(times, q, dist, only)
+            if not len(bad):
                 break
-            t += max(gaps[i], float(np.max(np.abs(q[i] - q_l[-1]) / model.speed)))
-        times_l.append(t)
-        q_l.append(q[i])
-        ids_l.append(c)
-        dwell = float(model.dwells[c][r])
-        if dwell > 0:
-            t += dwell
-            times_l.append(t)
-            q_l.append(np.clip(q[i] + model.moves[c][r], lo, hi))
-            ids_l.append(c)
-        used = i + 1
-    v = v[:used]
-    return Generated(times=_readonly(np.asarray(times_l)), postures=_readonly(np.asarray(q_l)),
-                     cluster_ids=_readonly(np.asarray(ids_l, dtype=np.int64)), visits=_readonly(v), seed=seed)
+            stats["inserted"] += len(bad)
+            mid_t = 0.5 * (times[bad] + times[bad + 1])
+            mid_q = 0.5 * (q[bad] + q[bad + 1])
+            at = bad + 1
+            times = np.insert(times, at, mid_t)
+            q = np.insert(q, at, mid_q, axis=0)
+            ids = np.insert(ids, at, ids[bad])
+            for j, x in zip(at[::-1], mid_q[::-1]):
+                dist.insert(int(j), clearance.distances(x))
+            # The spline changes mostly next to the new key frames: check those intervals again.
+            new_at = at + np.arange(len(at))
+            only = (new_at[:, None] + np.arange(-PATH_RECHECK - 1, PATH_RECHECK + 1)[None, :]).ravel()
+        else:
+            stats["unsafe"] += int(len(clearance.path_clear(times, q, dist, only)) > 0)
+    return Generated(times=_readonly(times), postures=_readonly(q), cluster_ids=_readonly(ids),
+                     visits=_readonly(v), seed=seed, stats=MappingProxyType(stats))
 
 
 def generate(model: StochasticModel, duration_s: float, seed: int | None = None,
