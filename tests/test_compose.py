@@ -99,3 +99,17 @@ def test_trim_past_the_end_warns(g1, cache, tmp_path) -> None:
     (p,), ctx = pieces_of(text, g1, cache, tmp_path)
     assert any("lasts only" in w.message for w in ctx.warnings)
     assert p.duration < 2.0
+
+
+def test_stochastic_motion_lasts_what_was_asked(tmp_path) -> None:
+    import mscript
+
+    text = ('robot g1\nstochastic jabs for 12s:\n    learn from "demos/boxing.bvh"\n    seed 3\n'
+            'play jabs\n')
+    interp = mscript.Interpreter(robot="g1", collision=False)
+    traj = interp.run_text(text, str(tmp_path / "x.motion"))
+    gen = next(iv for iv in traj.source_map if iv.label == "jabs")
+    # the generated piece itself: as long as asked, even where the limits slow the walk down
+    assert 12.0 * 0.9 <= gen.end - gen.start <= 12.0 * 1.1
+    again = interp.run_text(text, str(tmp_path / "x.motion"))
+    assert np.array_equal(again.q, traj.q)  # same seed, same motion

@@ -52,6 +52,8 @@ class Piece:
         keyframes: True when ``q`` already holds key postures (a stochastic
             motion); otherwise timing first reduces the dense frames to key
             frames (paper 4.1).
+        target: seconds the *timed* piece should last (``stochastic NAME for
+            60s``); timing ends the piece at the key frame that reaches it.
     """
 
     times: np.ndarray
@@ -61,6 +63,7 @@ class Piece:
     span: Span | None = None
     hold: bool = False
     keyframes: bool = False
+    target: float | None = None
 
     @property
     def duration(self) -> float:
@@ -447,7 +450,7 @@ def _stochastic(ir: L.Stochastic, ctx: BuildContext, trail: str, site: Span | No
                  "some key postures were accepted unchecked", ir.span,
                  "try another seed, or a higher vigilance")
     return Piece(np.asarray(gen.times, float), np.array(gen.postures, float), driven,
-                 _join(trail, ir.name), site or ir.span, keyframes=True)
+                 _join(trail, ir.name), site or ir.span, keyframes=True, target=float(ir.seconds))
 
 
 def fill(pieces: list[Piece], start: np.ndarray) -> list[Piece]:

@@ -110,6 +110,24 @@ def _safe_transition(q0, q1, limits, robot, label: str, check: bool) -> list:
     return [direct]
 
 
+def _to_length(seg, times, q, piece: Piece, limits, fastest: bool, time_segment):
+    """A generated motion timed to last its requested length: where the
+    limits slow the walk down, it ends at the key frame that reaches the
+    length (at most two re-timings); a walk already short enough is kept."""
+    target = float(piece.target)
+    for _ in range(2):
+        if seg.duration <= target * 1.02 or len(times) <= 3:
+            break
+        ratio = seg.duration / max(times[-1] - times[0], 1e-9)
+        keep = int(np.searchsorted(times - times[0], target / ratio, side="right")) + 1
+        keep = min(max(keep, 3), len(times))
+        if keep == len(times):
+            break
+        times, q = times[:keep], q[:keep]
+        seg = time_segment(q, times, limits, fastest=fastest, label=piece.label, span=piece.span)
+    return seg, q
+
+
 def time_pieces(pieces: list[Piece], robot, *, rate: float = 100.0, velocity_scale: float = 1.0,
                 fastest: bool = False, check_collisions: bool = True):
     """Time filled pieces on ``robot``; returns ``(Trajectory, warnings)``.
@@ -136,9 +154,11 @@ def time_pieces(pieces: list[Piece], robot, *, rate: float = 100.0, velocity_sca
         else:
             times, q = _keyframes(piece, robot)
             seg = time_segment(q, times, limits, fastest=fastest, label=piece.label, span=piece.span)
+            if piece.target is not None:
+                seg, q = _to_length(seg, times, q, piece, limits, fastest, time_segment)
             warnings.extend(seg.warnings)
             segments.append(seg)
-        state = piece.q[-1]
+        state = np.asarray(segments[-1].q_end, float)
         prev_label = piece.label
     if not segments:
         segments.append(hold_segment(state, 0.5, names, "standing", None))
