@@ -35,6 +35,7 @@ Forward kinematics of the result gives the per-frame tracking errors.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Callable, Mapping, Sequence
@@ -220,40 +221,55 @@ class ArmProblem:
         """
         m, d = self.model, self.data
         pin.computeJointJacobians(m, d, q)
-        pin.updateFramePlacements(m, d)
-        oMf = d.oMf
+        uf, gFJ, LWA = pin.updateFramePlacement, pin.getFrameJacobian, pin.LOCAL_WORLD_ALIGNED
         _, fe, fw = self.frames
         we = weight / self.upper_length
-        k = len(q)
-        r = np.zeros(self.n_rows)
-        J = np.zeros((self.n_rows, k))
-        r[:3] = (wrist - oMf[fw].translation) / self.length
-        r[3:6] = (elbow_point - oMf[fe].translation) * we
-        LWA = pin.LOCAL_WORLD_ALIGNED
-        J[:3] = pin.getFrameJacobian(m, d, fw, LWA)[:3] / self.length
-        J[3:6] = pin.getFrameJacobian(m, d, fe, LWA)[:3] * we
-        if self.cp_frames:
-            va = self.vol_a if vol_a is None else vol_a
-            ab = (self.vol_b if vol_b is None else vol_b) - va
-            pts = np.array([oMf[f].translation for f in self.cp_frames])
+        length = self.length
+        n_rows = self.n_rows
+        r = np.zeros(n_rows)
+        J = np.zeros((n_rows, len(q)))
+        r[:3] = (wrist - uf(m, d, fw).translation) / length
+        r[3:6] = (elbow_point - uf(m, d, fe).translation) * we
+        J[:3] = gFJ(m, d, fw, LWA)[:3] / length
+        J[3:6] = gFJ(m, d, fe, LWA)[:3] * we
+        cps = self.cp_frames
+        if cps:
+            if vol_a is None and vol_b is None:
+                va, ab, den = self._segments
+            else:
+                va = self.vol_a if vol_a is None else vol_a
+                ab = (self.vol_b if vol_b is None else vol_b) - va
+                den = np.maximum((ab * ab).sum(axis=1), 1e-18)
+            pts = np.array([uf(m, d, f).translation for f in cps])
             # nearest point of every segment to every control point, (P, V)
             ap = pts[:, None, :] - va
-            sc = ((ap * ab).sum(axis=2) / np.maximum((ab * ab).sum(axis=1), 1e-18)).clip(0.0, 1.0)
+            sc = ((ap * ab).sum(axis=2) / den).clip(0.0, 1.0)
             diff = ap - sc[:, :, None] * ab
             dist = np.sqrt((diff * diff).sum(axis=2))
-            c = dist - self.vol_radius - (self.cp_radius + self.margin)[:, None]
+            c = dist - self.vol_radius - self._cp_offset[:, None]
             j = c.argmin(axis=1)
             ci = c[self._cp_range, j]
             on = ci < within if force is None else (ci < within) | force
             if on.any():
-                wk = KEEPOUT_WEIGHT / self.length
+                wk = KEEPOUT_WEIGHT / length
                 for i in np.flatnonzero(on):
-                    nrm = diff[i, j[i]] / max(dist[i, j[i]], 1e-12)
+                    ji = j[i]
+                    nrm = diff[i, ji] / max(dist[i, ji], 1e-12)
                     r[6 + i] = -wk * ci[i]
-                    J[6 + i] = wk * (nrm @ pin.getFrameJacobian(m, d, self.cp_frames[i], LWA)[:3])
+                    J[6 + i] = wk * (nrm @ gFJ(m, d, cps[i], LWA)[:3])
         return r, J
 
-    @property
+    @functools.cached_property
+    def _segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The standing volumes' start points, segment vectors and squared lengths."""
+        ab = self.vol_b - self.vol_a
+        return self.vol_a, ab, np.maximum((ab * ab).sum(axis=1), 1e-18)
+
+    @functools.cached_property
+    def _cp_offset(self) -> np.ndarray:
+        return self.cp_radius + self.margin
+
+    @functools.cached_property
     def _cp_range(self) -> np.ndarray:
         return np.arange(len(self.cp_frames))
 
@@ -509,12 +525,12 @@ def _fk_points(problem: ArmProblem, q: np.ndarray, frames: np.ndarray | None = N
     if out is None:
         out = np.empty((len(q), len(ids), 3))
     m, d = problem.model, problem.data
-    oMf = d.oMf
-    fk = pin.framesForwardKinematics
+    fk, uf = pin.forwardKinematics, pin.updateFramePlacement
     for t in (range(len(q)) if frames is None else frames):
         fk(m, d, q[t])
+        o = out[t]
         for c, f in enumerate(ids):
-            out[t, c] = oMf[f].translation
+            o[c] = uf(m, d, f).translation
     return out
 
 
@@ -529,6 +545,92 @@ def _min_clearance(problem: ArmProblem, pts: np.ndarray, volumes, frames: np.nda
     return c.min(axis=(1, 2))
 
 
+def _linearize(problem: ArmProblem, q: np.ndarray, frames: np.ndarray, wrist: np.ndarray,
+               elbow_pts: np.ndarray, weight: float, volumes, r: np.ndarray, J: np.ndarray,
+               force: np.ndarray | None = None, within: float = 0.0,
+               pts: np.ndarray | None = None, known: np.ndarray | None = None) -> None:
+    """:meth:`ArmProblem.augmented` for many ``frames`` of ``q`` ``(n, k)`` at once, into
+    ``r`` ``(n, R)`` and ``J`` ``(n, R, k)`` (and their :func:`_fk_points` into ``pts``;
+    ``known``: those points already computed for ``q``, not recomputed).
+
+    One Pinocchio pass per frame (joint Jacobians, frame placements, the wrist and elbow
+    frame Jacobians); the keep-out distances, nearest volumes and rows are vectorized over
+    frames, points and volumes, and a control point's frame Jacobian is computed only
+    where its row is on. Bitwise the same as :meth:`ArmProblem.augmented` per frame.
+    ``force`` ``(n, P)``.
+    """
+    frames = np.asarray(frames, dtype=np.intp)
+    nf = len(frames)
+    if not nf:
+        return
+    m, d = problem.model, problem.data
+    fs, fe, fw = problem.frames
+    cps = problem.cp_frames
+    ids = (fs, fe, fw, *cps)
+    k = q.shape[1]
+    jac = np.empty((nf, 2, 3, k))
+    cJJ, uf, gFJ = pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian
+    LWA = pin.LOCAL_WORLD_ALIGNED
+    if known is None:
+        pos = np.empty((nf, len(ids), 3))
+        for i, t in enumerate(frames):
+            cJJ(m, d, q[t])
+            pi, ji = pos[i], jac[i]
+            for c, f in enumerate(ids):
+                pi[c] = uf(m, d, f).translation
+            ji[0] = gFJ(m, d, fe, LWA)[:3]
+            ji[1] = gFJ(m, d, fw, LWA)[:3]
+    else:
+        pos = known[frames]
+        for i, t in enumerate(frames):
+            cJJ(m, d, q[t])
+            ji = jac[i]
+            ji[0] = gFJ(m, d, fe, LWA)[:3]
+            ji[1] = gFJ(m, d, fw, LWA)[:3]
+    if pts is not None:
+        pts[frames] = pos
+    length = problem.length
+    we = weight / problem.upper_length
+    r[frames, :3] = (wrist[frames] - pos[:, 2]) / length
+    r[frames, 3:6] = (elbow_pts[frames] - pos[:, 1]) * we
+    J[frames, :3] = jac[:, 1] / length
+    J[frames, 3:6] = jac[:, 0] * we
+    if cps:
+        # nearest point of every segment to every control point, (nf, P, V): the same
+        # arithmetic as ArmProblem.augmented, vectorized over frames
+        if volumes is None:
+            va, ab, den = problem._segments
+            va, ab, den = va[None, None], ab[None, None], den[None, None]
+        else:
+            va = volumes[0][frames][:, None]
+            ab = volumes[1][frames][:, None] - va
+            den = np.maximum((ab * ab).sum(axis=3), 1e-18)
+        ap = pos[:, 3:, None, :] - va
+        sc = ((ap * ab).sum(axis=3) / den).clip(0.0, 1.0)
+        diff = ap - sc[..., None] * ab
+        dist = np.sqrt((diff * diff).sum(axis=3))
+        c = dist - problem.vol_radius - problem._cp_offset[:, None]
+        j = c.argmin(axis=2)                                         # nearest volume, (nf, P)
+        ci = np.take_along_axis(c, j[:, :, None], axis=2)[:, :, 0]
+        on = ci < within
+        if force is not None:
+            on |= force[frames]
+        rows = np.zeros((nf, len(cps)))
+        jrows = np.zeros((nf, len(cps), k))
+        wk = KEEPOUT_WEIGHT / length
+        last = -1
+        for i, p in zip(*np.nonzero(on)):              # frame Jacobians only where a row is on
+            if i != last:
+                cJJ(m, d, q[frames[i]])
+                last = i
+            jp = j[i, p]
+            nrm = diff[i, p, jp] / max(dist[i, p, jp], 1e-12)
+            rows[i, p] = -wk * ci[i, p]
+            jrows[i, p] = wk * (nrm @ gFJ(m, d, cps[p], LWA)[:3])
+        r[frames, 6:] = rows
+        J[frames, 6:] = jrows
+
+
 def _keepout_fix(problem: ArmProblem, ideal: np.ndarray, Js: np.ndarray, rs: np.ndarray, pts: np.ndarray,
                  wrist: np.ndarray, elbow_pts: np.ndarray, volumes, options: RetargetOptions) -> np.ndarray:
     """Re-solve, in time order, the ideal path's frames where a control point comes within
@@ -539,7 +641,6 @@ def _keepout_fix(problem: ArmProblem, ideal: np.ndarray, Js: np.ndarray, rs: np.
     volume's surface instead of through it.
     """
     near = np.flatnonzero(_min_clearance(problem, pts, volumes) < KEEPOUT_BUFFER)
-    w = options.elbow_weight
     iters = options.iterations + 1
     prev = -2
     for t in near:
@@ -549,8 +650,9 @@ def _keepout_fix(problem: ArmProblem, ideal: np.ndarray, Js: np.ndarray, rs: np.
         prev = t
         q, _ = _global(problem, np.array(starts), wrist[t], elbow_pts[t], options, iters, va, vb)
         ideal[t] = q
-        rs[t], Js[t] = problem.augmented(q, wrist[t], elbow_pts[t], w, va, vb, within=KEEPOUT_NEAR)
-        _fk_points(problem, ideal, (t,), pts)
+    # their linearizations (with the rows of the points near a volume) and points, in one pass
+    _linearize(problem, ideal, near, wrist, elbow_pts, options.elbow_weight, volumes, rs, Js,
+               within=KEEPOUT_NEAR, pts=pts)
     return near
 
 
@@ -604,19 +706,18 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
     q = best_bounded_path(ideal, problem.lower, problem.upper, steps, hessian, gradient, also=stuck)
     w = options.elbow_weight
     rounds = RELINEARIZE + (KEEPOUT_ROUNDS if keepout else 0)
-    sticky = r[:, 6:] != 0.0                  # keep-out rows once used stay on
+    sticky = r[:, 6:] != 0.0 if keepout else None      # keep-out rows once used stay on
     for rnd in range(rounds):
         # once more, linearized (true forward kinematics) where the bounded path left the ideal one
         moved = np.flatnonzero(np.any(q != ideal, axis=1))
         if not moved.size:
             break
+        known = None
         if rnd >= RELINEARIZE:
-            qpts = _fk_points(problem, q, moved, pts.copy())
-            if not np.any(_min_clearance(problem, qpts, volumes, moved) < -KEEPOUT_TOLERANCE):
+            known = _fk_points(problem, q, moved, pts.copy())
+            if not np.any(_min_clearance(problem, known, volumes, moved) < -KEEPOUT_TOLERANCE):
                 break
-        for t in moved:
-            va, vb = _volumes_of(problem, volumes, t)
-            r[t], J[t] = problem.augmented(q[t], wrist[t], elbow_pts[t], w, va, vb, sticky[t] if keepout else None)
+        _linearize(problem, q, moved, wrist, elbow_pts, w, volumes, r, J, sticky, known=known)
         if keepout:
             sticky |= r[:, 6:] != 0.0
         gradient = np.einsum("tri,tr->ti", J, r + np.einsum("tri,ti->tr", J, q - ideal))
@@ -652,8 +753,7 @@ def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
     iterations = options.iterations
     tol = options.tolerance
     LWA = pin.LOCAL_WORLD_ALIGNED
-    cJJ, uFP, gFJ = pin.computeJointJacobians, pin.updateFramePlacements, pin.getFrameJacobian
-    oMf = d.oMf
+    cJJ, uf, gFJ = pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian
     J = np.empty((6, k))
     r = np.empty(6)
     dot = np.dot
@@ -676,13 +776,12 @@ def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
         for _ in range(iterations):
             q0 = qi
             cJJ(m, d, qi)
-            uFP(m, d)
             J[:3] = gFJ(m, d, fw, LWA)[:3]
             J[3:] = gFJ(m, d, fe, LWA)[:3]
             J[:3] *= inv_len
             J[3:] *= we
-            r[:3] = pt - oMf[fw].translation
-            r[3:] = et - oMf[fe].translation
+            r[:3] = pt - uf(m, d, fw).translation
+            r[3:] = et - uf(m, d, fe).translation
             r[:3] *= inv_len
             r[3:] *= we
             cost = dot(r, r)
