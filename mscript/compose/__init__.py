@@ -210,7 +210,15 @@ def _build_clip(clip: L.Clip, ctx: BuildContext) -> "object":
         if clip.trim is not None:
             demo = _trim(demo, clip.trim, clip.span, ctx)
         targets = _apply_edits(normalize(demo), clip.edits, ctx)
-        path = solve(targets, ctx.robot, limbs or ("left_arm",), ctx.options) if limbs else None
+        import warnings
+
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            path = solve(targets, ctx.robot, limbs or ("left_arm",), ctx.options) if limbs else None
+        for w in caught:  # the IK's own warnings become diagnostics at the action
+            text = str(w.message).split(": ", 1)[-1]
+            ctx.warn(f"'{clip.name}': {text}", clip.span,
+                     "validation checks the real collision geometry; this is the IK's conservative keep-out")
         if path is None:
             raise MscriptError(f"'{clip.name}' drives no joint of {ctx.robot.name}", clip.span)
         if ctx.cache is not None and key is not None:
