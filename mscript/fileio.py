@@ -29,6 +29,15 @@ def replace_atomically(target: str | os.PathLike, write: Callable[[str], None], 
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     os.close(fd)
     try:
+        # mkstemp makes the file private (0600): give it the mode a new file
+        # gets here (or the mode of the file it replaces), as the user expects
+        try:
+            mode = target.stat().st_mode & 0o7777
+        except OSError:
+            umask = os.umask(0)
+            os.umask(umask)
+            mode = 0o666 & ~umask
+        os.chmod(tmp, mode)
         write(tmp)
         if fsync:
             with open(tmp, "rb") as fh:

@@ -181,3 +181,19 @@ def test_limits_hold_on_random_compositions(text: str) -> None:
     robot = interp.robot("g1")
     assert check_limits(traj, Limits.from_robot(robot)) == [], text
     assert np.all(traj.q >= robot.lower - 1e-9) and np.all(traj.q <= robot.upper + 1e-9)
+
+
+def test_outputs_get_ordinary_permissions(tmp_path: Path) -> None:
+    import os
+    import stat
+
+    from mscript.fileio import write_atomic
+
+    out = tmp_path / "x.csv"
+    write_atomic(out, b"a")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~umask
+    os.chmod(out, 0o640)
+    write_atomic(out, b"b")  # replacing keeps the file's mode
+    assert stat.S_IMODE(out.stat().st_mode) == 0o640 and out.read_bytes() == b"b"
