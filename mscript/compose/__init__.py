@@ -329,23 +329,11 @@ def flatten(ir: L.MotionIR, ctx: BuildContext, trail: str = "", site: Span | Non
     raise MscriptError(f"cannot perform {type(ir).__name__}")  # pragma: no cover
 
 
-@dataclass(frozen=True, eq=False)
-class _PathView:
-    """The parts of a JointPath that key-frame extraction reads, for a piece."""
+def _PathView(robot: str, times, q, joint_names, limbs=()):
+    """A dense path as key-frame extraction reads it (see ``PathView``)."""
+    from mscript.keyframes.motion import PathView
 
-    robot: str
-    times: np.ndarray
-    q: np.ndarray
-    joint_names: tuple[str, ...]
-    limbs: tuple[str, ...]
-
-    @property
-    def n_frames(self) -> int:
-        return int(len(self.times))
-
-    @property
-    def duration(self) -> float:
-        return float(self.times[-1] - self.times[0])
+    return PathView(robot, times, q, tuple(joint_names), tuple(limbs))
 
 
 #: Key frames of stochastic sources, in-process: content hash -> key-frame indices.
@@ -366,7 +354,7 @@ def _keyframe_code_digest() -> bytes:
     return _KEYFRAME_CODE[0]
 
 
-def _source_keyframes(view: "_PathView", label: str, ctx: BuildContext):
+def _source_keyframes(view, label: str, ctx: BuildContext):
     """``extract_keyframes(view)``, cached in-process and on disk next to the retargeting cache
     (``<cache>/keyframes/<key>.npy``: the key frames' indices), keyed by the piece's content
     (times, postures, joint names, robot) and the extractor's code."""

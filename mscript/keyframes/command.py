@@ -17,9 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import TextIO
 
@@ -59,24 +57,14 @@ def to_json(motion, error) -> dict:
 
 
 def write_json(doc: dict, out: Path) -> None:
-    """Write ``doc`` atomically (temporary file + ``os.replace``)."""
+    """Write ``doc`` whole or not at all (:mod:`mscript.fileio`)."""
+    from mscript.fileio import write_atomic
+
     out = Path(out)
-    folder = out.parent if str(out.parent) else Path(".")
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=out.name + ".", suffix=".tmp", dir=folder)
+        (out.parent if str(out.parent) else Path(".")).mkdir(parents=True, exist_ok=True)
+        write_atomic(out, (json.dumps(doc, indent=1) + "\n").encode("utf-8"))
     except OSError as exc:
-        raise MscriptError(f"cannot write '{out}': {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(doc, fh, indent=1)
-            fh.write("\n")
-        os.replace(tmp, out)
-    except OSError as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
         raise MscriptError(f"cannot write '{out}': {exc.strerror or exc}") from None
 
 

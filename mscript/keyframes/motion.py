@@ -342,6 +342,30 @@ def select_keyframes(cands: np.ndarray, n_frames: int, vigilance: float, alpha: 
     return np.array(sorted(keys), dtype=int)
 
 
+@dataclass(frozen=True, eq=False)
+class PathView:
+    """The parts of a :class:`~mscript.retarget.JointPath` that key-frame
+    extraction reads, for any dense joint path (a composed piece, a plot).
+
+    Attributes: ``robot`` name, ``times`` ``(n,)`` s, ``q`` ``(n, n_joints)``
+    rad, ``joint_names``, ``limbs``.
+    """
+
+    robot: str
+    times: np.ndarray
+    q: np.ndarray
+    joint_names: tuple[str, ...]
+    limbs: tuple[str, ...] = ()
+
+    @property
+    def n_frames(self) -> int:
+        return int(len(self.times))
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1] - self.times[0]) if len(self.times) else 0.0
+
+
 def extract_keyframes(path, options: KeyframeOptions | None = None, *, source: str = "") -> KeyframeMotion:
     """Key frames of a dense joint path (paper 4.1; see the module docstring).
 

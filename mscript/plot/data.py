@@ -264,25 +264,6 @@ def driven_sides(limbs: Sequence[str]) -> tuple[str, ...]:
 
 # -- key frames ---------------------------------------------------------------------
 
-@dataclass(frozen=True, eq=False)
-class _View:
-    """The parts of a JointPath that key-frame extraction reads."""
-
-    robot: str
-    times: np.ndarray
-    q: np.ndarray
-    joint_names: tuple[str, ...]
-    limbs: tuple[str, ...]
-
-    @property
-    def n_frames(self) -> int:
-        return int(len(self.times))
-
-    @property
-    def duration(self) -> float:
-        return float(self.times[-1] - self.times[0]) if len(self.times) else 0.0
-
-
 def _keys_of(robot, times: np.ndarray, q: np.ndarray, limbs, hold: bool, source: str):
     """(key indices into the piece, reconstruction ``(n, n_joints)``)."""
     from mscript.keyframes import extract_keyframes
@@ -293,7 +274,9 @@ def _keys_of(robot, times: np.ndarray, q: np.ndarray, limbs, hold: bool, source:
     t = np.asarray(times, dtype=float) - float(times[0])
     keep = np.concatenate(([True], np.diff(t) > 0))          # a reversed or merged piece may repeat a time
     idx = np.flatnonzero(keep)
-    view = _View(robot.name, t[idx], np.asarray(q, dtype=float)[idx], tuple(robot.joint_names), tuple(limbs))
+    from mscript.keyframes.motion import PathView
+
+    view = PathView(robot.name, t[idx], np.asarray(q, dtype=float)[idx], tuple(robot.joint_names), tuple(limbs))
     motion = extract_keyframes(view, source=source)
     keys = idx[np.asarray(motion.indices, dtype=int)]
     return keys, motion.reconstruct(t)

@@ -8,9 +8,7 @@ standing posture), radians, seconds from 0. Prints a summary.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import TextIO
 
@@ -80,25 +78,20 @@ def summary(path, robot) -> str:
 
 
 def write_csv(path, out: Path) -> None:
-    """Write ``time,<joints>`` rows atomically (temporary file + ``os.replace``)."""
+    """Write ``time,<joints>`` rows whole or not at all (:mod:`mscript.fileio`)."""
+    import io
+
+    from mscript.fileio import write_atomic
+
     out = Path(out)
-    folder = out.parent if str(out.parent) else Path(".")
+    buf = io.StringIO()
+    buf.write(",".join(("time",) + tuple(path.joint_names)) + "\n")
+    table = np.column_stack([path.times - path.times[0], path.q]) if path.n_frames else np.zeros((0, 1))
+    np.savetxt(buf, table, delimiter=",", fmt="%.9g")
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=out.name + ".", suffix=".tmp", dir=folder)
+        (out.parent if str(out.parent) else Path(".")).mkdir(parents=True, exist_ok=True)
+        write_atomic(out, buf.getvalue().encode("utf-8"))
     except OSError as exc:
-        raise MscriptError(f"cannot write '{out}': {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(",".join(("time",) + tuple(path.joint_names)) + "\n")
-            table = np.column_stack([path.times - path.times[0], path.q]) if path.n_frames else np.zeros((0, 1))
-            np.savetxt(fh, table, delimiter=",", fmt="%.9g")
-        os.replace(tmp, out)
-    except OSError as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
         raise MscriptError(f"cannot write '{out}': {exc.strerror or exc}") from None
 
 
