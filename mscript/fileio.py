@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["replace_atomically", "write_atomic", "save_npz_atomic"]
+__all__ = ["replace_atomically", "write_atomic", "write_output", "save_npz_atomic"]
 
 
 def replace_atomically(target: str | os.PathLike, write: Callable[[str], None], *,
@@ -60,6 +60,19 @@ def write_atomic(path: str | os.PathLike, data: bytes, *, fsync: bool = True) ->
             fh.write(data)
 
     return replace_atomically(path, write, fsync=fsync)
+
+
+def write_output(path: str | os.PathLike, data: bytes) -> Path:
+    """A user's output file, whole or not at all; its folder is created, and
+    a failure is an :class:`~mscript.errors.MscriptError` naming the file."""
+    from mscript.errors import MscriptError
+
+    path = Path(path)
+    try:
+        (path.parent if str(path.parent) else Path(".")).mkdir(parents=True, exist_ok=True)
+        return write_atomic(path, data)
+    except OSError as exc:
+        raise MscriptError(f"cannot write '{path}': {exc.strerror or exc}") from None
 
 
 def save_npz_atomic(path: str | os.PathLike, **arrays: np.ndarray) -> Path:

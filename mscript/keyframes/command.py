@@ -21,7 +21,6 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
-from mscript.errors import MscriptError
 
 __all__ = ["add_arguments", "run", "to_json", "write_json"]
 
@@ -58,14 +57,9 @@ def to_json(motion, error) -> dict:
 
 def write_json(doc: dict, out: Path) -> None:
     """Write ``doc`` whole or not at all (:mod:`mscript.fileio`)."""
-    from mscript.fileio import write_atomic
+    from mscript.fileio import write_output
 
-    out = Path(out)
-    try:
-        (out.parent if str(out.parent) else Path(".")).mkdir(parents=True, exist_ok=True)
-        write_atomic(out, (json.dumps(doc, indent=1) + "\n").encode("utf-8"))
-    except OSError as exc:
-        raise MscriptError(f"cannot write '{out}': {exc.strerror or exc}") from None
+    write_output(out, (json.dumps(doc, indent=1) + "\n").encode("utf-8"))
 
 
 def run(args: argparse.Namespace, stdout: TextIO | None = None) -> int:

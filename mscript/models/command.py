@@ -50,15 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _require_matplotlib():
-    try:
-        import matplotlib
+    from mscript.plot.draw import require_matplotlib
 
-        matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
-    except ImportError:
-        raise MscriptError("drawing the graph needs matplotlib, an optional extra",
-                           hint="install it with: pip install matplotlib") from None
-    return plt
+    return require_matplotlib()
 
 
 def graph_figure(model: StochasticModel, path: str | Path, *, title: str | None = None) -> Path:

@@ -147,15 +147,9 @@ def render_tree(node: Node) -> str:
 
 def draw_tree(node: Node, path: str | Path) -> Path:
     """The tree as a picture (paper figures 12 and 19), with matplotlib."""
-    try:
-        import matplotlib
+    from mscript.plot.draw import require_matplotlib
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError as exc:  # pragma: no cover - an optional extra
-        from mscript.errors import MscriptError
-
-        raise MscriptError("drawing needs matplotlib", hint="pip install 'mscript[plot]'") from exc
+    plt = require_matplotlib()
     # layout: leaves left to right, parents centred over their children
     pos: dict[int, tuple[float, float]] = {}
     order: list[Node] = []

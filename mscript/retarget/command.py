@@ -14,7 +14,6 @@ from typing import TextIO
 
 import numpy as np
 
-from mscript.errors import MscriptError
 from mscript.progress import ProgressBar
 
 __all__ = ["add_arguments", "run", "write_csv", "summary"]
@@ -81,18 +80,13 @@ def write_csv(path, out: Path) -> None:
     """Write ``time,<joints>`` rows whole or not at all (:mod:`mscript.fileio`)."""
     import io
 
-    from mscript.fileio import write_atomic
+    from mscript.fileio import write_output
 
-    out = Path(out)
     buf = io.StringIO()
     buf.write(",".join(("time",) + tuple(path.joint_names)) + "\n")
     table = np.column_stack([path.times - path.times[0], path.q]) if path.n_frames else np.zeros((0, 1))
     np.savetxt(buf, table, delimiter=",", fmt="%.9g")
-    try:
-        (out.parent if str(out.parent) else Path(".")).mkdir(parents=True, exist_ok=True)
-        write_atomic(out, buf.getvalue().encode("utf-8"))
-    except OSError as exc:
-        raise MscriptError(f"cannot write '{out}': {exc.strerror or exc}") from None
+    write_output(out, buf.getvalue().encode("utf-8"))
 
 
 def run(args: argparse.Namespace, stdout: TextIO | None = None) -> int:
