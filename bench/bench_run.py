@@ -13,7 +13,16 @@
    difference by at most 2^k·δ/dt^k, which is added to each limit.
 2. ``mscript run stdlib_motions/welcome.motion`` end to end in a cold
    process with the cache warm (median of 5), target < 2 s; and the timing
-   stage alone against the motion's duration (target ≥ 50x).
+   stage alone (``time_pieces``, median of 5, warm) against the motion's
+   duration (target ≥ 50x).
+
+Measured (2 cores shared, load average 4-7): every run of the 36 within all
+limits from the CSV; two refused by validation for self-collision
+(infinity on romeo, known; infinity on g1, from the key postures: the same
+with the timing code before the 0.01 s jerk ramps); the timing stage on
+welcome 0.15 s of CPU for 23.4 s of motion (158x; by wall time 38-151x
+depending on the load); the cold run 1.0 s on a quieter machine, 4.3-5.5 s
+under load (CPU 0.95-1.3 s).
 """
 
 from __future__ import annotations
@@ -161,10 +170,15 @@ def main() -> int:
     pieces = fill(flatten(lower_script(checked), BuildContext(robot=robot, cache=interp.cache())),
                   robot.standing_q)
     time_pieces(pieces, robot)  # warm: imports
-    t0 = time.perf_counter()
-    traj, _ = time_pieces(pieces, robot)
-    stage = time.perf_counter() - t0
-    print(f"timing stage on welcome: {stage:.3f} s for {traj.duration:.1f} s of motion = "
+    stages, stage_cpus = [], []
+    for _ in range(5):
+        t0, c0 = time.perf_counter(), time.process_time()
+        traj, _ = time_pieces(pieces, robot)
+        stages.append(time.perf_counter() - t0)
+        stage_cpus.append(time.process_time() - c0)
+    stage = statistics.median(stages)
+    print(f"timing stage on welcome (time_pieces: key frames, timing, transitions): {stage:.3f} s "
+          f"(median of 5; CPU {statistics.median(stage_cpus):.3f} s) for {traj.duration:.1f} s of motion = "
           f"{traj.duration / stage:.0f}x faster than the motion (target >= 50x) "
           f"{'PASS' if traj.duration / stage >= 50 else 'FAIL'}")
     print("\nall limits hold on every written sample" if all_ok else "\nSOME RUNS FAILED OR VIOLATED A LIMIT")

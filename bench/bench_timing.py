@@ -10,14 +10,24 @@ Per motion (a synthetic 60 s smooth walk at 30 Hz and as key frames every
   (target >= 50x);
 * default mode: output duration vs demonstrated;
 * fastest mode vs toppra's time-optimal duration for the same path and hard
-  velocity/acceleration limits, no jerk limit (target within 5%); vs
-  ``jerk_bound_duration`` (the same with the path's own jerk ``q''' sd^3``
-  within the jerk limit: what the jerk limit alone forces); and uniform time
-  scaling / fastest (target >= 1.5x);
+  velocity/acceleration limits, no jerk limit (target within 5%), on the
+  default grid and on the finer grid fastest mode plans on
+  (``refine_grid``); vs ``jerk_bound_duration`` (the same with the path's
+  own jerk ``q''' sd^3`` within the jerk limit: what the jerk limit alone
+  forces); and uniform time scaling / fastest (target >= 1.5x);
+* the rounds of the check-and-lower loop, default / fastest;
 * the worst limit ratio per kind (position: how far into the range; velocity,
   acceleration, jerk: reported states and finite differences), <= 1;
 * the largest distance from the output samples to the planned path (rad),
   measured geometrically (projection on a dense polyline of the path).
+
+Measured (docs/timing.md has the table; 2 cores under load): fastest mode
+0.94-1.04x toppra's optimum on 10 of the 11 motions, 1.075x on infinity
+(the jerk bound alone is 1.09x there); 1.01-1.11x the optimum on the refined
+grid; uniform / fastest 2.05-3.49x on the demos, 2.74x and 1.34x on the
+synthetic motions; default / demonstrated 1.00-1.15x except boxing and the
+dances (1.49-1.86x, velocity and acceleration bound); every worst ratio
+<= 1; path deviation <= 5.4e-05 rad.
 """
 
 from __future__ import annotations
@@ -98,6 +108,10 @@ def run(name, q, t, limits, rate=100.0):
     except Exception:  # noqa: BLE001 - toppra may find none; ours is the same discretization
         opt = toppra_optimal_duration(q, t, limits, solver="own")
         opt_by = "own solver (toppra found none)"
+    try:
+        opt_r = toppra_optimal_duration(q, t, limits, refined=True)
+    except Exception:  # noqa: BLE001
+        opt_r = toppra_optimal_duration(q, t, limits, solver="own", refined=True)
     jb = jerk_bound_duration(q, t, limits)
     uni = uniform_scaling_duration(q, t, limits)
     r = worst_ratios(traj, limits)
@@ -111,7 +125,8 @@ def run(name, q, t, limits, rate=100.0):
           f"{seg.info['flattened_knots']} knots flattened (spline overshoot {seg.info['spline_overshoot']:.3f} rad)")
     print(f"  default : {traj.duration:7.2f} s ({traj.duration / demo:.3f}x demonstrated), "
           f"{len(seg.slowdowns)} slow-downs; stage {wall:.3f} s = {traj.duration / wall:.0f}x faster than the motion")
-    print(f"  fastest : {traj_f.duration:7.2f} s; optimal ({opt_by}) {opt:.2f} s -> {traj_f.duration / opt:.3f}x; "
+    print(f"  fastest : {traj_f.duration:7.2f} s; optimal ({opt_by}) {opt:.2f} s -> {traj_f.duration / opt:.3f}x "
+          f"(on fastest mode's refined grid {opt_r:.2f} s -> {traj_f.duration / opt_r:.3f}x); "
           f"jerk bound {jb:.2f} s ({jb / opt:.2f}x optimal) -> {traj_f.duration / jb:.3f}x; "
           f"uniform {uni:.2f} s -> {uni / traj_f.duration:.2f}x shorter; stage {wall_f:.3f} s "
           f"= {traj_f.duration / wall_f:.0f}x")
@@ -119,7 +134,8 @@ def run(name, q, t, limits, rate=100.0):
         f"{k} {r[k]:.4f}/{rf[k]:.4f}" for k in ("position", "velocity", "acceleration", "jerk")))
     print(f"  largest distance from the path: {dev:.2e} / {dev_f:.2e} rad")
     return {"name": name, "speed": min(traj.duration / wall, traj_f.duration / wall_f),
-            "default": traj.duration / demo, "opt": traj_f.duration / opt, "jb": traj_f.duration / jb,
+            "default": traj.duration / demo, "opt": traj_f.duration / opt, "opt_r": traj_f.duration / opt_r,
+            "jb": traj_f.duration / jb, "rounds": (seg.info["rounds"], seg_f.info["rounds"]),
             "jb_opt": jb / opt, "uni": uni / traj_f.duration,
             "worst": {k: max(r[k], rf[k]) for k in r}, "dev": max(dev, dev_f)}
 
@@ -150,13 +166,15 @@ def main() -> None:
                 rows.append(run(path.stem, jp.q, jp.times, limits))
             except Exception as exc:  # noqa: BLE001 - benchmark: report and go on
                 print(f"\n{path.stem}: skipped ({exc})")
-    print("\n| motion | stage speed | default / demonstrated | fastest / toppra optimal | fastest / jerk bound "
-          "| jerk bound / optimal | uniform / fastest | worst v / a / j | position | path deviation (rad) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("\n| motion | stage speed | default / demonstrated | fastest / toppra optimal | same, refined grid "
+          "| fastest / jerk bound | jerk bound / optimal | uniform / fastest | rounds | worst v / a / j | position "
+          "| path deviation (rad) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         w = r["worst"]
-        print(f"| {r['name']} | {r['speed']:.0f}x | {r['default']:.3f} | {r['opt']:.3f} | {r['jb']:.3f} | "
-              f"{r['jb_opt']:.2f} | {r['uni']:.2f} | {w['velocity']:.3f} / {w['acceleration']:.3f} / "
+        print(f"| {r['name']} | {r['speed']:.0f}x | {r['default']:.3f} | {r['opt']:.3f} | {r['opt_r']:.3f} | {r['jb']:.3f} | "
+              f"{r['jb_opt']:.2f} | {r['uni']:.2f} | {r['rounds'][0]} / {r['rounds'][1]} | "
+              f"{w['velocity']:.3f} / {w['acceleration']:.3f} / "
               f"{w['jerk']:.3f} | {w['position']:.4f} | {r['dev']:.1e} |")
 
 

@@ -129,13 +129,16 @@ def test_fastest_vs_optimal_and_uniform(g1, limits):
     traj = sample([seg], limits, 100.0)
     assert_inside(traj, limits)
     optimal = toppra_optimal_duration(q, t, limits)
+    # the v/a optimum on the grid fastest mode plans on (split where the
+    # coarse grid misses acceleration between its points): no shorter timing
+    fine = toppra_optimal_duration(q, t, limits, solver="own", refined=True)
     uniform = uniform_scaling_duration(q, t, limits)
     jerk_bound = jerk_bound_duration(q, t, limits)
-    assert traj.duration >= optimal * 0.999
-    # a 1.2 rad jump in 0.1 s: the jerk limit alone forces 1.3x the v/a optimum
-    # (jerk_bound); measured 1.69x the optimum, 1.30x the jerk bound: docs/timing.md
-    assert traj.duration <= optimal * 1.75
-    assert traj.duration <= jerk_bound * 1.35
+    assert traj.duration >= fine * 0.999
+    # a 1.2 rad jump in 0.1 s: measured 1.01x toppra's optimum (on its default
+    # grid), 1.06x the jerk bound, 15x shorter than uniform scaling: docs/timing.md
+    assert traj.duration <= optimal * 1.05
+    assert traj.duration <= jerk_bound * 1.12
     assert uniform >= 1.5 * traj.duration
 
 
@@ -216,8 +219,12 @@ def test_demos_stay_on_path(g1, limits, name):
                              lambda n, rate: seg.evaluate.s_at(np.arange(n) / rate)[0])
         assert dev <= 1e-3, dev
         if fastest:
+            # measured 0.93-0.95x the optimum on the default grid, 1.02-1.09x
+            # on the refined grid fastest mode plans on (docs/timing.md)
             opt = toppra_optimal_duration(jp.q, jp.times, limits, solver="own")
-            assert opt * 0.999 <= traj.duration <= opt * 1.85
+            fine = toppra_optimal_duration(jp.q, jp.times, limits, solver="own", refined=True)
+            assert fine * 0.999 <= traj.duration <= fine * 1.15
+            assert traj.duration <= opt * 1.05
 
 
 def test_transition_rest_to_rest_shortest(g1, limits):
@@ -282,6 +289,83 @@ def test_key_frames(g1, limits):
     seg = time_segment(q, t, limits, label="keys")
     assert seg.info["grid_points"] > 4 * 10
     assert_inside(sample([seg], limits, 100.0), limits)
+
+
+def test_key_path_touching_a_limit_stays_inside(g1, limits):
+    """Key frames unevenly spaced, one 9 mrad under the elbow's upper limit, then a
+    long interval: the spline's sharp turn past the limit falls between the
+    points a sampled overshoot check looks at (the "left the position limits"
+    error of stochastic key-frame paths). The path must stay inside everywhere."""
+    j = limits.index("right_elbow_joint")
+    hi = float(limits.q_max[j])
+    t = np.array([0.0, 0.3, 0.3333, 0.4, 0.65, 0.6833, 0.85, 1.15])
+    q = np.tile(g1.standing_q, (len(t), 1))
+    q[:, j] = [0.9, 1.0989, 1.2989, hi - 0.009, 0.6487, 0.6194, 0.3, 0.3]
+    # the plain clamped spline goes 0.66 mrad past the limit ...
+    from scipy.interpolate import CubicSpline
+    dense = np.linspace(0.0, t[-1], 200001)
+    assert CubicSpline(t, q[:, j], bc_type="clamped")(dense).max() > hi + 5e-4
+    for fastest in (False, True):
+        seg = time_segment(q, t, limits, fastest=fastest, label="keys")
+        # ... the path does not, anywhere, and still passes through every posture
+        path = seg.evaluate.timer.path
+        assert path(dense)[:, j].max() <= hi
+        assert np.allclose(path(t), q, atol=1e-9)
+        assert seg.info["flattened_knots"] > 0
+        traj = sample([seg], limits, 100.0)
+        assert_inside(traj, limits)
+
+
+def test_incremental_solve_is_exact(g1, limits):
+    """After lowering bounds locally, the profile solved again over the stretch
+    the change reaches is the full solve's, to the bit."""
+    from mscript.timing.pathtime import reachability
+
+    q, t, _ = jump_path(g1, limits)
+    seg = time_segment(q, t, limits, fastest=True)
+    timer = seg.evaluate.timer.copy()
+    dt = 0.01
+    idx = np.arange(timer.n_samples(dt) + 1)
+    for scale in (0.9, 0.97):  # pretend samples fail: a few windows here and there
+        r, _ = timer.ratios_at(dt, idx)
+        fake = np.zeros_like(r)
+        fake[2, ::37] = 1.0 / scale
+        assert timer.lower(idx * dt, fake, 2 * dt)
+        timer.solve()
+        cache = {k: v for k, v in timer._cache.items() if k != "X"}
+        full = reachability(timer.grid, timer.d1, timer.d2, timer.v_lim, timer.a_lim, timer.sd_cap,
+                            timer.u_cap, cache)
+        assert full.tobytes() == timer.x.tobytes()
+    # the segment's own timer is untouched by its copy
+    assert seg.evaluate.timer.x.tobytes() != timer.x.tobytes()
+
+
+def test_still_joints_left_out_and_other_rates(g1, limits):
+    q, t, j = jump_path(g1, limits)  # only the left elbow moves
+    seg = time_segment(q, t, limits)
+    assert seg.evaluate.timer.cols.tolist() == [j]
+    for rate in (100.0, 50.0, 250.0):  # 100 Hz reuses time_segment's check
+        traj = sample([seg], limits, rate)
+        assert_inside(traj, limits)
+        others = np.delete(np.arange(limits.n_joints), j)
+        assert np.array_equal(traj.q[:, others], np.tile(q[0, others], (traj.n_samples, 1)))
+        assert not traj.qd[:, others].any() and not traj.qdd[:, others].any()
+    assert sample([seg], limits, 100.0).meta["timing"]["segments"][0]["rate_rounds"] == 0
+
+
+def test_refined_grid(g1, limits):
+    from mscript.timing.parameterize import _Path, _grid
+    from mscript.timing.pathtime import refine_grid
+
+    q, t, j = jump_path(g1, limits)
+    path = _Path(t - t[0], q, limits)
+    grid = _grid(t - t[0], 0.04, 10)
+    fine = refine_grid(path, grid, np.array([j]), limits.v_max[[j]], limits.a_max[[j]], 100.0)
+    assert np.all(np.isin(grid, fine)) and np.all(np.diff(fine) > 0)
+    assert len(grid) < len(fine) <= 8 * len(grid)
+    # split where the jump turns, not on the slow stretches
+    added = np.setdiff1d(fine, grid)
+    assert np.all((added > 1.6) & (added < 2.5))
 
 
 @pytest.mark.parametrize("case", ["nan", "outside", "zero_length", "one", "shape", "decreasing"])

@@ -38,7 +38,7 @@ import numpy as np
 
 from mscript.errors import Diagnostic, MscriptError, Span
 from mscript.timing.limits import Limits
-from mscript.timing.pathtime import PathTimer, QuinticPath, const_accel_times, reachability
+from mscript.timing.pathtime import PathTimer, QuinticPath, const_accel_times, reachability, refine_grid
 from mscript.timing.trajectory import SourceInterval
 
 __all__ = [
@@ -56,14 +56,16 @@ __all__ = [
 #: The profile is planned with ``v_max`` and ``a_max`` times these; the
 #: checks then hold the hard limits. The averaging window mixes neighbouring
 #: stretches of the profile, a little headroom saves rounds of the loop.
-VELOCITY_SHARE = 0.99
-ACCELERATION_SHARE = 0.97
+VELOCITY_SHARE = 0.997
+ACCELERATION_SHARE = 0.99
 
-#: The averaging window is this times the longest ``a_max / j_max``.
-WINDOW_FACTOR = 1.0
+#: The averaging window is this times the longest ``a_max / j_max``: the time
+#: the jerk limit needs to swing the acceleration from one limit to the other.
+WINDOW_FACTOR = 2.0
 
-#: Hz at which :func:`time_segment` checks the exact derivatives.
-CHECK_RATE = 200.0
+#: Hz at which :func:`time_segment` checks the samples (the default control
+#: rate: :func:`mscript.timing.sample` at this rate reuses the check).
+CHECK_RATE = 100.0
 
 #: Largest grid step, seconds of demonstrated time: key frames far apart get
 #: grid points in between (dense frames at >= 25 Hz use one per posture).
@@ -326,8 +328,7 @@ class _PathReference:
         return self.timer.timing.duration
 
     def __call__(self, t: np.ndarray):
-        q, qd, qdd, _ = self.timer.analytic(np.atleast_1d(np.asarray(t, dtype=np.float64)))
-        return q, qd, qdd
+        return self.timer.full(np.atleast_1d(np.asarray(t, dtype=np.float64)))
 
     def s_at(self, t: np.ndarray):
         """Path parameter and its first two derivatives at output times ``t``."""
@@ -355,7 +356,8 @@ def uniform_scaling_duration(q, t_demo, limits: Limits, *, max_step: float = MAX
 
 
 def toppra_optimal_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_GRID_STEP,
-                            automatic_grid: bool = False, solver: str = "toppra") -> float:
+                            automatic_grid: bool = False, solver: str = "toppra",
+                            refined: bool = False) -> float:
     """The time-optimal duration (s) for the same path (the one
     :func:`time_segment` plays: the spline kept inside the position limits)
     under the hard velocity and acceleration limits (no margin, no jerk
@@ -363,11 +365,18 @@ def toppra_optimal_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_
     the reference figure for ``fastest=True``, computed by toppra (imported
     here only). ``automatic_grid`` uses toppra's own grid and its default
     parametrizer; ``solver="own"`` uses mscript's reachability pass instead
-    of toppra (same discretization, tested equal)."""
+    of toppra (same discretization, tested equal). ``refined`` uses the grid
+    that fastest mode plans on (:func:`mscript.timing.pathtime.refine_grid`:
+    split where the acceleration between grid points would be missed)."""
     q = np.asarray(q, dtype=np.float64)
     s = np.asarray(t_demo, dtype=np.float64) - float(t_demo[0])
     path = _Path(s, q, limits)
     grid = _grid(s, max_step, END_REFINEMENT)
+    if refined:
+        cols = np.flatnonzero(np.ptp(q, axis=0) > 0)
+        cols = cols if len(cols) else np.arange(1)
+        grid = refine_grid(path, grid, cols, limits.v_max[cols] * VELOCITY_SHARE,
+                           limits.a_max[cols] * ACCELERATION_SHARE, FASTEST_TEMPO_CAP)
     if solver == "own":
         n1 = len(grid)
         d1, d2 = path.derivatives(grid, (1, 2))
@@ -435,7 +444,8 @@ def smoothing_window(limits: Limits) -> float:
 def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool = False,
                  label: str = "", span: Span | None = None,
                  parts: Sequence[SourceInterval] = (), max_step: float = MAX_GRID_STEP,
-                 window: float | None = None, check_rate: float = CHECK_RATE) -> Segment:
+                 window: float | None = None, check_rate: float = CHECK_RATE,
+                 refine: bool | None = None) -> Segment:
     """Time a path through postures, at the demonstrated tempo where the robot can.
 
     Args:
@@ -455,9 +465,15 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
         max_step: largest grid step, seconds of demonstrated time.
         window: the jerk stage's averaging window, seconds (default
             :func:`smoothing_window`).
-        check_rate: Hz at which the planning loop checks the limits on the
-            exact derivatives (:func:`mscript.timing.sample` checks again at
-            the control rate, by finite differences).
+        check_rate: Hz at which the planning loop checks the samples (as
+            :func:`mscript.timing.check_limits` does, plus their exact jerk);
+            :func:`mscript.timing.sample` at this rate reuses the check, at
+            another rate it checks again.
+        refine: split the grid where the reachability pass would miss
+            acceleration between grid points
+            (:func:`mscript.timing.pathtime.refine_grid`): fewer and smaller
+            slow-downs by the checks, 5-10% shorter on mocap, about twice
+            the cost. Default: in fastest mode only.
 
     Returns:
         a ``"path"`` :class:`Segment`, jerk-limited, on the path, at rest at
@@ -477,10 +493,17 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
     grid = _grid(s_knots, max_step, END_REFINEMENT)
     w = smoothing_window(limits) if window is None else float(window)
     sd_cap = speed * (FASTEST_TEMPO_CAP if fastest else 1.0)
+    # joints that do not move along the path bind no limit: left out of the timing
+    cols = np.flatnonzero(np.ptp(q, axis=0) > 0)
+    if len(cols) == 0:
+        cols = np.arange(1)
     try:
+        if fastest if refine is None else refine:
+            grid = refine_grid(path, grid, cols, limits.v_max[cols] * VELOCITY_SHARE,
+                               limits.a_max[cols] * ACCELERATION_SHARE, sd_cap)
         timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, v_share=VELOCITY_SHARE,
-                          a_share=ACCELERATION_SHARE, sd_cap=sd_cap, window=w)
-        timer.refine_analytic(1.0 / check_rate)
+                          a_share=ACCELERATION_SHARE, sd_cap=sd_cap, window=w, cols=cols)
+        timer.refine(1.0 / check_rate)
     except (ValueError, ArithmeticError, FloatingPointError) as exc:
         raise MscriptError(f"cannot time {what}: no jerk-limited timing found ({exc})"
                            f"{_culprit(path, grid, None, limits, 0)}", span,
@@ -493,8 +516,10 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
         # held down by a jerk cap (the path's own jerk, the window's reach, or
         # the checks) rather than by the tempo
         jerk_held = timer.lowered | ((timer.sd >= 0.995 * timer.sd_cap) & (timer.sd_cap < 0.999 * sd_cap))
+        n1 = len(grid)
         slowdowns = _slowdowns(path, grid, timer.sd, timer.t + 0.5 * w, timer.u, speed,
-                               timer.v_lim, timer.a_lim, limits, jerk_held)
+                               np.tile(limits.v_max * VELOCITY_SHARE, (n1, 1)),
+                               np.tile(limits.a_max * ACCELERATION_SHARE, (n1, 1)), limits, jerk_held)
         if slowdowns:
             hint_speed = _even_speed(path, grid, limits, speed)
             warnings = tuple(_slowdown_warning(sl, limits, label, span, hint_speed if k == 0 else -1.0)

@@ -8,7 +8,8 @@ The pieces, in the order :func:`mscript.timing.time_segment` uses them:
   (postures clipped at a limit by retargeting make the spline overshoot),
   the knots around the overshoot can be flattened (zero slope and
   curvature): the path still passes through every posture, stays C2 and
-  inside the limits. Derivatives up to the third (the jerk needs ``q'''``).
+  inside the limits everywhere (checked on Bernstein coefficients, not
+  samples). Derivatives up to the third (the jerk needs ``q'''``).
 * :func:`reachability` -- time-optimal ``x(s) = (ds/dt)^2`` on a grid under
   joint velocity and acceleration limits, a tempo bound and a bound on
   ``ds2/dt2``, each per grid point: TOPP-RA's reachability analysis (a
@@ -20,10 +21,15 @@ The pieces, in the order :func:`mscript.timing.time_segment` uses them:
   ``sddd(t) = (sdd_ref(t) - sdd_ref(t - w)) / w`` is bounded. The joints are
   ``q(s(t))``: exactly on the path. Joint jerk is
   ``q''' sd^3 + 3 q'' sd sdd + q' sddd``.
-* :class:`PathTimer` -- the loop: solve, check the four limits, lower the
-  local bounds (``ds/dt`` and ``|d2s/dt2|`` on the grid points the failing
-  window averages) and solve again until every check passes. Lowering is
-  always towards a slower, feasible profile, so it terminates.
+* :class:`PathTimer` -- the loop: solve, check the samples at the control
+  rate (as :func:`mscript.timing.check_limits` does, plus their exact
+  jerk), lower the local bounds (``ds/dt`` and ``|d2s/dt2|`` on the grid
+  points the failing window averages) and solve again -- only the stretch
+  the change reaches, and check only the samples it moved -- until every
+  sample passes. Lowering is always towards a slower, feasible profile, so
+  it terminates. Joints that do not move are left out.
+* :func:`refine_grid` -- fastest mode's grid: intervals split where the
+  reachability pass would miss acceleration between grid points.
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ import math
 
 import numpy as np
 
-__all__ = ["QuinticPath", "reachability", "SmoothTiming", "PathTimer"]
+__all__ = ["QuinticPath", "reachability", "SmoothTiming", "PathTimer", "refine_grid"]
 
 
 # ---------------------------------------------------------------- the path
@@ -93,11 +99,41 @@ def _quintic_coefficients(h, y0, v0, a0, y1, v1, a1):
     return c
 
 
-#: Samples per interval when checking a path for position-limit overshoot.
+#: Pieces per interval on which a path is checked for position-limit overshoot.
 _OVERSHOOT_SAMPLES = 24
 #: An interval that rises above both its end postures and gets this close to
 #: a limit (rad) has its knots flattened.
 _OVERSHOOT_MARGIN = 1e-5
+#: An interval whose convex hull (below) goes past a limit by more than this
+#: (rad) has its knots flattened too: well under :func:`check_limits`' 1e-12.
+_HULL_TOLERANCE = 1e-13
+
+
+def _bernstein_matrices(pieces: int) -> np.ndarray:
+    """``(pieces, 6, 6)``: row ``r`` of matrix ``k`` gives the ``r``-th Bernstein
+    coefficient of a quintic on piece ``k`` of ``[0, h]`` (``[k d, (k + 1) d]``,
+    ``d = h / pieces``) from its power coefficients scaled by ``d^i``."""
+    T = np.zeros((pieces, 6, 6))
+    for k in range(pieces):
+        for r in range(6):
+            for i in range(6):
+                T[k, r, i] = sum(math.comb(r, m) / math.comb(5, m) * math.comb(i, m) * float(k) ** (i - m)
+                                 for m in range(min(r, i) + 1))
+    return T
+
+
+_BERNSTEIN_WHOLE = _bernstein_matrices(1)
+_BERNSTEIN_PIECES = _bernstein_matrices(_OVERSHOOT_SAMPLES)
+
+
+def _bernstein(c: np.ndarray, h: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Bernstein coefficients ``(M, P, 6)`` of quintics ``c`` ``(M, 6)`` (ascending
+    powers of the local parameter) on ``P`` equal pieces of ``[0, h]`` ``(M,)``.
+    Each piece of the curve lies within the range of its six coefficients (the
+    convex hull property), and the first and last are its end values."""
+    P = T.shape[0]
+    d = (h / P)[:, None] ** np.arange(6)[None, :]
+    return np.einsum("pri,mi->mpr", T, c * d)
 
 
 class QuinticPath:
@@ -128,45 +164,63 @@ class QuinticPath:
         self.spline_overshoot = np.zeros(self.dof)
         self._set(v, a)
         if lo is not None and hi is not None:
-            lo = np.asarray(lo, float)
-            hi = np.asarray(hi, float)
-            # a joint far from its limits (compared with its largest step
-            # between postures, which bounds the spline's excursions) cannot
-            # reach them: only the others are checked
-            step = np.abs(np.diff(q, axis=0)).max(axis=0) if len(q) > 1 else np.zeros(self.dof)
-            room = np.minimum(q.min(axis=0) - lo, hi - q.max(axis=0))
-            near = room < 2.0 * step + _OVERSHOOT_MARGIN
-            if near.any():
-                self._keep_inside(lo, hi, v, a, near)
+            self._keep_inside(np.asarray(lo, float), np.asarray(hi, float), v, a)
 
     def _set(self, v, a):
         q = self._q
         self._c = _quintic_coefficients(self._h, q[:-1], v[:-1], a[:-1], q[1:], v[1:], a[1:])
 
-    def _keep_inside(self, lo, hi, v0, a0, near):
+    def _keep_inside(self, lo, hi, v0, a0):
         """Flatten knots until no interval leaves ``[lo, hi]``: first a knot gets
         zero slope and its curvature clipped to point away from the nearer
         limit; if its interval still overshoots, zero curvature too (then an
-        interval between two such knots is monotone, so this ends)."""
-        u = np.linspace(0.0, 1.0, _OVERSHOOT_SAMPLES + 1)[1:-1]
+        interval between two such knots is monotone, so this ends).
+
+        An interval is flattened where it rises above both its end postures
+        and comes within :data:`_OVERSHOOT_MARGIN` of a limit at one of
+        :data:`_OVERSHOOT_SAMPLES` points, or where the convex hull of its
+        Bernstein coefficients on as many pieces goes past a limit: the hull
+        contains the curve, so a path that passes is inside its limits
+        everywhere, not only at sample points (key frames far apart make
+        sharp turns that samples can miss). Only (interval, joint) pairs whose
+        hull on the whole interval gets near a limit are looked at closely."""
         q = self._q
+        N = len(q) - 1
         kmax = np.maximum(q[:-1], q[1:])
         kmin = np.minimum(q[:-1], q[1:])
         upper = (hi - q) < (q - lo)  # nearer the upper limit
         a_in = np.where(upper, np.minimum(a0, 0.0), np.maximum(a0, 0.0))
         level = np.zeros(q.shape, dtype=np.int8)
         first = True
+        # a joint that does not move is a constant (inside: the postures are)
+        moving = np.flatnonzero(np.ptp(q, axis=0) > 0) if N else np.zeros(0, dtype=np.int64)
+        h_all = np.repeat(self._h, len(moving))
         for _ in range(2 * len(q) + 2):
-            vals = self._dense(u, near)  # (N, m, n_near)
-            vmax = np.full((len(q) - 1, self.dof), -np.inf)
-            vmin = np.full((len(q) - 1, self.dof), np.inf)
-            vmax[:, near] = vals.max(axis=1)
-            vmin[:, near] = vals.min(axis=1)
+            # coarse: the hull of each interval as a whole, every moving joint
+            c_all = np.moveaxis(self._c[:, :, moving], 2, 1).reshape(N * len(moving), 6)
+            whole = _bernstein(c_all, h_all, _BERNSTEIN_WHOLE)[:, 0, :]
+            wmax = whole.max(axis=1).reshape(N, len(moving))
+            wmin = whole.min(axis=1).reshape(N, len(moving))
+            cand = np.zeros((N, self.dof), dtype=bool)
+            cand[:, moving] = (wmax > hi[moving] - _OVERSHOOT_MARGIN) | (wmin < lo[moving] + _OVERSHOOT_MARGIN)
+            vmax = np.full((N, self.dof), -np.inf)  # largest sample (interior and ends)
+            vmin = np.full((N, self.dof), np.inf)
+            bmax = np.full((N, self.dof), -np.inf)  # hull on the pieces
+            bmin = np.full((N, self.dof), np.inf)
+            ii, jj = np.nonzero(cand)
+            if len(ii):
+                b = _bernstein(self._c[ii, :, jj], self._h[ii], _BERNSTEIN_PIECES)  # (M, P, 6)
+                ends = b[:, :, 0]
+                vmax[ii, jj] = ends.max(axis=1)
+                vmin[ii, jj] = ends.min(axis=1)
+                bmax[ii, jj] = b.max(axis=(1, 2))
+                bmin[ii, jj] = b.min(axis=(1, 2))
             if first:
                 self.spline_overshoot = np.maximum(np.maximum(vmax - hi, lo - vmin).max(axis=0), 0.0)
                 first = False
             bad = ((vmax > kmax) & (vmax > hi - _OVERSHOOT_MARGIN)) | \
                   ((vmin < kmin) & (vmin < lo + _OVERSHOOT_MARGIN))
+            bad |= (bmax > hi + _HULL_TOLERANCE) | (bmin < lo - _HULL_TOLERANCE)
             bad &= ~((level[:-1] == 2) & (level[1:] == 2))
             # a knot at a limit with a slope crosses it on one side
             at = ((q > hi - _OVERSHOOT_MARGIN) | (q < lo + _OVERSHOOT_MARGIN)) & (level == 0)
@@ -181,16 +235,6 @@ class QuinticPath:
             self._set(v, a)
         self.flattened = level > 0
 
-    def _dense(self, u: np.ndarray, joints=None) -> np.ndarray:
-        """Values at fractions ``u`` ``(m,)`` of every interval: ``(N, m, n)``
-        (only the ``joints`` selected, if given)."""
-        hl = self._h[:, None] * u[None, :]  # (N, m)
-        c = self._c if joints is None else self._c[:, :, joints]
-        out = c[:, 5][:, None, :]
-        for k in range(4, -1, -1):
-            out = out * hl[:, :, None] + c[:, k][:, None, :]
-        return out
-
     @property
     def path_interval(self) -> np.ndarray:
         return np.array([self._s[0], self._s[-1]])
@@ -199,19 +243,37 @@ class QuinticPath:
     def waypoints(self):
         return self._s, self._q
 
-    def derivatives(self, s, orders=(0, 1, 2, 3)):
-        """``[q^(k)(s) for k in orders]``, each ``(m, n)``."""
+    def _columns(self, cols):
+        """The coefficients of joints ``cols`` (None: all) as six contiguous
+        ``(N, k)`` arrays, one per power (cached: the path does not change)."""
+        key = None if cols is None else tuple(int(c) for c in cols)
+        cache = self.__dict__.setdefault("_col_cache", {})
+        if cache.get("_c") is not self._c:  # flattening replaced the coefficients
+            cache.clear()
+            cache["_c"] = self._c
+        if key not in cache:
+            c = self._c if cols is None else self._c[:, :, list(key)]
+            cache[key] = [np.ascontiguousarray(c[:, p]) for p in range(6)]
+        return cache[key]
+
+    def derivatives(self, s, orders=(0, 1, 2, 3), cols=None):
+        """``[q^(k)(s) for k in orders]``, each ``(m, n)`` (``(m, len(cols))`` for the
+        joints ``cols`` only)."""
         s = np.atleast_1d(np.asarray(s, dtype=np.float64))
         i = np.clip(np.searchsorted(self._s, s, side="right") - 1, 0, len(self._h) - 1)
-        x = (s - self._s[i])[:, None]
-        c = self._c[i]  # (m, 6, n)
+        x = s - self._s[i]
+        C = self._columns(cols)
+        lo = min(orders)
+        G = [None] * lo + [C[p][i] for p in range(lo, 6)]  # (m, k) each
+        xp = [np.ones_like(x)]
+        for _ in range(5 - lo):
+            xp.append(xp[-1] * x)
         out = []
         for k in orders:
-            # d^k/dx^k of sum c_p x^p
-            r = np.zeros((len(s), self.dof))
-            for p in range(5, k - 1, -1):
-                coef = math.perm(p, k)
-                r = r * x + coef * c[:, p]
+            # d^k/dx^k of sum c_p x^p = sum_{p >= k} perm(p, k) x^(p-k) c_p
+            r = G[k] * float(math.factorial(k)) if k else G[0].copy()
+            for p in range(k + 1, 6):
+                r += G[p] * (math.perm(p, k) * xp[p - k])[:, None]
             out.append(r)
         return out
 
@@ -233,7 +295,7 @@ class QuinticPath:
 # ---------------------------------------------------------------- the profile
 
 
-def reachability(grid, d1, d2, v_max, a_lim, sd_cap, u_cap, cache: dict | None = None):
+def reachability(grid, d1, d2, v_max, a_lim, sd_cap, u_cap, cache: dict | None = None, prev=None):
     """Time-optimal rest-to-rest ``x = sd^2`` at grid points.
 
     Args:
@@ -243,72 +305,189 @@ def reachability(grid, d1, d2, v_max, a_lim, sd_cap, u_cap, cache: dict | None =
         a_lim: ``(N+1, n)`` joint acceleration limits per grid point.
         sd_cap: ``(N+1,)`` bound on ``ds/dt`` per grid point.
         u_cap: ``(N+1,)`` bound on ``|d2s/dt2|`` on the interval starting there.
-        cache: a dict kept between calls with the same ``grid``, ``d1``, ``d2``
-            and ``a_lim`` (what depends only on them is computed once).
+        cache: a dict kept between calls with the same ``grid``, ``d1``, ``d2``,
+            ``v_max`` and ``a_lim`` (what depends only on them is computed once).
+        prev: ``(X, x, touched)`` of a previous call with the same cache whose
+            ``sd_cap`` and ``u_cap`` differed only at the grid points
+            ``touched`` ``(N+1,)`` bool and were nowhere lower: the passes
+            then redo only the stretches the change reaches (the result is
+            the same as a full solve).
 
     The acceleration constraint on interval ``i`` (constant ``u``) is enforced
     at both its ends (toppra's "interpolation" discretization). Returns ``x``
-    ``(N+1,)``, ``x[0] = x[N] = 0``.
+    ``(N+1,)``, ``x[0] = x[N] = 0``; with a cache, the backward pass's
+    controllable ``X`` is kept in ``cache["X"]``.
     """
     ds = np.diff(grid)
     N = len(ds)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xv = np.min(np.where(np.abs(d1) > 0, (v_max / np.abs(d1)) ** 2, np.inf), axis=1)
-    xmax = np.minimum(xv, sd_cap ** 2)
-    if cache is not None and "K" in cache:
-        K0, W0, xb, xpair = cache["K"], cache["W"], cache["xb"], cache["xpair"]
-    else:
+    cache = {} if cache is None else cache
+    if "K" not in cache:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            xv = np.min(np.where(np.abs(d1) > 0, (v_max / np.abs(d1)) ** 2, np.inf), axis=1)
         K0, W0, xb, xpair = _acceleration_rows(ds, d1, d2, a_lim)
-        if cache is not None:
-            cache.update(K=K0, W=W0, xb=xb, xpair=xpair)
+        inv = 1.0 / (2 * ds)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c_pos = -inv[:, None] - K0  # coefficient of x in: -x/(2ds) <= k x + w
+            lim0 = np.where(c_pos > 1e-12, W0 / c_pos, np.inf).min(axis=1)
+            absk = np.abs(K0)
+            kpos = absk > 1e-12
+        C = K0 + inv[:, None]
+        Cpos = C > 1e-12
+        Cs = np.where(Cpos, C, 1.0)
+        Wf0 = np.where(np.isfinite(W0), W0, 1e300)
+        slope_b = np.where(Cpos, inv[:, None] / Cs, 0.0)
+        icpt_b = np.where(Cpos, Wf0 / Cs, np.inf)
+        cache.update(K=K0, W=W0, Wf=Wf0, xb=xb, xpair=xpair, xv=xv, lim0=lim0, absk=absk, kpos=kpos,
+                     slope_b=slope_b, icpt_b=icpt_b, inv=inv)
+    K0, W0, Wf0 = cache["K"], cache["W"], cache["Wf"]
     # the u cap as one more row (k = 0): pairs with it bound x by (w + U) / |k|
     U = u_cap[:-1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xu = np.where(np.abs(K0) > 1e-12, (W0 + U[:, None]) / np.abs(K0), np.inf).min(axis=1)
-    K = np.concatenate([K0, np.zeros((N, 1))], axis=1)
-    W = np.concatenate([W0, U[:, None]], axis=1)
-    xs = np.minimum(np.minimum(xmax[:-1], xb), np.minimum(xpair, xu))
-    inv = 1.0 / (2 * ds)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        c_pos = -inv[:, None] - K  # coefficient of x in: -x/(2ds) <= k x + w
-        lim0 = np.where(c_pos > 1e-12, W / c_pos, np.inf).min(axis=1)
-    xs = np.minimum(xs, lim0)
-    xs = np.maximum(xs, 0.0)
-    # backward pass: largest x_i from which x_{i+1} <= X_{i+1} is reachable:
-    # -w + k x <= (X - x)/(2 ds)  ->  x <= (X inv + w) / (k + inv) for k + inv > 0
-    C = K + inv[:, None]
-    Cpos = C > 1e-12
-    Cs = np.where(Cpos, C, 1.0)
-    Wf = np.where(np.isfinite(W), W, 1e300)
-    slope_b = np.where(Cpos, inv[:, None] / Cs, 0.0)
-    icpt_b = np.where(Cpos, Wf / Cs, np.inf)
-    x_next_max = np.concatenate([xs[1:], [0.0]])
-    if cache is not None:
-        if "bw" not in cache:
-            # rows that can bind at all on the first (widest) ranges, the u cap
-            # row left out: the later calls only narrow the ranges
-            n0 = K0.shape[1]
-            cache["bw"] = _envelope(slope_b[:, :n0], icpt_b[:, :n0], x_next_max)[:2]
-            cache["fw"] = _envelope(K[:, :n0], Wf[:, :n0], xs)[:2]
-        sb, cb = cache["bw"]
-        sf, cf = cache["fw"]
-        sb = np.concatenate([sb, slope_b[:, -1:]], axis=1)
-        cb = np.concatenate([cb, icpt_b[:, -1:]], axis=1)
-        sf = np.concatenate([sf, K[:, -1:]], axis=1)
-        cf = np.concatenate([cf, Wf[:, -1:]], axis=1)
+    Uf = np.where(np.isfinite(U), U, 1e300)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        xu = np.where(cache["kpos"], (W0 + U[:, None]) / cache["absk"], np.inf).min(axis=1)
+    xmax = np.minimum(cache["xv"], sd_cap ** 2)
+    xs = np.minimum(np.minimum(xmax[:-1], cache["xb"]), np.minimum(cache["xpair"], xu))
+    xs = np.maximum(np.minimum(xs, cache["lim0"]), 0.0)
+    if "bw" not in cache:
+        # rows that can bind at all on the first (widest) ranges: the later
+        # calls only narrow the ranges (the u cap row is handled apart)
+        x_next_max = np.concatenate([xs[1:], [0.0]])
+        sb, cb, _ = _envelope(cache["slope_b"], cache["icpt_b"], x_next_max)
+        sf, cf, _ = _envelope(K0, Wf0, xs)
+        cache["bw"] = _row_lists(sb, cb)
+        cache["fw"] = _row_lists(sf, cf)
+    two_ds = 2 * ds
+    tds = two_ds.tolist()
+    bu = (two_ds * Uf).tolist()  # backward, the u row: X_i <= X_{i+1} + 2 ds U
+    xs_l = xs.tolist()
+    Ul = Uf.tolist()
+    if prev is not None and "X" in cache:
+        X_old, x_old, touched = prev
+        dirty = touched[:-1].copy()
+        X = _backward_rows(cache["bw"], bu, xs_l, X_old.tolist(), dirty)
+        Xa = np.array(X)
+        dirty |= Xa[1:] != X_old[1:]
+        x = _forward_rows(cache["fw"], Ul, X, tds, x_old.tolist(), dirty)
     else:
-        sb, cb, sf, cf = slope_b, icpt_b, K, Wf
-    X = _backward(sb, cb, xs, x_next_max, exact=False)
-    x = _forward(sf, cf, X, 2 * ds, exact=False)
+        X = _backward_rows(cache["bw"], bu, xs_l, [0.0] * (N + 1))
+        Xa = np.array(X)
+        x = _forward_rows(cache["fw"], Ul, X, tds, [0.0] * (N + 1))
+    x = np.array(x)
     # the passes above use only the rows that bind somewhere on a sample of
     # their range; verify every row, redo both passes exactly if one fails
-    u = (x[1:] - x[:-1]) / (2 * ds)
+    K = np.concatenate([K0, np.zeros((N, 1))], axis=1)
+    W = np.concatenate([W0, U[:, None]], axis=1)
+    Wf = np.concatenate([Wf0, Uf[:, None]], axis=1)
+    u = (x[1:] - x[:-1]) / two_ds
     xi = x[:-1, None]
     tol = 1e-9 * (1.0 + np.abs(K * xi) + np.where(np.isfinite(W), W, 0.0))
     ok = np.all((u[:, None] <= K * xi + Wf + tol) & (u[:, None] >= K * xi - Wf - tol))
     if not ok:
-        X = _backward(slope_b, icpt_b, xs, x_next_max, exact=True)
-        x = _forward(K, Wf, X, 2 * ds, exact=True)
+        inv = cache["inv"]
+        slope_b = np.concatenate([cache["slope_b"], np.ones((N, 1))], axis=1)
+        icpt_b = np.concatenate([cache["icpt_b"], (Uf / inv)[:, None]], axis=1)
+        X = _backward(slope_b, icpt_b, xs, None, exact=True)
+        x = _forward(K, Wf, X, two_ds, exact=True)
+        Xa = X
+    cache["X"] = Xa
+    return x
+
+
+def _row_lists(slope: np.ndarray, icpt: np.ndarray):
+    """Per interval, the rows of an envelope (:func:`_envelope`: the rows that
+    can bind first, then padding with an infinite intercept) as Python lists,
+    the padding left out."""
+    n = np.isfinite(icpt).sum(axis=1).tolist()
+    return ([r[:k] for r, k in zip(slope.tolist(), n)], [r[:k] for r, k in zip(icpt.tolist(), n)])
+
+
+def _backward_rows(rows, bu, xs, X, dirty=None):
+    """The backward pass (controllable sets) on the binding rows (lists). With
+    ``dirty`` ``(N,)`` bool (intervals whose bounds changed since the result
+    ``X``), only the stretches a change reaches are redone: below a clean
+    interval whose value comes out as before, everything down to the next
+    dirty one is as before."""
+    sl, ic = rows
+    N = len(xs)
+    X = list(X)
+    if dirty is None:
+        nxt = None
+        i = N - 1
+    else:
+        d = np.flatnonzero(dirty)
+        if len(d) == 0:
+            return X
+        # below i, the nearest dirty interval (-1: none)
+        below = np.full(N + 1, -1, dtype=np.int64)
+        below[d + 1] = d
+        nxt = np.maximum.accumulate(below).tolist()
+        dl = dirty.tolist()
+        i = int(d[-1])
+    Xn = X[i + 1]
+    while i >= 0:
+        m = xs[i]
+        v = Xn + bu[i]
+        if v < m:
+            m = v
+        for a, b in zip(sl[i], ic[i]):
+            v = a * Xn + b
+            if v < m:
+                m = v
+        Xn = m if m > 0.0 else 0.0
+        if nxt is not None and not dl[i] and Xn == X[i]:
+            i = nxt[i]
+            if i < 0:
+                break
+            Xn = X[i + 1]
+            continue
+        X[i] = Xn
+        i -= 1
+    return X
+
+
+def _forward_rows(rows, U, X, tds, x, dirty=None):
+    """The greedy forward pass: the largest ``u`` every binding row (lists) and
+    the u cap allow, clipped to the controllable ``X``. With ``dirty`` ``(N,)``
+    bool (intervals whose bounds or ``X`` at their end changed since the
+    result ``x``), only the stretches a change reaches are redone."""
+    sl, ic = rows
+    N = len(tds)
+    x = list(x)
+    if dirty is None:
+        nxt = None
+        i = 0
+    else:
+        d = np.flatnonzero(dirty)
+        if len(d) == 0:
+            return x
+        # from i on, the nearest dirty interval (N: none)
+        above = np.full(N + 1, N, dtype=np.int64)
+        above[d] = d
+        nxt = np.minimum.accumulate(above[::-1])[::-1].tolist()
+        dl = dirty.tolist()
+        i = int(d[0])
+    xc = x[i]
+    while i < N:
+        u_hi = U[i]
+        for a, b in zip(sl[i], ic[i]):
+            v = a * xc + b
+            if v < u_hi:
+                u_hi = v
+        xn = xc + tds[i] * u_hi
+        if xn > X[i + 1]:
+            xn = X[i + 1]
+        if xn < 0.0:
+            xn = 0.0
+        if nxt is not None and not dl[i] and xn == x[i + 1]:
+            i = nxt[i + 1] if i + 1 <= N else N
+            if i >= N:
+                break
+            xc = x[i]
+            continue
+        x[i + 1] = xn
+        xc = xn
+        i += 1
+    x[N] = 0.0
     return x
 
 
@@ -532,17 +711,21 @@ def _range_min(a: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return out
 
 
-#: Checks pass at this fraction of each limit in the planning loop (the rest
-#: covers what the check rate can miss between its samples).
+#: Where a check fails, the local bounds are lowered so that the failing ratio
+#: would come down to this fraction of the limit (the rest is headroom for
+#: what the averaging window mixes in from the neighbourhood).
 CHECK_TARGET = 0.995
+
+#: A check passes at this fraction of each limit (only rounding below 1).
+HARD_TARGET = 1.0 - 1e-9
 
 #: Share of the jerk limit the path's own jerk (``q''' sd^3``) may take
 #: before any check: the rest is left to the terms with ``sdd`` and ``sddd``.
-JERK_SHARE = 0.9
+JERK_SHARE = 1.0
 
 #: Share of the jerk limit for the ``q' sddd`` term: ``|sdd|`` is bounded so
 #: that a full swing of it over the window stays within it.
-U_SHARE = 0.8
+U_SHARE = 1.0
 
 #: The speed caps are spread over this times half a window of path.
 REACH_FACTOR = 0.3
@@ -550,12 +733,18 @@ REACH_FACTOR = 0.3
 #: The u cap is spread over this times half a window of path.
 U_REACH_FACTOR = 2.0
 
+#: Times the caps are spread over the reach measured on the last profile.
+SPREAD_ROUNDS = 1
+
 #: Each round lowers a failing window by at least this factor.
 LOWER_STEP = 0.97
 
-#: Most rounds of lowering local bounds before giving up on this window and
-#: slowing the whole path.
+#: Most rounds of lowering local bounds before giving up.
 MAX_ROUNDS = 60
+
+#: Samples either side of a changed stretch that a local re-check includes
+#: (the finite-difference stencils reach three samples).
+_STENCIL = 3
 
 
 class PathTimer:
@@ -564,35 +753,41 @@ class PathTimer:
     Args:
         path: a :class:`QuinticPath`.
         grid: ``(N+1,)`` grid of path parameters.
-        v_max, a_max, j_max: ``(n,)`` hard joint limits.
+        v_max, a_max, j_max: ``(n,)`` hard joint limits (every joint of the path).
         v_share, a_share: fractions of ``v_max`` / ``a_max`` the profile is
             planned with (the box filter averages, so a little headroom
-            saves rounds).
+            saves rounds of the loop).
         sd_cap: the tempo bound on ``ds/dt``.
         window: the box filter's width ``w``, seconds.
+        cols: the joints that move (None: all); the others are constant along
+            the path, so they can bind no limit and are left out of the
+            profile and of the checks (:meth:`full` puts them back).
     """
 
     def __init__(self, path: QuinticPath, grid, v_max, a_max, j_max, *, v_share: float, a_share: float,
-                 sd_cap: float, window: float):
+                 sd_cap: float, window: float, cols=None):
         self.path = path
         self.grid = np.asarray(grid, float)
-        self.v_max, self.a_max, self.j_max = (np.asarray(x, float) for x in (v_max, a_max, j_max))
+        cols = np.arange(path.dof) if cols is None else np.asarray(cols, dtype=np.int64)
+        self.cols = cols
+        self.v_max, self.a_max, self.j_max = (np.asarray(x, float)[cols] for x in (v_max, a_max, j_max))
         self.w = float(window)
-        d1, d2 = path.derivatives(self.grid, (1, 2))
+        d1, d2 = path.derivatives(self.grid, (1, 2), cols)
         self.d1, self.d2 = d1, d2
         n1 = len(self.grid)
         self._cache: dict = {}
+        self._verified = None
         self.v_lim = np.tile(self.v_max * v_share, (n1, 1))
         self.a_lim = np.tile(self.a_max * a_share, (n1, 1))
         # speed caps: tempo, velocity limits, the path's own jerk (q3 sd^3 within
         # JERK_SHARE of the limit, q3 on both sides of a point)
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", over="ignore"):
             sd_v = np.min(np.where(np.abs(d1) > 0, self.v_max * v_share / np.abs(d1), np.inf), axis=1)
         g0, g1 = self.grid[:-1], self.grid[1:]
-        d3 = np.zeros(len(g0))
-        for f in (1e-9, 0.25, 0.5, 0.75, 1 - 1e-9):  # q3 of a quintic varies within an interval
-            sq = g0 + f * (g1 - g0)
-            d3 = np.maximum(d3, np.max(np.abs(path.derivatives(sq, (3,))[0]) / self.j_max, axis=1))
+        f = np.array([1e-9, 0.25, 0.5, 0.75, 1 - 1e-9])  # q3 of a quintic varies within an interval
+        sq = (g0[:, None] + f[None, :] * (g1 - g0)[:, None]).ravel()
+        q3 = np.abs(path.derivatives(sq, (3,), cols)[0]) / self.j_max
+        d3 = q3.max(axis=1).reshape(len(g0), len(f)).max(axis=1)
         d3p = np.maximum(np.concatenate([d3[:1], d3]), np.concatenate([d3, d3[-1:]]))
         with np.errstate(divide="ignore"):
             sd_j = np.where(d3p > 0, np.cbrt(JERK_SHARE / d3p), np.inf)
@@ -605,19 +800,17 @@ class PathTimer:
         # point: every point gets the smallest cap within that reach (its
         # edges sweep a ramp over twice that: the u cap likewise). The reach
         # is measured on a first profile with the caps as they are.
-        cap0 = np.minimum(cap0, float(sd_cap))
         self.sd_cap, self.u_cap = cap0, u0
         self.lowered = np.zeros(n1, dtype=bool)
         self.solve()
-        for _ in range(2):
+        for _ in range(SPREAD_ROUNDS):
             lo_i, hi_i = self._reach()
             lo_u, hi_u = self._reach(U_REACH_FACTOR)
             self.sd_cap = _range_min(cap0, lo_i, hi_i)
             self.u_cap = _range_min(u0, lo_u, hi_u)
             self.solve()
-        self.lowered = np.zeros(n1, dtype=bool)  # by the jerk checks
+        self.lowered = np.zeros(n1, dtype=bool)  # by the checks, for jerk
         self.rounds = 0
-        self.solve()
 
     def _reach(self, factor: float | None = None):
         """Grid index range within ``factor * w / 2`` of time of each point on the
@@ -634,11 +827,18 @@ class PathTimer:
         """An independent copy (the bounds are arrays that :meth:`lower` replaces)."""
         other = object.__new__(PathTimer)
         other.__dict__.update(self.__dict__)
+        other._cache = dict(self._cache)
         return other
 
     def solve(self) -> SmoothTiming:
+        """Solve the profile under the current bounds; after :meth:`lower`, only
+        the stretch its change reaches is solved again (same result)."""
+        touched = getattr(self, "_touched", None)
+        prev = None if touched is None else (self.X, self.x, touched)
         x = reachability(self.grid, self.d1, self.d2, self.v_lim, self.a_lim, self.sd_cap, self.u_cap,
-                         self._cache)
+                         self._cache, prev)
+        self.X = self._cache["X"]
+        self._touched = None
         sd = np.sqrt(np.maximum(x, 0.0))
         t, u = const_accel_times(self.grid, sd)
         if not np.all(np.isfinite(t)):
@@ -647,56 +847,91 @@ class PathTimer:
         self.timing = SmoothTiming(self.grid, sd, t, u, self.w)
         return self.timing
 
-    # -- checks
+    # -- evaluation
 
     def analytic(self, times):
-        """``(q, qd, qdd, qddd)`` at output times, from the exact derivatives."""
+        """``(q, qd, qdd, qddd)`` of the moving joints (``(m, len(cols))`` each) at
+        output times, from the exact derivatives."""
         s, sd, sdd, sddd = self.timing.state(times)
-        q, q1, q2, q3 = self.path.derivatives(s)
-        sd_, sdd_, sddd_ = sd[:, None], sdd[:, None], sddd[:, None]
-        qd = q1 * sd_
-        qdd = q2 * sd_ ** 2 + q1 * sdd_
-        qddd = q3 * sd_ ** 3 + 3 * q2 * sd_ * sdd_ + q1 * sddd_
+        q, q1, q2, q3 = self.path.derivatives(s, (0, 1, 2, 3), self.cols)
+        qd = q1 * sd[:, None]
+        qdd = q2 * (sd * sd)[:, None] + q1 * sdd[:, None]
+        qddd = q3 * (sd ** 3)[:, None] + q2 * (3.0 * sd * sdd)[:, None] + q1 * sddd[:, None]
         return q, qd, qdd, qddd
 
-    def ratios_analytic(self, times):
-        """Per time, the worst ``|value| / limit`` of velocity, acceleration, jerk: ``(3, m)``."""
-        _, qd, qdd, qddd = self.analytic(times)
-        return np.stack([np.max(np.abs(qd) / self.v_max, axis=1),
-                         np.max(np.abs(qdd) / self.a_max, axis=1),
-                         np.max(np.abs(qddd) / self.j_max, axis=1)])
+    def expand(self, q, qd, qdd):
+        """Reduced ``(m, len(cols))`` states to every joint of the path: the
+        joints left out hold their (constant) posture, at rest."""
+        n = self.path.dof
+        if len(self.cols) == n:
+            return q, qd, qdd
+        m = len(q)
+        Q = np.tile(self.path.waypoints[1][0], (m, 1))
+        Qd = np.zeros((m, n))
+        Qdd = np.zeros((m, n))
+        Q[:, self.cols] = q
+        Qd[:, self.cols] = qd
+        Qdd[:, self.cols] = qdd
+        return Q, Qd, Qdd
 
-    def ratios_sampled(self, dt: float):
-        """Worst ratios of the samples at ``k * dt`` (reported states and finite
-        differences, as :func:`mscript.timing.check_limits` sees them), each
-        attributed to the time of its stencil's middle: ``(times, (3, m))``."""
-        m = int(math.ceil(self.timing.duration / dt - 1e-9))
-        times = np.arange(m + 1) * dt
+    def full(self, times):
+        """``(q, qd, qdd)`` of every joint at output times ``(m,)``."""
         q, qd, qdd, _ = self.analytic(times)
+        return self.expand(q, qd, qdd)
+
+    def n_samples(self, dt: float) -> int:
+        """Index of the last sample at ``dt`` (the first at or after the end)."""
+        return int(math.ceil(self.timing.duration / dt - 1e-9))
+
+    def ratios_at(self, dt: float, idx: np.ndarray):
+        """Worst ratios of the samples ``idx * dt`` (sorted indices): their exact
+        velocity, acceleration and jerk and the finite differences among
+        consecutive ones, as :func:`mscript.timing.check_limits` sees them,
+        each attributed to a sample of its stencil. Returns ``((3, m),
+        (q, qd, qdd))`` (the states of the moving joints)."""
+        times = idx * dt
+        q, qd, qdd, qddd = self.analytic(times)
+        iv, ia, ij = 1.0 / self.v_max, 1.0 / self.a_max, 1.0 / self.j_max
+
+        def worst(x, scale):  # max over joints of |x| * scale; x is overwritten
+            np.abs(x, out=x)
+            x *= scale
+            return x.max(axis=1)
+
         r = np.zeros((3, len(times)))
-        r[0] = np.max(np.abs(qd) / self.v_max, axis=1)
-        r[1] = np.max(np.abs(qdd) / self.a_max, axis=1)
+        r[2] = worst(qddd, ij)
+        r[0] = worst(np.abs(qd, out=qddd), iv)  # qddd's buffer reused
+        r[1] = worst(np.abs(qdd, out=qddd), ia)
+        gap = np.diff(idx)
         if len(q) >= 2:
-            v1 = np.max(np.abs(np.diff(q, axis=0) / dt) / self.v_max, axis=1)
-            r[0, :-1] = np.maximum(r[0, :-1], v1)
-            a1 = np.max(np.abs(np.diff(qd, axis=0) / dt) / self.a_max, axis=1)
-            r[1, :-1] = np.maximum(r[1, :-1], a1)
-            j1 = np.max(np.abs(np.diff(qdd, axis=0) / dt) / self.j_max, axis=1)
-            r[2, :-1] = np.maximum(r[2, :-1], j1)
+            ok1 = gap == 1
+            r[0, :-1] = np.maximum(r[0, :-1], np.where(ok1, worst(np.diff(q, axis=0), iv / dt), 0.0))
+            r[1, :-1] = np.maximum(r[1, :-1], np.where(ok1, worst(np.diff(qd, axis=0), ia / dt), 0.0))
+            r[2, :-1] = np.maximum(r[2, :-1], np.where(ok1, worst(np.diff(qdd, axis=0), ij / dt), 0.0))
         if len(q) >= 3:
-            a2 = np.max(np.abs(np.diff(q, 2, axis=0) / dt ** 2) / self.a_max, axis=1)
-            r[1, 1:-1] = np.maximum(r[1, 1:-1], a2)
+            ok2 = (gap[:-1] == 1) & (gap[1:] == 1)
+            r[1, 1:-1] = np.maximum(r[1, 1:-1], np.where(ok2, worst(np.diff(q, 2, axis=0), ia / dt ** 2), 0.0))
         if len(q) >= 4:
-            j3 = np.max(np.abs(np.diff(q, 3, axis=0) / dt ** 3) / self.j_max, axis=1)
-            r[2, 1:-2] = np.maximum(r[2, 1:-2], j3)
-        return times, r
+            ok3 = (gap[:-2] == 1) & (gap[1:-1] == 1) & (gap[2:] == 1)
+            r[2, 1:-2] = np.maximum(r[2, 1:-2], np.where(ok3, worst(np.diff(q, 3, axis=0), ij / dt ** 3), 0.0))
+        return r, (q, qd, qdd)
+
+    def sampled(self, dt: float):
+        """``(times, (q, qd, qdd))`` of every joint at ``k * dt`` once
+        :meth:`refine` has passed at ``dt`` (from its last, full check)."""
+        v = self._verified
+        if v is None or v[0] != dt or v[1] is not self.timing:
+            raise ArithmeticError("internal: the timing was not checked at this rate")
+        q, qd, qdd = v[3]
+        return v[2], self.expand(q, qd, qdd)
 
     # -- lowering
 
-    def lower(self, times, ratios, target: float, pad: float) -> bool:
-        """Lower the bounds on the grid points under the windows of the failing
-        samples; False if nothing fails."""
-        bad = ratios > target
+    def lower(self, times, ratios, pad: float, detect: float = HARD_TARGET,
+              target: float = CHECK_TARGET) -> bool:
+        """Lower the bounds on the grid points under the windows of the samples
+        above ``detect``, towards ``target``; False if none is."""
+        bad = ratios > detect
         cols = np.flatnonzero(bad.any(axis=0))
         if len(cols) == 0:
             return False
@@ -705,35 +940,31 @@ class PathTimer:
         sd, u = self.sd, self.u
         u_pt = np.abs(np.concatenate([u, [0.0]]))
         u_pt = np.maximum(u_pt, np.abs(np.concatenate([[0.0], u])))
-        f_sd = np.ones(n1)
-        f_u = np.ones(n1)
-        jerk = np.zeros(n1, dtype=bool)
         tt = times[cols]
         i0 = np.clip(np.searchsorted(tg, tt - self.w - pad, side="left") - 1, 0, n1 - 1)
         i1 = np.clip(np.searchsorted(tg, tt + pad, side="right"), 0, n1 - 1)
-        rr = ratios[:, cols]
-        for k in range(len(cols)):
-            a, b = int(i0[k]), int(i1[k]) + 1
-            rv, ra, rj = rr[0, k], rr[1, k], rr[2, k]
-            fs, fu = 1.0, 1.0
-            if rv > target:
-                fs = min(fs, min(LOWER_STEP, target / rv))
-            if ra > target:
-                f = min(LOWER_STEP, target / ra)
-                fs = min(fs, math.sqrt(f))
-                fu = min(fu, f)
-            if rj > target:
-                f = min(LOWER_STEP, target / rj)
-                fs = min(fs, f ** (1.0 / 3.0))
-                fu = min(fu, f ** (2.0 / 3.0))
-                jerk[a:b] = True
-            f_sd[a:b] = np.minimum(f_sd[a:b], fs)
-            f_u[a:b] = np.minimum(f_u[a:b], fu)
+        rv, ra, rj = np.maximum(ratios[:, cols], 1e-300)
+        fv = np.where(rv > detect, np.minimum(LOWER_STEP, target / rv), 1.0)
+        fa = np.where(ra > detect, np.minimum(LOWER_STEP, target / ra), 1.0)
+        fj = np.where(rj > detect, np.minimum(LOWER_STEP, target / rj), 1.0)
+        fs = np.minimum(np.minimum(fv, np.sqrt(fa)), np.cbrt(fj))
+        fu = np.minimum(fa, fj ** (2.0 / 3.0))
+        # every grid point of each failing sample's range gets the smallest factor
+        length = i1 - i0 + 1
+        start = np.repeat(np.cumsum(length) - length, length)
+        pts = np.repeat(i0, length) + (np.arange(int(length.sum())) - start)
+        f_sd = np.ones(n1)
+        f_u = np.ones(n1)
+        np.minimum.at(f_sd, pts, np.repeat(fs, length))
+        np.minimum.at(f_u, pts, np.repeat(fu, length))
+        jerk = np.zeros(n1, dtype=bool)
+        jerk[pts[np.repeat(rj > detect, length)]] = True
         touched = (f_sd < 1) | (f_u < 1)
+        prev = getattr(self, "_touched", None)
+        self._touched = touched if prev is None else (prev | touched)
         # lower the bound to the factor times what the profile uses there
         # (a bound that was not binding would otherwise not change anything)
-        sd_use = sd
-        new_sd = np.where(f_sd < 1, f_sd * sd_use, self.sd_cap)
+        new_sd = np.where(f_sd < 1, f_sd * sd, self.sd_cap)
         self.sd_cap = np.where(touched, np.minimum(self.sd_cap, np.maximum(new_sd, 1e-9)), self.sd_cap)
         new_u = np.where(f_u < 1, f_u * u_pt, self.u_cap)
         # only where the profile does accelerate: a cap of f * 0 would pin sd
@@ -742,23 +973,100 @@ class PathTimer:
         self.rounds += 1
         return True
 
-    def refine_analytic(self, check_dt: float, target: float = CHECK_TARGET) -> None:
-        for _ in range(MAX_ROUNDS):
-            m = int(math.ceil(self.timing.duration / check_dt - 1e-9))
-            times = np.arange(m + 1) * check_dt
-            r = self.ratios_analytic(times)
-            if not self.lower(times, r, target, check_dt):
-                return
-            self.solve()
-        self._slow_all()
+    def _changed_samples(self, x_old, dt: float) -> np.ndarray:
+        """Indices of the samples at ``dt`` whose window sees a grid interval whose
+        profile changed in the last solve (plus the stencils around them)."""
+        cg = self.x != x_old
+        ci = np.flatnonzero(cg[:-1] | cg[1:])
+        m = self.n_samples(dt)
+        if len(ci) == 0:
+            return np.zeros(0, dtype=np.int64)
+        lo = np.clip(np.floor(self.t[ci] / dt).astype(np.int64) - _STENCIL, 0, m)
+        hi = np.clip(np.ceil((self.t[ci + 1] + self.w) / dt).astype(np.int64) + _STENCIL, 0, m)
+        mark = np.zeros(m + 2, dtype=np.int64)
+        np.add.at(mark, lo, 1)
+        np.add.at(mark, hi + 1, -1)
+        return np.flatnonzero(np.cumsum(mark)[:m + 1] > 0)
 
-    def refine_sampled(self, dt: float, target: float = 1.0 - 1e-9) -> None:
-        for _ in range(MAX_ROUNDS):
-            times, r = self.ratios_sampled(dt)
-            if not self.lower(times, r, target, 2 * dt):
-                return
+    def refine(self, dt: float) -> None:
+        """Check the samples at ``dt`` and lower the bounds where one fails, until
+        every sample passes: a full check, then, after each lowering, only the
+        samples whose window the new solve changed, until they pass; then a
+        full check again (the samples after a changed stretch have moved in
+        time), and so on. The last, passing full check is kept for
+        :meth:`sampled`."""
+        v = self._verified
+        if v is not None and v[0] == dt and v[1] is self.timing:
+            return
+        idx = None
+        r0 = self.rounds
+        while self.rounds - r0 < MAX_ROUNDS:
+            full = idx is None
+            if full:
+                idx = np.arange(self.n_samples(dt) + 1)
+            r, states = self.ratios_at(dt, idx)
+            if not self.lower(idx * dt, r, 2 * dt):
+                if full:
+                    self._verified = (dt, self.timing, idx * dt, states)
+                    return
+                idx = None  # the changed stretches pass: check everything again
+                continue
+            x_old = self.x
             self.solve()
+            idx = self._changed_samples(x_old, dt)
+            if len(idx) == 0:
+                idx = None
         self._slow_all()
 
     def _slow_all(self) -> None:
         raise ArithmeticError(f"the limit checks still fail after {MAX_ROUNDS} rounds")
+
+
+#: Grid intervals are split until the acceleration the reachability pass
+#: cannot see (between grid points) is estimated below this share of the limit.
+GRID_TOLERANCE = 0.01
+
+#: At most this many pieces per grid interval.
+GRID_MAX_SPLIT = 8
+
+
+def refine_grid(path: QuinticPath, grid: np.ndarray, cols, v_lim, a_lim, sd_cap: float) -> np.ndarray:
+    """The grid with intervals split where the discretization misses acceleration.
+
+    The reachability pass holds the acceleration ``q'' x + q' u`` at the grid
+    points; between them ``q''`` of a sharply turning path (a posture clipped
+    at a limit, mocap at 30 Hz) can change several times over while ``x``
+    changes too, and their product peaks inside the interval. Then the
+    checks fail there and the loop lowers the profile over whole windows.
+    On a first profile (velocity and acceleration only), each interval's
+    hidden excess is estimated as ``|dq''| |dx| / 4`` (the most a product of
+    two linear functions exceeds its ends) plus how far ``q''`` at the middle
+    is off the chord times ``x``, relative to ``a_max``; an interval above
+    :data:`GRID_TOLERANCE` is split in ``ceil(sqrt(excess / tolerance))``
+    pieces (the excess falls with the square of the step), at most
+    :data:`GRID_MAX_SPLIT`.
+
+    Args:
+        path: the path; ``grid`` ``(N+1,)`` its grid; ``cols`` the moving joints.
+        v_lim, a_lim: ``(len(cols),)`` the limits the profile is planned with.
+        sd_cap: the tempo bound on ``ds/dt``.
+    """
+    n1 = len(grid)
+    d1, d2 = path.derivatives(grid, (1, 2), cols)
+    x = reachability(grid, d1, d2, np.tile(v_lim, (n1, 1)), np.tile(a_lim, (n1, 1)), np.full(n1, float(sd_cap)),
+                     np.full(n1, np.inf))
+    mid = 0.5 * (grid[:-1] + grid[1:])
+    d2m = path.derivatives(mid, (2,), cols)[0]
+    xm = np.maximum(x[:-1], x[1:])[:, None]
+    ia = 1.0 / np.asarray(a_lim, float)
+    excess = (np.abs(np.diff(d2, axis=0)) * np.abs(np.diff(x))[:, None] / 4.0
+              + np.abs(d2m - 0.5 * (d2[:-1] + d2[1:])) * xm) * ia
+    e = excess.max(axis=1)
+    k = np.where(e > GRID_TOLERANCE, np.ceil(np.sqrt(e / GRID_TOLERANCE)), 1.0)
+    k = np.minimum(k, GRID_MAX_SPLIT).astype(np.int64)
+    if np.all(k == 1):
+        return grid
+    d = np.diff(grid)
+    idx = np.repeat(np.arange(len(d)), k)
+    offs = np.arange(len(idx)) - np.repeat(np.cumsum(k) - k, k)
+    return np.concatenate([grid[idx] + d[idx] * offs / k[idx], grid[-1:]])

@@ -2,10 +2,12 @@
 the limit check.
 
 A path segment is timed on its path (:mod:`mscript.timing.pathtime`): the
-samples are ``q(s(t))`` with ``s(t)`` jerk-limited, already checked on the
-exact derivatives. :func:`sample` checks the samples once more at the control
-rate, as :func:`check_limits` sees them (reported states and finite
-differences), and lowers a copy of the timing locally should one fail.
+samples are ``q(s(t))`` with ``s(t)`` jerk-limited. :func:`time_segment`
+checked them at its check rate (default 100 Hz) as :func:`check_limits`
+sees them (reported states and finite differences); at that control rate
+:func:`sample` takes those checked samples as they are, at another rate it
+checks them the same way and lowers a copy of the timing locally should one
+fail.
 Transitions (ruckig trajectories) and holds are sampled as they are.
 Segments join at rest.
 
@@ -71,26 +73,25 @@ class Violation:
 def _on_path(seg, dt: float):
     """A path segment at the control rate: ``q(s(t))`` on its path.
 
-    The segment's timing was checked on the exact derivatives at the planning
-    rate; here the samples are checked as :func:`check_limits` sees them
-    (reported states and finite differences at ``dt``) and, where one fails,
-    a copy of the timing is lowered locally and solved again. Returns
-    ``(q, qd, qdd, s, rounds)``.
+    The segment's timing was checked at its check rate; at another ``dt`` the
+    samples are checked here as :func:`check_limits` sees them (reported
+    states and finite differences) and, where one fails, a copy of the
+    timing is lowered locally and solved again. Returns
+    ``(q, qd, qdd, times, rounds)``.
     """
     ref = seg.evaluate
     timer = ref.timer.copy()
     r0 = timer.rounds
-    timer.refine_sampled(dt)
-    m = int(math.ceil(timer.timing.duration / dt - 1e-9))
-    times = np.arange(m + 1) * dt
-    q, qd, qdd, _ = timer.analytic(times)
-    s = timer.timing.state(times)[0]
+    timer.refine(dt)  # the check time_segment made, if at this rate
+    times, (q, qd, qdd) = timer.sampled(dt)
+    if len(timer.cols) == timer.path.dof:  # the check's own arrays: keep them intact
+        q, qd, qdd = q.copy(), qd.copy(), qdd.copy()
     q[-1] = seg.q_end
     qd[-1] = 0.0
     qdd[-1] = 0.0
     qd[0] = 0.0
     qdd[0] = 0.0
-    return q, qd, qdd, s, timer.rounds - r0
+    return q, qd, qdd, times, timer.rounds - r0
 
 
 def _exact(seg, dt: float):
