@@ -1,6 +1,6 @@
 """Retargeting benchmark: speed and fidelity on every BVH clip, g1 and talos.
 
-    python bench/bench_retarget.py [--quick]
+    python bench/bench_retarget.py [--quick] [--robots g1,talos] [--clips SUBSTRING]
 
 Per clip and robot: frames, x real time (clip duration / wall time of
 ``retarget.solve``, one core, no cache, warm), mean and 95th percentile wrist
@@ -11,13 +11,32 @@ between frames and whether it is within velocity limit x frame time.
 On the Bandai wave, raise and guide clips a reference runs side by side:
 per-frame ``scipy.optimize.least_squares`` with the joint limits as bounds,
 the same wrist + elbow targets and residual, several starts on the first
-frame, warm-started after (no velocity bound). Ratios are printed against
-the targets: mean wrist <= 1.25x reference, p95 <= 1.5x, elbow <= 10 deg.
+frame, warm-started after (no velocity bound). Its joint limits are the ones
+the robot model exposes to mscript (``arm_problem(robot, side).lower/upper``,
+i.e. the URDF limits intersected with the profile's ``[position]``
+narrowings: those are the robot's limits in mscript); it has no keep-out, so
+on robots with ``[keepout]`` (g1) it may put a hand into the hip where ours
+may not. Column "ref+ko" is the same reference with the keep-out rows
+(``ArmProblem.augmented``: one-sided, the same volumes as ours, including
+their motion with head and torso) added to its residual: the like-for-like
+comparison on such robots. Ratios are printed against the targets: mean
+wrist <= 1.25x reference, p95 <= 1.5x, elbow <= 10 deg (against both
+references where the robot has a keep-out).
 Columns "free": our solver with the velocity bound lifted (the reference has
 none), to show how much of any gap the robot's velocity limit explains: where
 "free" meets the targets and the bounded solver does not, the gap is the
 price of the velocity limit (the bounded path is the best step-bounded one,
 to within its linearization: see docs/retargeting.md).
+
+Last measured (2026-12-13, retarget-5, a 2-core machine shared with other jobs, so
+the x real time column is low and noisy; CPU time of the G1 dance solve 1.9-2.0 s
+against 1.48 s for retarget-3 back to back, i.e. ~32x real time, not the 300x the
+issue asks for): G1 meets every target against "ref+ko" (mean x0.99-1.07,
+p95 x1.00-1.22); against the bare reference it misses the mean on raise-up-both
+(x1.29), raise-up-right (x1.77), wave-left (x1.76, p95 x2.52) and wave-right (x1.48),
+which "ref+ko" shows to be the keep-out's price. Talos misses on all seven clips
+(mean x1.11-4.25; its reference's own elbow error is 10-14 deg on five). Details and
+the before/after figures: docs/retargeting.md, "Measured".
 """
 
 from __future__ import annotations
@@ -39,23 +58,31 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mscript.demos import read_demo  # noqa: E402
 from mscript.retarget import RetargetOptions, normalize, solve  # noqa: E402
-from mscript.retarget.ik import _arm_errors, _starts, arm_problem  # noqa: E402
+from mscript.retarget.ik import _arm_errors, _starts, arm_problem, keepout_volumes  # noqa: E402
 from mscript.robots import load_robot  # noqa: E402
 
 DEMOS = Path(__file__).resolve().parents[2] / "shared" / "demos"
 REFERENCE_CLIPS = ("wave", "raise", "guide")
 
 
-def reference(problem, wrist, elbow, options: RetargetOptions):
-    """Per-frame bounded least squares, multi-start on frame 0, warm-started after."""
+def reference(problem, wrist, elbow, options: RetargetOptions, volumes=None, keepout: bool = False):
+    """Per-frame bounded least squares, multi-start on frame 0, warm-started after.
+
+    ``keepout``: the residual also has the one-sided keep-out rows (``volumes``: per-frame
+    end points from ``keepout_volumes``, or None for the standing ones)."""
     e_pts = problem.elbow_points(elbow)
     w = options.elbow_weight
     lo, hi = np.asarray(problem.lower), np.asarray(problem.upper)
     out = np.empty((len(wrist), len(lo)))
     q = None
     for t in range(len(wrist)):
-        fun = lambda x: problem.residual(x, wrist[t], e_pts[t], w)  # noqa: E731
-        jac = lambda x: -problem.residual_and_jacobian(x, wrist[t], e_pts[t], w)[1]  # noqa: E731
+        if keepout:
+            va, vb = (None, None) if volumes is None else (volumes[0][t], volumes[1][t])
+            fun = lambda x: problem.augmented(x, wrist[t], e_pts[t], w, va, vb)[0]  # noqa: E731
+            jac = lambda x: -problem.augmented(x, wrist[t], e_pts[t], w, va, vb)[1]  # noqa: E731
+        else:
+            fun = lambda x: problem.residual(x, wrist[t], e_pts[t], w)  # noqa: E731
+            jac = lambda x: -problem.residual_and_jacobian(x, wrist[t], e_pts[t], w)[1]  # noqa: E731
         starts = ([np.asarray(problem.standing)] + list(_starts(problem, 8, 1))) if q is None else [q]
         best = None
         for x0 in starts:
@@ -77,8 +104,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="skip the reference solver")
     ap.add_argument("--robots", default="g1,talos")
+    ap.add_argument("--clips", default="", help="only clips whose name contains this")
     args = ap.parse_args()
-    clips = sorted(DEMOS.rglob("*.bvh"))
+    clips = sorted(c for c in DEMOS.rglob("*.bvh") if args.clips in c.name)
     if not clips:
         print(f"no BVH clips under {DEMOS}", file=sys.stderr)
         return 1
@@ -111,7 +139,8 @@ def main() -> int:
             line = (f"{clip.parent.name + '/' + clip.stem[:30]:38s} {robot_name:6s} {demo.n_frames:6d} {xrt:6.0f} "
                     f"{wm:6.3f} {w95:6.3f} {em:6.1f} {over:5.0g} {steps.max():8.3f} {'yes' if ok else 'NO':>3s}")
             if not args.quick and clip.parent.name.startswith("bandai") and any(k in clip.stem for k in REFERENCE_CLIPS):
-                werr, eerr = [], []
+                werr, eerr, kwerr, keerr = [], [], [], []
+                volumes = keepout_volumes(robot, path.q) if robot.keepout is not None else None
                 for s in sides:
                     problem = arm_problem(robot, s)
                     wrist, elbow = problem.targets(targets)
@@ -119,22 +148,39 @@ def main() -> int:
                     a, b = _arm_errors(problem, qr, wrist, elbow)
                     werr.append(a)
                     eerr.append(b)
+                    if robot.keepout is not None:
+                        qk = reference(problem, wrist, elbow, options, volumes, keepout=True)
+                        a, b = _arm_errors(problem, qk, wrist, elbow)
+                        kwerr.append(a)
+                        keerr.append(b)
                 rm, r95, re_ = stats(werr, eerr)
                 line += f" | {rm:6.3f} {r95:6.3f} {re_:6.1f} {wm / rm:6.2f} {w95 / r95:6.2f}"
+                km = k95 = None
+                if kwerr:
+                    km, k95, _ = stats(kwerr, keerr)
                 # ours with the velocity bound lifted: how much of the gap the bound explains
                 free = solve(targets, dataclasses.replace(robot, velocity=robot.velocity * 1e3), options=options)
                 fm, f95, _ = stats([free.wrist_error[s] for s in sides], [free.elbow_error[s] for s in sides])
                 line += f" | {fm:6.3f} {f95:6.3f}"
-                ratios.append((clip.stem, robot_name, wm / rm, w95 / r95, em, re_, fm / rm, f95 / r95))
+                if km is not None:
+                    line += f" | ref+ko {km:6.3f} {k95:6.3f} x{wm / km:5.2f} x{w95 / k95:5.2f}"
+                ratios.append((clip.stem, robot_name, wm / rm, w95 / r95, em, re_, fm / rm, f95 / r95,
+                               None if km is None else (wm / km, w95 / k95)))
             print(line, flush=True)
     if ratios:
         print()
         print("targets: mean wrist <= 1.25x reference, p95 <= 1.5x, mean elbow <= 10 deg")
         print("  (free: the same solver without the velocity bound; the reference has none either)")
-        for stem, rob, rm, r95, em, rem, fm, f95 in ratios:
+        print("  (ko: against the reference with the same keep-out, on robots that have one)")
+        for stem, rob, rm, r95, em, rem, fm, f95, ko in ratios:
             flags = [n for n, bad in (("mean", rm > 1.25), ("p95", r95 > 1.5), ("elbow", em > 10)) if bad]
+            extra = ""
+            if ko is not None:
+                kflags = [n for n, bad in (("mean", ko[0] > 1.25), ("p95", ko[1] > 1.5)) if bad]
+                extra = f"  ko x{ko[0]:5.2f} x{ko[1]:5.2f} {'MISS: ' + ', '.join(kflags) if kflags else 'ok'}"
             print(f"  {stem[:40]:40s} {rob:6s} mean x{rm:5.2f}  p95 x{r95:5.2f}  elbow {em:5.1f} deg "
-                  f"(ref {rem:4.1f})  free x{fm:5.2f} x{f95:5.2f}  {'MISS: ' + ', '.join(flags) if flags else 'ok'}")
+                  f"(ref {rem:4.1f})  free x{fm:5.2f} x{f95:5.2f}  {'MISS: ' + ', '.join(flags) if flags else 'ok'}"
+                  f"{extra}")
     print(f"\ntotal bench time {time.perf_counter() - t_start:.0f} s")
     return 0
 

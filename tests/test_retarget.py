@@ -336,3 +336,84 @@ def test_heart_is_tracked_better_than_with_the_narrowed_limits():
     assert wa.mean() < 0.7 * wb.mean() and wa.max() < 0.8 * wb.max()
     arm = list(g1.limbs["left_arm"])
     assert (after.bound[:, arm] == 1).any(axis=1).sum() < 0.5 * (before.bound[:, arm] == 1).any(axis=1).sum()
+
+
+def test_smoothed_bounded_qp_with_rows_matches_a_generic_solver():
+    """The banded QP with the second-difference term (bandwidth 2k) and per-frame linear
+    constraints (the keep-out's) is the true optimum."""
+    from scipy.optimize import minimize
+    from mscript.retarget.bounded import bounded_qp
+
+    rng = np.random.default_rng(5)
+    n, k = 25, 2
+    y = np.cumsum(rng.normal(size=(n, k)) * 0.2, axis=0)
+    A = rng.normal(size=(n, k, k))
+    H = np.einsum("tij,tkj->tik", A, A) + 0.1 * np.eye(k)
+    g = rng.normal(size=(n, k)) * 0.1
+    step = np.full((n - 1, k), 0.15)
+    lo, hi = y.min(axis=0) + 0.1, y.max(axis=0) - 0.1
+    y = np.clip(y, lo, hi)                              # so that the smallest steps are feasible
+    w = np.full((n - 2, k), 0.7)
+    w[7] = 0.0                                          # a triple that is not three consecutive frames
+    A = rng.normal(size=(n, 1, k))
+    b = np.abs(rng.normal(size=(n, 1))) * 0.05 + 0.05
+    d = bounded_qp(H, g, y, lo, hi, step, smooth=w, rows=(A, b), tol=1e-10)
+
+    def f(v):
+        dd = v.reshape(n, k)
+        x = y + dd
+        e = x[:-2] - 2 * x[1:-1] + x[2:]
+        return 0.5 * np.einsum("ti,tij,tj->", dd, H, dd) - np.sum(g * dd) + 0.5 * np.sum(w * e * e)
+
+    cons = [{"type": "ineq", "fun": lambda v, s=s: step.ravel() - s * np.diff(y + v.reshape(n, k), axis=0).ravel()}
+            for s in (1.0, -1.0)]
+    cons.append({"type": "ineq", "fun": lambda v: (b - np.einsum("tmk,tk->tm", A, v.reshape(n, k))).ravel()})
+    bounds = list(zip((lo - y).ravel(), (hi - y).ravel()))
+    ref = minimize(f, np.zeros(n * k), constraints=cons, bounds=bounds, method="SLSQP",
+                   options={"maxiter": 1000, "ftol": 1e-14})
+    x = y + d
+    assert np.all(np.abs(np.diff(x, axis=0)) <= step + 1e-7) and np.all(x >= lo - 1e-7) and np.all(x <= hi + 1e-7)
+    assert np.all(np.einsum("tmk,tk->tm", A, d) <= b + 1e-7)
+    assert ref.success and f(d.ravel()) <= ref.fun + 1e-7
+
+
+@pytest.mark.parametrize("robot_name", ROBOTS)
+def test_vectorized_arm_kinematics_match_pinocchio(robot_name):
+    """The arm chain as arrays (forward kinematics and point Jacobians for many frames at
+    once) gives Pinocchio's numbers on every robot's reduced arm model."""
+    robot = load_robot(robot_name)
+    for side in ("left", "right"):
+        problem = arm_problem(robot, side)
+        rng = np.random.default_rng(2)
+        q = problem.lower + (problem.upper - problem.lower) * rng.random((20, len(problem.joints)))
+        pos, jac = problem.chain.kinematics(q)
+        m, d = problem.model, problem.data
+        for t in range(len(q)):
+            pin.computeJointJacobians(m, d, q[t])
+            pin.updateFramePlacements(m, d)
+            for c, f in enumerate((*problem.frames, *problem.cp_frames)):
+                assert np.allclose(pos[t, c], d.oMf[f].translation, atol=1e-12)
+                assert np.allclose(jac[t, c], pin.getFrameJacobian(m, d, f, pin.LOCAL_WORLD_ALIGNED)[:3], atol=1e-12)
+
+
+def test_a_slow_bow_gives_a_smooth_arm_path(demos):
+    """The old bow on G1: the hands hang in front of the thighs, which the bending torso
+    brings into them. The left arm used to swing between branches at the step bound
+    (shoulder yaw -50 .. -150 deg, mean |second difference| 3 deg/frame^2) and end 14 cm
+    inside a volume; now it slides along the surface."""
+    import warnings
+    from mscript.retarget.ik import KeepoutWarning, keepout_clearance
+
+    g1 = load_robot("g1")
+    demo = next(d for c, d in demos.items() if c.name == "dataset-1_bow_old_001.bvh")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", KeepoutWarning)
+        path = solve(normalize(demo), g1)
+    _check_path(path, g1, LIMBS)
+    clear = keepout_clearance(path, g1)
+    for side in ("left", "right"):
+        q = path.q[:, sorted(g1.limbs[f"{side}_arm"])]
+        d2 = np.degrees(np.abs(np.diff(q, 2, axis=0)))
+        assert d2.mean() < 0.6 and d2.max() < 15.0, side
+        assert clear[side].min() > -0.03, side
+        assert path.wrist_error[side].mean() < 0.25, side

@@ -14,11 +14,7 @@ SCRIPTS = ["greeting", "handshake", "introduce", "welcome", "heart", "infinity",
 ROBOTS = ["g1", "talos", "romeo", "icub"]
 
 #: Known failures, kept visible: strict, so a fix turns them into errors to remove.
-KNOWN = {
-    ("infinity", "romeo"): "the demonstrated infinity starts with the arm hanging; turned by -30deg "
-                           "Romeo's fingers meet its hip (LHipPitchLink): they reach past the palm, "
-                           "the last keep-out control point, and the keep-out is a penalty, not a bound",
-}
+KNOWN: dict[tuple[str, str], str] = {}
 
 
 @pytest.fixture(scope="module")

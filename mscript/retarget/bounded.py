@@ -12,10 +12,14 @@ a ``(k, k)`` positive definite block (``J^T J + mu I``: the wrist/elbow
 residual linearized at the ideal path, which couples the joints of a frame,
 so that the error goes to the joints that matter least for the wrist).
 
+Optionally (``smooth``, block ``H`` only) the objective also has
+``1/2 sum_t s (x_t - 2 x_{t+1} + x_{t+2})^2`` per joint: second differences of
+the path itself, which couple each frame with the next two.
+
 The constraint matrix only couples consecutive frames, so each Newton step of
 a Mehrotra predictor-corrector primal-dual interior point method is one
 banded Cholesky solve (tridiagonal per joint for diagonal ``H``; bandwidth k
-in frame-major order otherwise): O(n k^3) per step, ~10-20 steps, all joints
+in frame-major order otherwise, 2k with the smoothing): O(n k^3) per step, ~10-20 steps, all joints
 and frames as arrays.
 
 Only frames near a step the ideal path cannot take are optimized
@@ -34,7 +38,7 @@ import numpy as np
 from scipy.linalg import cho_solve_banded, cholesky_banded
 from scipy.linalg.lapack import dpttrf, dpttrs
 
-__all__ = ["bounded_qp", "best_bounded_path", "clamp_forward", "clamp_zero_phase", "MARGIN"]
+__all__ = ["bounded_qp", "best_bounded_path", "bounded_windows", "clamp_forward", "clamp_zero_phase", "MARGIN"]
 
 #: The QP's step bound is ``step * (1 - MARGIN)``: a safety margin against round-off.
 MARGIN = 1e-9
@@ -89,9 +93,22 @@ def _max_step(s: np.ndarray, ds: np.ndarray) -> float:
     return 1.0 if r <= 1.0 else 1.0 / r
 
 
+def _second_difference(v: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``S v`` for ``S = D2^T diag(w) D2`` along axis 0 of ``(n, k)`` ``v``; ``w`` ``(n - 2, k)``
+    (0 where a triple of rows is not three consecutive frames)."""
+    e = (v[:-2] - 2.0 * v[1:-1] + v[2:]) * w
+    out = np.zeros_like(v)
+    out[:-2] += e
+    out[1:-1] -= 2.0 * e
+    out[2:] += e
+    return out
+
+
 def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-               step: np.ndarray, *, tol: float = 1e-10, max_iter: int = 50) -> np.ndarray:
-    """``d`` minimizing ``sum 1/2 d_t^T H_t d_t - g_t^T d_t`` with ``x = y + d`` in the limits and step bound.
+               step: np.ndarray, *, smooth: np.ndarray | None = None, rows: tuple | None = None,
+               tol: float = 1e-10, max_iter: int = 50) -> np.ndarray:
+    """``d`` minimizing ``sum 1/2 d_t^T H_t d_t - g_t^T d_t`` (plus the smoothing term) with
+    ``x = y + d`` in the limits and step bound.
 
     Args:
         H: ``(n, k)`` positive diagonals or ``(n, k, k)`` positive definite blocks.
@@ -99,10 +116,23 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
         y: ``(n, k)`` reference path.
         lower, upper: position limits, broadcastable to ``(n, k)`` (per-frame boxes allowed).
         step: ``(n - 1, k)`` step bounds, > 0.
+        smooth: ``(n - 2, k)`` weights ``w`` of ``1/2 sum_t w_t (x_t - 2 x_{t+1} + x_{t+2})^2``
+            per joint (second differences of the path itself), or None. With it the
+            Newton matrix has bandwidth 2k (block ``H`` is then required).
+        rows: ``(A, b)``, ``A`` ``(n, m, k)``, ``b`` ``(n, m)``: more constraints
+            ``A_t d_t <= b_t`` per frame (block ``H``; a zero row with ``b > 0`` is inert).
     Returns:
         ``(n, k)`` the (approximately optimal, approximately feasible) offset ``d``.
     """
     n, k = y.shape
+    if smooth is not None and (n < 3 or not np.any(smooth)):
+        smooth = None
+    if rows is not None and rows[0].shape[1] == 0:
+        rows = None
+    if (smooth is not None or rows is not None) and H.ndim == 2:
+        H = H[:, :, None] * np.eye(k)
+    if smooth is not None:
+        g = g - _second_difference(y, smooth)
     lower = np.broadcast_to(lower, (n, k))
     upper = np.broadcast_to(upper, (n, k))
     diag = H.ndim == 2
@@ -118,6 +148,14 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
     zp = np.full_like(sp, 1.0)
     zq = np.full_like(sq, 1.0)
     m = sp.size + sq.size
+    if rows is not None:
+        A, b = rows
+        sa = np.maximum(b - np.einsum("tmk,tk->tm", A, d), scale)
+        za = np.ones_like(sa)
+        m += sa.size
+        AT = np.ascontiguousarray(A.transpose(0, 2, 1))
+        amul = lambda v: np.matmul(A, v[:, :, None])[:, :, 0]  # noqa: E731
+        atmul = lambda v: np.matmul(AT, v[:, :, None])[:, :, 0]  # noqa: E731
     if diag:
         Hd = H
         hmul = lambda v: Hd * v  # noqa: E731
@@ -125,17 +163,41 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
         Hband = np.zeros((k, n, k))                         # Hband[o, t, j] = H_t[j + o, j]
         for o in range(k):
             Hband[o, :, : k - o] = np.diagonal(H, offset=-o, axis1=1, axis2=2)
-        ab = np.zeros((k + 1, N))
+        off = np.zeros((n, k))                              # offset k: same joint, next frame
+        if smooth is None:
+            ab = np.zeros((k + 1, N))
+            hmul = lambda v: np.einsum("tij,tj->ti", H, v)  # noqa: E731
+            s_off1 = 0.0
+        else:
+            # S = D2^T W D2 per joint: diagonal, offset k (next frame) and 2k (frame after)
+            w = smooth
+            s_diag = np.zeros((n, k))
+            s_diag[:-2] += w
+            s_diag[1:-1] += 4.0 * w
+            s_diag[2:] += w
+            s_off1 = np.zeros((n, k))
+            s_off1[:-2] -= 2.0 * w
+            s_off1[1:-1] -= 2.0 * w
+            s_off2 = np.zeros((n, k))
+            s_off2[:-2] = w
+            Hband[0] += s_diag
+            ab = np.zeros((2 * k + 1, N))
+            ab[2 * k] = s_off2.reshape(N)
+            hmul = lambda v: np.einsum("tij,tj->ti", H, v) + _second_difference(v, w)  # noqa: E731
         ab[1:k] = Hband[1:].reshape(k - 1, N)
-        hmul = lambda v: np.einsum("tij,tj->ti", H, v)  # noqa: E731
-        off = np.zeros((n, k))
     for _ in range(max_iter):
         rd = hmul(d) - g + _gt(zp, zq)
         dd = d[1:] - d[:-1]
         rpp = dd * _SGN + sp - hp
         rpq = d * _SGN + sq - hq
         mu = (np.vdot(sp, zp) + np.vdot(sq, zq)) / m
-        if mu < tol * 1e-2 and max(np.abs(rpq).max(), np.abs(rpp).max() if rpp.size else 0.0) < tol \
+        ra_max = 0.0
+        if rows is not None:
+            rd += atmul(za)
+            rpa = amul(d) + sa - b
+            mu += np.vdot(sa, za) / m
+            ra_max = np.abs(rpa).max()
+        if mu < tol * 1e-2 and max(np.abs(rpq).max(), np.abs(rpp).max() if rpp.size else 0.0, ra_max) < tol \
                 and np.abs(rd).max() < tol:
             break
         wp, wq = zp / sp, zq / sq
@@ -153,37 +215,74 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
                     break
                 solve = lambda r: dpttrs(fd, fe, r.T.reshape(N))[0].reshape(k, n).T  # noqa: E731
             else:
+                if rows is not None:
+                    Ma = np.matmul(AT * (za / sa)[:, None, :], A)
+                    for o in range(1, k):
+                        ab[o, :] = (Hband[o] + _lower_diagonal(Ma, o)).reshape(N)
+                    dia = dia + np.diagonal(Ma, axis1=1, axis2=2)
                 ab[0] = (dia + Hband[0]).reshape(N)
                 off[:-1] = -a
-                ab[k] = off.reshape(N)
+                ab[k] = (off + s_off1).reshape(N)
                 L = cholesky_banded(ab, lower=True, check_finite=False)
                 solve = lambda r: cho_solve_banded((L, True), r.reshape(N), check_finite=False).reshape(n, k)  # noqa: E731
         except np.linalg.LinAlgError:
             break
 
-        def newton(rcp, rcq):
+        def newton(rcp, rcq, rca=None):
             rhs = -rd - _gt((zp * rpp - rcp) / sp, (zq * rpq - rcq) / sq)
+            if rows is not None:
+                rhs -= atmul((za * rpa - rca) / sa)
             dx = solve(rhs)
             ddx = dx[1:] - dx[:-1]
             dsp = -rpp - ddx * _SGN
             dsq = -rpq - dx * _SGN
-            return dx, dsp, dsq, (-rcp - zp * dsp) / sp, (-rcq - zq * dsq) / sq
+            out = [dx, dsp, dsq, (-rcp - zp * dsp) / sp, (-rcq - zq * dsq) / sq]
+            if rows is not None:
+                dsa = -rpa - amul(dx)
+                out += [dsa, (-rca - za * dsa) / sa]
+            return out
 
         # predictor (affine scaling), then Mehrotra's corrector
-        _, dsp, dsq, dzp, dzq = newton(sp * zp, sq * zq)
-        ap = min(_max_step(sp, dsp), _max_step(sq, dsq))
-        ad = min(_max_step(zp, dzp), _max_step(zq, dzq))
-        mu_aff = (np.vdot(sp + ap * dsp, zp + ad * dzp) + np.vdot(sq + ap * dsq, zq + ad * dzq)) / m
-        sm = (mu_aff / mu) ** 3 * mu
-        dx, dsp, dsq, dzp, dzq = newton(sp * zp + dsp * dzp - sm, sq * zq + dsq * dzq - sm)
-        ap = min(1.0, 0.995 * min(_max_step(sp, dsp), _max_step(sq, dsq)))
-        ad = min(1.0, 0.995 * min(_max_step(zp, dzp), _max_step(zq, dzq)))
+        if rows is None:
+            _, dsp, dsq, dzp, dzq = newton(sp * zp, sq * zq)
+            ap = min(_max_step(sp, dsp), _max_step(sq, dsq))
+            ad = min(_max_step(zp, dzp), _max_step(zq, dzq))
+            mu_aff = (np.vdot(sp + ap * dsp, zp + ad * dzp) + np.vdot(sq + ap * dsq, zq + ad * dzq)) / m
+            sm = (mu_aff / mu) ** 3 * mu
+            dx, dsp, dsq, dzp, dzq = newton(sp * zp + dsp * dzp - sm, sq * zq + dsq * dzq - sm)
+            ap = min(1.0, 0.995 * min(_max_step(sp, dsp), _max_step(sq, dsq)))
+            ad = min(1.0, 0.995 * min(_max_step(zp, dzp), _max_step(zq, dzq)))
+        else:
+            _, dsp, dsq, dzp, dzq, dsa, dza = newton(sp * zp, sq * zq, sa * za)
+            ap = min(_max_step(sp, dsp), _max_step(sq, dsq), _max_step(sa, dsa))
+            ad = min(_max_step(zp, dzp), _max_step(zq, dzq), _max_step(za, dza))
+            mu_aff = (np.vdot(sp + ap * dsp, zp + ad * dzp) + np.vdot(sq + ap * dsq, zq + ad * dzq)
+                      + np.vdot(sa + ap * dsa, za + ad * dza)) / m
+            sm = (mu_aff / mu) ** 3 * mu
+            dx, dsp, dsq, dzp, dzq, dsa, dza = newton(sp * zp + dsp * dzp - sm, sq * zq + dsq * dzq - sm,
+                                                      sa * za + dsa * dza - sm)
+            ap = min(1.0, 0.995 * min(_max_step(sp, dsp), _max_step(sq, dsq), _max_step(sa, dsa)))
+            ad = min(1.0, 0.995 * min(_max_step(zp, dzp), _max_step(zq, dzq), _max_step(za, dza)))
+            if not (np.isfinite(dsa).all() and np.isfinite(dza).all()):
+                break
+            sa = sa + ap * dsa
+            za = za + ad * dza
+        if not (np.isfinite(dx).all() and np.isfinite(ap) and np.isfinite(ad)):
+            break                                            # numerical breakdown: keep the last iterate
         d = d + ap * dx
         sp = sp + ap * dsp
         sq = sq + ap * dsq
         zp = zp + ad * dzp
         zq = zq + ad * dzq
     return d
+
+
+def _lower_diagonal(M: np.ndarray, o: int) -> np.ndarray:
+    """``(n, k)`` band row ``o`` of blocks ``M`` ``(n, k, k)``: ``out[t, j] = M_t[j + o, j]`` (0 past the end)."""
+    n, k, _ = M.shape
+    out = np.zeros((n, k))
+    out[:, : k - o] = np.diagonal(M, offset=-o, axis1=1, axis2=2)
+    return out
 
 
 def _runs(mask: np.ndarray) -> np.ndarray:
@@ -194,13 +293,15 @@ def _runs(mask: np.ndarray) -> np.ndarray:
 
 def best_bounded_path(y: np.ndarray, lower: np.ndarray, upper: np.ndarray, step: np.ndarray,
                       hessian=None, gradient: np.ndarray | None = None, *, also: np.ndarray | None = None,
-                      margin: int | None = None,
-                      tol: float = 1e-7) -> np.ndarray:
+                      margin: int | None = None, smooth: np.ndarray | None = None,
+                      mask: np.ndarray | None = None, start: np.ndarray | None = None,
+                      rows: tuple | None = None, tol: float = 1e-7) -> np.ndarray:
     """The bounded path closest to ``y`` ``(n, k)`` in the metric ``H`` (see the module docstring).
 
     Args:
         y: ``(n, k)`` ideal path (frames outside ``[lower, upper]`` are first clipped, where not optimized).
-        lower, upper: ``(k,)`` position limits.
+        lower, upper: ``(k,)`` position limits (with ``mask``, also ``(n, k)`` per-frame boxes,
+            e.g. a trust region).
         step: ``(n - 1, k)`` per-frame step bounds, > 0.
         hessian: None (identity: plain per-joint least squares), or a function
             ``frames -> (m, k)`` diagonals or ``(m, k, k)`` blocks for those frames
@@ -209,6 +310,17 @@ def best_bounded_path(y: np.ndarray, lower: np.ndarray, upper: np.ndarray, step:
         also: ``(n,)`` bool, frames to optimize besides those next to a too-fast step
             (where ``gradient`` says the ideal path itself can be improved on).
         margin: frames added on each side of a too-fast step at first.
+        smooth: ``(k,)`` weights of the second differences of the path (see
+            :func:`bounded_qp`), applied on the optimized frames and across the ends
+            of their windows (the two fixed frames beyond each end are part of the QP,
+            pinned), or None.
+        mask: ``(n,)`` bool, exactly the frames to optimize (then ``also``/``margin``
+            are ignored and no window is grown: the caller's earlier
+            :func:`bounded_windows` result, for Gauss-Newton rounds on the same windows).
+        start: ``(n, k)`` the path the frames not optimized keep (default ``y``
+            clipped); it must be step-feasible around the windows.
+        rows: with ``mask``: ``(A, b)``, ``(n, m, k)`` and ``(n, m)``, more linear
+            constraints ``A_t (x_t - y_t) <= b_t`` per frame (see :func:`bounded_qp`).
     Returns:
         ``(n, k)`` path with ``lower <= x <= upper`` and ``|x[t+1] - x[t]| <= step[t]`` exactly.
     """
@@ -221,6 +333,13 @@ def best_bounded_path(y: np.ndarray, lower: np.ndarray, upper: np.ndarray, step:
         return x
     step = np.asarray(step, dtype=float)
     inner = step * (1.0 - MARGIN)
+    if start is not None:
+        x = np.clip(np.asarray(start, dtype=float), lower, upper)
+    if mask is not None:
+        if np.any(mask):
+            x = _solve_windows(x, y, lower, upper, inner, _runs(mask), mask, hessian, gradient, tol, smooth,
+                               rows)
+        return _exactly_feasible(x, lower, upper, step)
     too_fast = np.any(np.abs(np.diff(x, axis=0)) > inner, axis=1)
     if np.any(too_fast) or (also is not None and np.any(also)):
         cum = np.concatenate((np.zeros((1, k)), np.cumsum(inner, axis=0)))  # reach from frame 0
@@ -242,7 +361,7 @@ def best_bounded_path(y: np.ndarray, lower: np.ndarray, upper: np.ndarray, step:
             for r0, r1 in runs[~ok]:
                 seed[r0:r1] = True
             grow *= 2
-        xs = _solve_windows(x, y, lower, upper, inner, runs, mask, hessian, gradient, tol)
+        xs = _solve_windows(x, y, lower, upper, inner, runs, mask, hessian, gradient, tol, smooth, rows)
         # a window whose end is held by the fixed frame beyond it was too short: grow it, keep the rest
         for _ in range(REGROW):
             held = _held_ends(xs, inner, runs, n)
@@ -254,11 +373,38 @@ def best_bounded_path(y: np.ndarray, lower: np.ndarray, upper: np.ndarray, step:
                 seed[r0:r1] = True
             mask = _dilate(seed, grow)
             runs = _runs(mask)
-            xs = _solve_windows(xs, y, lower, upper, inner, runs, mask, hessian, gradient, tol)
+            xs = _solve_windows(xs, y, lower, upper, inner, runs, mask, hessian, gradient, tol, smooth, rows)
         x = xs
-    # exact feasibility, whatever the solver's tolerance
+    return _exactly_feasible(x, lower, upper, step)
+
+
+def bounded_windows(y: np.ndarray, lower: np.ndarray, upper: np.ndarray, step: np.ndarray,
+                    hessian=None, gradient: np.ndarray | None = None, *, also: np.ndarray | None = None,
+                    smooth: np.ndarray | None = None, rows: tuple | None = None,
+                    tol: float = 1e-7) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`best_bounded_path` and ``(n,)`` bool the frames it optimized (its grown
+    windows), for later rounds on the same frames (its ``mask`` argument)."""
+    y = np.asarray(y, dtype=float)
+    n = len(y)
+    seen: list[np.ndarray] = []
+
+    def hess(idx):
+        seen.append(idx)
+        return np.ones((len(idx), y.shape[1])) if hessian is None else hessian(idx)
+
+    x = best_bounded_path(y, lower, upper, step, hess, gradient, also=also, smooth=smooth, rows=rows, tol=tol)
+    mask = np.zeros(n, dtype=bool)
+    if seen:
+        mask[seen[-1]] = True
+        for idx in seen[:-1]:
+            mask[idx] = True
+    return x, mask
+
+
+def _exactly_feasible(x: np.ndarray, lower: np.ndarray, upper: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """Exact feasibility, whatever the solver's tolerance: clip, then forward-clamp if needed."""
     x = np.clip(x, lower, upper)
-    if np.any(np.abs(np.diff(x, axis=0)) > step):
+    if len(x) > 1 and np.any(np.abs(np.diff(x, axis=0)) > step):
         x = clamp_forward(x, lower, upper, step)
     return x
 
@@ -282,14 +428,32 @@ def _held_ends(xs: np.ndarray, inner: np.ndarray, runs: np.ndarray, n: int) -> n
     return held
 
 
-def _solve_windows(x, ref, lower, upper, inner, runs, mask, hessian, gradient, tol):
-    """Optimize the frames in ``mask`` (one compressed QP, objective about ``ref``), the others fixed at ``x``."""
+#: Diagonal weight that pins the fixed frames a smoothed window's ends see (rad^-2).
+_PIN = 1e6
+
+
+def _solve_windows(x, ref, lower, upper, inner, runs, mask, hessian, gradient, tol, smooth=None, rows=None):
+    """Optimize the frames in ``mask`` (one compressed QP, objective about ``ref``), the others fixed at ``x``.
+
+    With ``smooth``, the two fixed frames beyond each window end join the QP pinned (a large
+    diagonal ``H`` about their fixed value), so that the second differences across the end
+    are counted; they keep their value in the result."""
     n, k = x.shape
-    idx = np.flatnonzero(mask)
+    pinned = np.zeros(n, dtype=bool)
+    if smooth is not None:
+        pinned = _dilate(mask, 2) & ~mask
+    both = mask | pinned
+    idx = np.flatnonzero(both)
+    free = mask[idx]
     y = ref[idx]
-    lo = np.broadcast_to(lower, y.shape).copy()
-    hi = np.broadcast_to(upper, y.shape).copy()
-    pos = np.cumsum(mask) - 1                               # frame -> row in the compressed problem
+    if np.ndim(lower) == 2:                                  # per-frame boxes
+        lo, hi = lower[idx].copy(), upper[idx].copy()
+        span = (upper - lower).max(axis=0) * 2 + 1.0
+    else:
+        lo = np.broadcast_to(lower, y.shape).copy()
+        hi = np.broadcast_to(upper, y.shape).copy()
+        span = (upper - lower) * 2 + 1.0
+    pos = np.cumsum(both) - 1                               # frame -> row in the compressed problem
     for r0, r1 in runs:
         if r0 > 0:                                           # reachable from the fixed frame before
             lo[pos[r0]] = np.maximum(lo[pos[r0]], x[r0 - 1] - inner[r0 - 1])
@@ -297,12 +461,40 @@ def _solve_windows(x, ref, lower, upper, inner, runs, mask, hessian, gradient, t
         if r1 < n:                                           # and reaching the fixed frame after
             lo[pos[r1 - 1]] = np.maximum(lo[pos[r1 - 1]], x[r1] - inner[r1 - 1])
             hi[pos[r1 - 1]] = np.minimum(hi[pos[r1 - 1]], x[r1] + inner[r1 - 1])
-    # steps inside a run are bounded; between runs (not adjacent frames) never binding
+    # steps inside a run are bounded; between runs (not adjacent frames) never binding;
+    # steps touching a pinned frame are held by the boxes above instead
     adjacent = np.diff(idx) == 1
-    st = np.where(adjacent[:, None], inner[np.minimum(idx[:-1], n - 2)], (upper - lower) * 2 + 1.0)
-    H = np.ones_like(y) if hessian is None else hessian(idx)
-    g = np.zeros_like(y) if gradient is None else gradient[idx]
-    d = bounded_qp(H, g, y, lo, hi, st, tol=tol)
+    bounded = adjacent & free[:-1] & free[1:]
+    st = np.where(bounded[:, None], inner[np.minimum(idx[:-1], n - 2)], span)
+    g = np.zeros_like(y)
+    if gradient is not None:
+        g[free] = gradient[idx[free]]
+    fidx = idx[free]
+    if hessian is None:
+        Hf = np.ones((len(fidx), k))
+    else:
+        Hf = hessian(fidx)
+    if smooth is None:
+        H = Hf
+        w = None
+    else:
+        H = np.zeros((len(idx), k, k))
+        H[free] = Hf if Hf.ndim == 3 else Hf[:, :, None] * np.eye(k)
+        H[~free] = _PIN * np.eye(k)
+        g[~free] = _PIN * (x[idx[~free]] - y[~free])
+        w = np.where((adjacent[:-1] & adjacent[1:])[:, None], np.broadcast_to(smooth, (len(idx) - 2, k)), 0.0) \
+            if len(idx) > 2 else None
+    rows_c = None
+    if rows is not None:
+        A = np.zeros((len(idx),) + rows[0].shape[1:])
+        b = np.ones((len(idx), rows[1].shape[1]))
+        A[free] = rows[0][fidx]
+        b[free] = rows[1][fidx]
+        rows_c = (A, b)
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        d = bounded_qp(H, g, y, lo, hi, st, smooth=w, rows=rows_c, tol=tol)
+    if not np.isfinite(d).all():                             # (cannot happen: the solver keeps finite iterates)
+        d = np.where(np.isfinite(d), d, x[idx] - y)
     xs = x.copy()
-    xs[idx] = np.clip(y + d, lo, hi)
+    xs[fidx] = np.clip(y[free] + d[free], lo[free], hi[free])
     return xs

@@ -16,13 +16,14 @@ which ignores the robot's velocity limits. The first frame, which has no
 previous one, is solved carefully from several starts.
 
 The output is the *best step-bounded path* (:mod:`mscript.retarget.bounded`):
-the path nearest the ideal one in the wrist/elbow residual linearized there
-(``J^T J`` per frame, with the Jacobians the ideal path's last steps used)
-subject to the joint limits and to ``|q[t+1] - q[t]| <= velocity limit x
-frame time`` per joint: a banded convex QP over the whole clip, solved by an
-interior-point method on windows around the steps the ideal path cannot take.
-Unlike a causal rate limiter it does not lag: it starts moving early and
-spreads the unavoidable error over both sides of a fast stroke.
+the path minimizing the wrist/elbow (and keep-out) residual plus a small pull
+to the ideal path and a smoothness penalty on its second differences, subject
+to the joint limits and to ``|q[t+1] - q[t]| <= velocity limit x frame time``
+per joint: Levenberg-Marquardt over the whole clip, each round a banded convex
+QP solved by an interior-point method on windows around the frames that need
+it (see :func:`_solve_arm`). Unlike a causal rate limiter it does not lag: it
+starts moving early and spreads the unavoidable error over both sides of a
+fast stroke.
 
 Head and torso follow the demonstrator's orientation by a linear map: the
 rotation vector of the relative rotation is projected onto the joint axes
@@ -44,7 +45,7 @@ import numpy as np
 import pinocchio as pin
 
 from mscript.errors import MscriptError, RobotError, did_you_mean
-from mscript.retarget.bounded import best_bounded_path
+from mscript.retarget.bounded import _runs, best_bounded_path, bounded_windows
 from mscript.retarget.normalize import LimbTargets
 from mscript.robots.model import Robot, clearances
 from mscript.robots.profile import LIMBS
@@ -61,9 +62,6 @@ Progress = Callable[[int, int], None]
 #: joint's deviation from the ideal path costs beyond what it does to the wrist and elbow.
 BOUND_REGULARIZATION = 1e-3
 
-#: Gauss-Newton rounds of the bounded path re-linearized at itself (true forward kinematics).
-RELINEARIZE = 1
-
 #: Weight of a keep-out row (see :meth:`ArmProblem.augmented`): a control point ``x`` metres
 #: too close to a keep-out volume costs like a wrist ``KEEPOUT_WEIGHT * x`` off target (both
 #: as fractions of the arm length), so the equilibrium against a target pull of ``e`` is about
@@ -74,16 +72,21 @@ KEEPOUT_WEIGHT = 30.0
 #: closer than margin + this (metres) to a volume.
 KEEPOUT_BUFFER = 0.0
 
+#: Entering a run of frames near a volume, the re-solve from the frame's own posture
+#: replaces the one continued from the previous frame only below this cost ratio.
+KEEPOUT_SWITCH = 0.5
+
 #: Metres outside the margin within which a point's keep-out row enters the bounded path's
 #: linearization (a point resting against a volume has a zero one-sided row).
 KEEPOUT_NEAR = 0.005
 
-#: Metres a control point may end up inside the margin before another round is spent on it.
-KEEPOUT_TOLERANCE = 0.003
+#: The ideal path's per-frame steps are damped toward the previous frame with this weight
+#: (as ``|q - q_prev|^2`` against the residual's ``|r|^2``).
+PREVIOUS_WEIGHT = 1e-3
 
-#: Gauss-Newton rounds beyond :data:`RELINEARIZE` spent on frames where the bounded path
-#: still lets a control point into the margin (re-linearized there with the keep-out rows).
-KEEPOUT_ROUNDS = 4
+#: ... and toward the standing posture with this weight: where the targets leave a joint
+#: free (the upper-arm yaw of a straight arm), it tends to standing's value, not to a limit.
+POSTURE_WEIGHT = 1e-3
 
 #: Ideal-path residual cost (``|r|^2``) above which a frame is optimized even if its steps are
 #: within the bound (the ideal path is stuck there: ~5% of the arm length or ~10 deg).
@@ -272,6 +275,11 @@ class ArmProblem:
     @functools.cached_property
     def _cp_range(self) -> np.ndarray:
         return np.arange(len(self.cp_frames))
+
+    @functools.cached_property
+    def chain(self) -> "_Chain":
+        """The reduced model as arrays, for kinematics vectorized over frames."""
+        return _chain(self)
 
     def targets(self, targets: LimbTargets) -> tuple[np.ndarray, np.ndarray]:
         """Paper eq. 4: ``(n, 3)`` wrist positions (base frame, m) and ``(n, 3)`` unit elbow directions."""
@@ -517,20 +525,116 @@ def _volumes_of(problem: ArmProblem, volumes, t: int) -> tuple[np.ndarray | None
     return volumes[0][t], volumes[1][t]
 
 
+@dataclass(frozen=True, eq=False)
+class _Chain:
+    """An arm's reduced model as plain arrays, for forward kinematics and point Jacobians
+    vectorized over frames (numpy instead of one Pinocchio call per frame).
+
+    Attributes:
+        parent: ``(k + 1,)`` parent joint of each joint (index 0: the base).
+        rot0, pos0: ``(k + 1, 3, 3)``, ``(k + 1, 3)`` each joint's placement in its parent.
+        axis: ``(k + 1, 3)`` unit rotation axis of each joint, in its own frame.
+        frame_joint: ``(F,)`` parent joint of each frame of interest (shoulder, elbow,
+            wrist, control points: the :func:`_fk_points` order).
+        frame_pos: ``(F, 3)`` each frame's origin in its joint's frame.
+        supports: ``(F, k + 1)`` bool: joint ``i`` moves frame ``f``.
+    """
+
+    parent: np.ndarray
+    rot0: np.ndarray
+    pos0: np.ndarray
+    axis: np.ndarray
+    frame_joint: np.ndarray
+    frame_pos: np.ndarray
+    supports: np.ndarray
+
+    def kinematics(self, q: np.ndarray, jacobians: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """``(m, F, 3)`` frame positions (base frame, m) for ``(m, k)`` angles ``q`` and,
+        with ``jacobians``, ``(m, F, 3, k)`` their linear Jacobians (LOCAL_WORLD_ALIGNED)."""
+        m, k = q.shape
+        R = np.empty((k + 1, m, 3, 3))
+        P = np.empty((k + 1, m, 3))
+        W = np.zeros((k + 1, m, 3))
+        R[0] = np.eye(3)
+        P[0] = 0.0
+        c, s = np.cos(q), np.sin(q)
+        for j in range(1, k + 1):
+            pj = self.parent[j]
+            Rp = R[pj] @ self.rot0[j]
+            P[j] = P[pj] + R[pj] @ self.pos0[j]
+            a = self.axis[j]
+            K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+            rot = np.eye(3) + s[:, j - 1, None, None] * K + (1.0 - c[:, j - 1])[:, None, None] * (K @ K)
+            R[j] = Rp @ rot
+            W[j] = Rp @ a
+        fj = self.frame_joint
+        pos = P[fj].transpose(1, 0, 2) + np.einsum("fmij,fj->mfi", R[fj], self.frame_pos)
+        if not jacobians:
+            return pos, None
+        # column i of frame f: w_i x (p_f - o_i) where joint i supports f
+        Wj = W[1:].transpose(1, 0, 2)                                   # (m, k, 3)
+        Oj = P[1:].transpose(1, 0, 2)
+        rel = pos[:, :, None, :] - Oj[:, None, :, :]                   # (m, F, k, 3)
+        w = Wj[:, None]
+        cols = np.empty((m, len(self.frame_joint), 3, k))                # (m, F, 3, k)
+        cols[:, :, 0] = w[..., 1] * rel[..., 2] - w[..., 2] * rel[..., 1]
+        cols[:, :, 1] = w[..., 2] * rel[..., 0] - w[..., 0] * rel[..., 2]
+        cols[:, :, 2] = w[..., 0] * rel[..., 1] - w[..., 1] * rel[..., 0]
+        cols *= self.supports[None, :, None, 1:]
+        return pos, cols
+
+
+def _chain(problem: "ArmProblem") -> _Chain:
+    model = problem.model
+    k = model.njoints - 1
+    parent = np.array([0] + [int(model.parents[j]) for j in range(1, k + 1)])
+    rot0 = np.empty((k + 1, 3, 3))
+    pos0 = np.zeros((k + 1, 3))
+    axis = np.zeros((k + 1, 3))
+    rot0[0] = np.eye(3)
+    names = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
+    for j in range(1, k + 1):
+        jm = model.joints[j]
+        M = model.jointPlacements[j]
+        rot0[j], pos0[j] = M.rotation, M.translation
+        kind = jm.shortname()
+        if kind in names:
+            axis[j] = names[kind]
+        elif kind == "JointModelRevoluteUnaligned":
+            axis[j] = np.asarray(jm.extract().axis, dtype=float)
+        else:
+            raise RobotError(f"arm joint {model.names[j]}: unsupported joint type {kind} (revolute expected)")
+        if jm.idx_q != j - 1 or jm.nq != 1:
+            raise RobotError(f"arm joint {model.names[j]}: unexpected configuration layout")
+    ids = (*problem.frames, *problem.cp_frames)
+    frame_joint = np.array([int(model.frames[f].parentJoint) for f in ids])
+    frame_pos = np.array([model.frames[f].placement.translation for f in ids]).reshape(-1, 3)
+    supports = np.zeros((len(ids), k + 1), dtype=bool)
+    for f, j in enumerate(frame_joint):
+        while j > 0:
+            supports[f, j] = True
+            j = parent[j]
+    return _Chain(parent=parent, rot0=rot0, pos0=pos0, axis=axis, frame_joint=frame_joint,
+                  frame_pos=frame_pos, supports=supports)
+
+
 def _fk_points(problem: ArmProblem, q: np.ndarray, frames: np.ndarray | None = None,
                out: np.ndarray | None = None) -> np.ndarray:
     """``(n, 3 + P, 3)`` shoulder, elbow, wrist and control point positions (base frame, m)
-    by forward kinematics of ``q`` ``(n, k)``; only ``frames`` (into ``out``) if given."""
-    ids = (*problem.frames, *problem.cp_frames)
+    by forward kinematics of ``q`` ``(n, k)``; only ``frames`` (into ``out``) if given.
+    Vectorized over frames (:class:`_Chain`)."""
+    q = np.asarray(q, dtype=float)
+    if frames is None:
+        pos, _ = problem.chain.kinematics(q.reshape(len(q), -1), jacobians=False)
+        if out is None:
+            return pos
+        out[:] = pos
+        return out
+    frames = np.asarray(frames, dtype=np.intp)
     if out is None:
-        out = np.empty((len(q), len(ids), 3))
-    m, d = problem.model, problem.data
-    fk, uf = pin.forwardKinematics, pin.updateFramePlacement
-    for t in (range(len(q)) if frames is None else frames):
-        fk(m, d, q[t])
-        o = out[t]
-        for c, f in enumerate(ids):
-            o[c] = uf(m, d, f).translation
+        out = np.empty((len(q), 3 + len(problem.cp_frames), 3))
+    if frames.size:
+        out[frames], _ = problem.chain.kinematics(q[frames], jacobians=False)
     return out
 
 
@@ -545,6 +649,11 @@ def _min_clearance(problem: ArmProblem, pts: np.ndarray, volumes, frames: np.nda
     return c.min(axis=(1, 2))
 
 
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot products over a last axis of length 3 (faster than ``(a * b).sum(-1)``)."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
 def _linearize(problem: ArmProblem, q: np.ndarray, frames: np.ndarray, wrist: np.ndarray,
                elbow_pts: np.ndarray, weight: float, volumes, r: np.ndarray, J: np.ndarray,
                force: np.ndarray | None = None, within: float = 0.0,
@@ -553,48 +662,28 @@ def _linearize(problem: ArmProblem, q: np.ndarray, frames: np.ndarray, wrist: np
     ``r`` ``(n, R)`` and ``J`` ``(n, R, k)`` (and their :func:`_fk_points` into ``pts``;
     ``known``: those points already computed for ``q``, not recomputed).
 
-    One Pinocchio pass per frame (joint Jacobians, frame placements, the wrist and elbow
-    frame Jacobians); the keep-out distances, nearest volumes and rows are vectorized over
-    frames, points and volumes, and a control point's frame Jacobian is computed only
-    where its row is on. Bitwise the same as :meth:`ArmProblem.augmented` per frame.
+    Everything is vectorized over frames: forward kinematics and point Jacobians
+    (:class:`_Chain`), keep-out distances, nearest volumes and rows. The same as
+    :meth:`ArmProblem.augmented` per frame, to round-off.
     ``force`` ``(n, P)``.
     """
     frames = np.asarray(frames, dtype=np.intp)
     nf = len(frames)
     if not nf:
         return
-    m, d = problem.model, problem.data
-    fs, fe, fw = problem.frames
     cps = problem.cp_frames
-    ids = (fs, fe, fw, *cps)
     k = q.shape[1]
-    jac = np.empty((nf, 2, 3, k))
-    cJJ, uf, gFJ = pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian
-    LWA = pin.LOCAL_WORLD_ALIGNED
-    if known is None:
-        pos = np.empty((nf, len(ids), 3))
-        for i, t in enumerate(frames):
-            cJJ(m, d, q[t])
-            pi, ji = pos[i], jac[i]
-            for c, f in enumerate(ids):
-                pi[c] = uf(m, d, f).translation
-            ji[0] = gFJ(m, d, fe, LWA)[:3]
-            ji[1] = gFJ(m, d, fw, LWA)[:3]
-    else:
+    pos, jac = problem.chain.kinematics(q[frames])                   # (nf, F, 3), (nf, F, 3, k)
+    if known is not None:
         pos = known[frames]
-        for i, t in enumerate(frames):
-            cJJ(m, d, q[t])
-            ji = jac[i]
-            ji[0] = gFJ(m, d, fe, LWA)[:3]
-            ji[1] = gFJ(m, d, fw, LWA)[:3]
     if pts is not None:
         pts[frames] = pos
     length = problem.length
     we = weight / problem.upper_length
     r[frames, :3] = (wrist[frames] - pos[:, 2]) / length
     r[frames, 3:6] = (elbow_pts[frames] - pos[:, 1]) * we
-    J[frames, :3] = jac[:, 1] / length
-    J[frames, 3:6] = jac[:, 0] * we
+    J[frames, :3] = jac[:, 2] / length
+    J[frames, 3:6] = jac[:, 1] * we
     if cps:
         # nearest point of every segment to every control point, (nf, P, V): the same
         # arithmetic as ArmProblem.augmented, vectorized over frames
@@ -604,29 +693,23 @@ def _linearize(problem: ArmProblem, q: np.ndarray, frames: np.ndarray, wrist: np
         else:
             va = volumes[0][frames][:, None]
             ab = volumes[1][frames][:, None] - va
-            den = np.maximum((ab * ab).sum(axis=3), 1e-18)
+            den = np.maximum(_dot3(ab, ab), 1e-18)
         ap = pos[:, 3:, None, :] - va
-        sc = ((ap * ab).sum(axis=3) / den).clip(0.0, 1.0)
+        sc = (_dot3(ap, ab) / den).clip(0.0, 1.0)
         diff = ap - sc[..., None] * ab
-        dist = np.sqrt((diff * diff).sum(axis=3))
+        dist = np.sqrt(_dot3(diff, diff))
         c = dist - problem.vol_radius - problem._cp_offset[:, None]
         j = c.argmin(axis=2)                                         # nearest volume, (nf, P)
         ci = np.take_along_axis(c, j[:, :, None], axis=2)[:, :, 0]
         on = ci < within
         if force is not None:
             on |= force[frames]
-        rows = np.zeros((nf, len(cps)))
-        jrows = np.zeros((nf, len(cps), k))
         wk = KEEPOUT_WEIGHT / length
-        last = -1
-        for i, p in zip(*np.nonzero(on)):              # frame Jacobians only where a row is on
-            if i != last:
-                cJJ(m, d, q[frames[i]])
-                last = i
-            jp = j[i, p]
-            nrm = diff[i, p, jp] / max(dist[i, p, jp], 1e-12)
-            rows[i, p] = -wk * ci[i, p]
-            jrows[i, p] = wk * (nrm @ gFJ(m, d, cps[p], LWA)[:3])
+        dj = np.take_along_axis(diff, j[:, :, None, None], axis=2)[:, :, 0]        # (nf, P, 3)
+        nj = np.take_along_axis(dist, j[:, :, None], axis=2)[:, :, 0]
+        nrm = dj / np.maximum(nj, 1e-12)[:, :, None]
+        rows = np.where(on, -wk * ci, 0.0)
+        jrows = wk * np.einsum("fpi,fpik->fpk", nrm, jac[:, 3:]) * on[:, :, None]
         r[frames, 6:] = rows
         J[frames, 6:] = jrows
 
@@ -636,19 +719,25 @@ def _keepout_fix(problem: ArmProblem, ideal: np.ndarray, Js: np.ndarray, rs: np.
     """Re-solve, in time order, the ideal path's frames where a control point comes within
     ``margin + KEEPOUT_BUFFER`` of a volume, with the keep-out rows (in place); returns those frames.
 
-    Each such frame is polished from its own (unconstrained) posture and from the previous
-    frame's (already re-solved) one; the lower cost wins, so the arm slides along the
-    volume's surface instead of through it.
-    """
+    Each such frame is polished from the previous frame's (already re-solved) posture, so
+    the arm slides along the volume's surface instead of through it; entering a run, also
+    from its own (unconstrained) posture, which wins only below :data:`KEEPOUT_SWITCH`
+    times the cost (hysteresis: no flip between two similar solutions)."""
     near = np.flatnonzero(_min_clearance(problem, pts, volumes) < KEEPOUT_BUFFER)
     iters = options.iterations + 1
     prev = -2
     for t in near:
         va, vb = _volumes_of(problem, volumes, t)
         # inside a run, the previous (re-solved) frame is the start; entering one, also its own posture
-        starts = [ideal[t]] if t == 0 else [ideal[t - 1]] if prev == t - 1 else [ideal[t], ideal[t - 1]]
+        if t == 0 or prev == t - 1:
+            q, _ = _polish(problem, ideal[max(t - 1, 0)].copy(), wrist[t], elbow_pts[t], options, iters, va, vb)
+        else:
+            # entering a run: continue from the previous frame unless its own posture is much better
+            q, c = _polish(problem, ideal[t - 1].copy(), wrist[t], elbow_pts[t], options, iters, va, vb)
+            q2, c2 = _polish(problem, ideal[t].copy(), wrist[t], elbow_pts[t], options, iters, va, vb)
+            if c2 < KEEPOUT_SWITCH * c:
+                q = q2
         prev = t
-        q, _ = _global(problem, np.array(starts), wrist[t], elbow_pts[t], options, iters, va, vb)
         ideal[t] = q
     # their linearizations (with the rows of the points near a volume) and points, in one pass
     _linearize(problem, ideal, near, wrist, elbow_pts, options.elbow_weight, volumes, rs, Js,
@@ -666,9 +755,9 @@ def solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times: 
     against a limit, or on a poor branch) a multi-start search looks for a
     better posture and the ideal path may jump there. The *output* is the
     best path that never moves a joint more than ``velocity x velocity_scale
-    x dt`` per frame and stays in the limits: the minimizer of the
-    linearized residual ``sum_t |r_t - J_t (q_t - ideal_t)|^2 + damping |q_t -
-    ideal_t|^2`` under those bounds (:func:`~mscript.retarget.bounded.best_bounded_path`).
+    x dt`` per frame and stays in the limits: the minimizer of the residual,
+    a small pull to the ideal path and a smoothness penalty under those bounds
+    (see :func:`_solve_arm`).
     """
     return _solve_arm(problem, wrist, elbow, times, options, progress)[0]
 
@@ -679,51 +768,267 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
     """:func:`solve_arm`, also returning the output's :func:`_fk_points` ``(n, 3 + P, 3)``.
 
     ``volumes``: per-frame keep-out end points (:func:`keepout_volumes`), or None for the
-    standing ones. With keep-out control points, the ideal path is re-solved with the
-    keep-out rows where a point comes near a volume (:func:`_keepout_fix`), those rows
-    enter the bounded path's metric, and the Gauss-Newton rounds continue (up to
-    :data:`KEEPOUT_ROUNDS` more) while the bounded path lets a point into the margin.
+    standing ones. The output minimizes, over the frames that need it (windows around
+    the steps the ideal path cannot take, frames where it is stuck or rough
+    (:func:`_rough`), frames where a control point is near a volume),
+
+        1/2 sum_t |r_t(q_t)|^2 + mu |q_t - ideal_t|^2 + s |q_{t-1} - 2 q_t + q_{t+1}|^2
+
+    (``r_t``: wrist, elbow and one-sided keep-out rows; ``s``: :func:`smoothing_weights`)
+    under the position limits and the step bound, by Levenberg-Marquardt over the whole
+    clip: each round linearizes ``r`` at the current path (true forward kinematics) and
+    solves one banded QP (:func:`~mscript.retarget.bounded.best_bounded_path`), within a
+    trust region. Each window is an independent problem (fixed frames between them): a
+    window's round must lower its objective, at the full step or a fraction of it
+    (:data:`BACKTRACK`), else it is re-solved with more damping, so the rounds cannot
+    chatter; windows where a control point stays more than :data:`KEEPOUT_TOLERANCE`
+    inside the margin get up to :data:`KEEPOUT_EXTRA` more rounds. Keep-out: the ideal
+    path is first re-solved with
+    the keep-out rows where a point is inside the margin (:func:`_keepout_fix`); in the
+    QPs a control point with a row may not come closer than it is (inside) or than the
+    margin (clear), to first order (hard linear constraints), and a point's hinge-squared
+    penalty row is in the QP where the point is inside the margin or the QP's solution
+    predicts it there (an active set, re-solved until it settles, at most
+    :data:`KEEPOUT_ACTIVE` times).
     """
     elbow_pts = problem.elbow_points(elbow)
     ideal, J, r = _ideal_arm(problem, wrist, elbow, times, options, progress, volumes)
-    pts = _fk_points(problem, ideal)
-    keepout = bool(problem.cp_frames)
-    if keepout:
-        _keepout_fix(problem, ideal, J, r, pts, wrist, elbow_pts, volumes, options)
     n = len(times)
     if n < 2:
-        return ideal, pts
-    steps = np.outer(np.diff(times), problem.velocity * options.velocity_scale)
-    mu = BOUND_REGULARIZATION * np.eye(len(problem.joints))
-    stuck = np.einsum("tr,tr->t", r, r) > _STUCK
-
-    def hessian(idx: np.ndarray) -> np.ndarray:
-        Ji = J[idx]
-        return np.einsum("tri,trj->tij", Ji, Ji) + mu
-
-    # Gauss-Newton about the ideal path: minimize |r - J d|^2 + mu |d|^2, d = q - ideal
-    gradient = np.einsum("tri,tr->ti", J, r)
-    q = best_bounded_path(ideal, problem.lower, problem.upper, steps, hessian, gradient, also=stuck)
+        return ideal, _fk_points(problem, ideal)
+    k = len(problem.joints)
     w = options.elbow_weight
-    rounds = RELINEARIZE + (KEEPOUT_ROUNDS if keepout else 0)
-    sticky = r[:, 6:] != 0.0 if keepout else None      # keep-out rows once used stay on
-    for rnd in range(rounds):
-        # once more, linearized (true forward kinematics) where the bounded path left the ideal one
-        moved = np.flatnonzero(np.any(q != ideal, axis=1))
-        if not moved.size:
-            break
-        known = None
-        if rnd >= RELINEARIZE:
-            known = _fk_points(problem, q, moved, pts.copy())
-            if not np.any(_min_clearance(problem, known, volumes, moved) < -KEEPOUT_TOLERANCE):
+    keepout = bool(problem.cp_frames)
+    steps = np.outer(np.diff(times), problem.velocity * options.velocity_scale)
+    smooth = smoothing_weights(times, k)
+    eye = np.eye(k)
+    lower, upper = problem.lower, problem.upper
+    pts = _fk_points(problem, ideal)
+    if keepout:
+        _keepout_fix(problem, ideal, J, r, pts, wrist, elbow_pts, volumes, options)
+        # rows (for the first QP's hard keep-out constraints) also where a point is within
+        # FIRST_NEAR: where the bounded path must leave the ideal one it may come closer
+        close = np.flatnonzero(_min_clearance(problem, pts, volumes) < FIRST_NEAR)
+        if close.size:
+            _linearize(problem, ideal, close, wrist, elbow_pts, w, volumes, r, J, within=FIRST_NEAR, known=pts)
+    also = np.einsum("tr,tr->t", r[:, :6], r[:, :6]) > _STUCK
+    also |= _rough(ideal, steps)
+    if keepout:
+        also |= np.any(r[:, 6:] > -KEEPOUT_WEIGHT / problem.length * KEEPOUT_NEAR, axis=1) & J[:, 6:].any(axis=(1, 2))
+
+    def qp(q_lin, r_lin, J_lin, lam, mask=None):
+        """One round's QP about the linearization at ``q_lin`` (``lam``: ``(n,)`` or scalar
+        Levenberg-Marquardt damping toward it); returns (x, mask). The first (``mask``
+        None) finds the windows; later ones keep them and stay within
+        :data:`TRUST_REGION` of ``q_lin``."""
+        keepout_ = keepout
+        active = r_lin[:, 6:] > 0.0 if keepout_ else None
+        lo, hi, start, cons = lower, upper, None, None
+        delta = q_lin - ideal
+        if mask is not None:
+            lo = np.maximum(lower, q_lin - TRUST_REGION)
+            hi = np.minimum(upper, q_lin + TRUST_REGION)
+            start = q_lin
+        if keepout_:
+            # hard: no control point with a row gets closer than it is (if inside) or than
+            # the margin (if clear), to first order: -a.(x - q) <= max(c, 0), in row units.
+            # In the first QP (about the ideal path, which is not step-feasible) only for the
+            # points within KEEPOUT_NEAR: the farther rows (FIRST_NEAR) act as penalties only,
+            # where the solution is predicted inside (constraints from far linearizations
+            # and the step bound can conflict)
+            Jr = J_lin[:, 6:]
+            on = Jr.any(axis=2)
+            if mask is None:
+                on = on & (r_lin[:, 6:] > -KEEPOUT_WEIGHT / problem.length * KEEPOUT_NEAR)
+                Jr = Jr * on[:, :, None]
+            b = np.where(on, np.maximum(-r_lin[:, 6:], 0.0) - np.einsum("tpi,ti->tp", Jr, delta), 1.0)
+            cons = (-Jr, b)
+        for _ in range(KEEPOUT_ACTIVE if keepout_ else 1):
+            Ja, ra = J_lin, r_lin
+            if keepout:
+                Ja = J_lin.copy()
+                ra = r_lin.copy()
+                if keepout_:
+                    Ja[:, 6:] *= active[:, :, None]
+                    ra[:, 6:] *= active
+                else:
+                    Ja[:, 6:] = 0.0
+                    ra[:, 6:] = 0.0
+            lam_t = np.broadcast_to(np.asarray(lam, dtype=float).reshape(-1, 1), (n, 1))
+            grad = np.einsum("tri,tr->ti", Ja, ra + np.einsum("tri,ti->tr", Ja, delta)) + lam_t * delta
+
+            def hessian(idx, Ja=Ja, lam_t=lam_t):
+                Ji = Ja[idx]
+                return np.einsum("tri,trj->tij", Ji, Ji) + (BOUND_REGULARIZATION + lam_t[idx, :, None]) * eye
+
+            if mask is None:
+                x, mask = bounded_windows(ideal, lower, upper, steps, hessian, grad, also=also, smooth=smooth,
+                                          rows=cons)
+            else:
+                x = best_bounded_path(ideal, lo, hi, steps, hessian, grad, mask=mask, smooth=smooth,
+                                      start=start, rows=cons, tol=ROUND_TOL)
+            if not keepout_:
                 break
-        _linearize(problem, q, moved, wrist, elbow_pts, w, volumes, r, J, sticky, known=known)
+            # hinge rows: on where the solution is predicted inside the margin
+            pred = r_lin[:, 6:] - np.einsum("tpi,ti->tp", J_lin[:, 6:], x - q_lin)
+            now = active | ((pred > 0.0) & (J_lin[:, 6:].any(axis=2)))
+            if np.array_equal(now, active):
+                break
+            active = now
+        return x, mask
+
+    q, mask = qp(ideal, r, J, 0.0)
+    frames = np.flatnonzero(mask)
+    if not frames.size:
+        return q, pts
+    # The windows are independent problems (fixed frames between them): each is accepted or
+    # rejected on its own objective, with its own damping.
+    runs = _runs(mask)
+    run_of = np.full(n, -1)
+    for i, (r0, r1) in enumerate(runs):
+        run_of[r0:r1] = i
+    mid = run_of[1:-1].copy()                               # a triple belongs to its middle frame's run,
+    for side in (run_of[:-2], run_of[2:]):                  # or to the run of a frame it touches
+        mid = np.where(mid < 0, side, mid)
+    n_runs = len(runs)
+    in_run = run_of >= 0
+    run_idx = np.maximum(run_of, 0)
+
+    def run_objective(x, r_x):
+        """``(n_runs,)`` each window's true objective (with the smoothing across its ends)."""
+        rf = r_x[frames]
+        c = np.einsum("tr,tr->t", rf[:, :6], rf[:, :6]) + BOUND_REGULARIZATION * np.sum(
+            (x[frames] - ideal[frames]) ** 2, axis=1)
         if keepout:
-            sticky |= r[:, 6:] != 0.0
-        gradient = np.einsum("tri,tr->ti", J, r + np.einsum("tri,ti->tr", J, q - ideal))
-        q = best_bounded_path(ideal, problem.lower, problem.upper, steps, hessian, gradient, also=stuck)
-    moved = np.flatnonzero(np.any(q != ideal, axis=1))
-    return q, _fk_points(problem, q, moved, pts)
+            ko = np.maximum(rf[:, 6:], 0.0)                  # one-sided
+            c += np.einsum("tp,tp->t", ko, ko)
+        out = np.bincount(run_of[frames], weights=c, minlength=n_runs)
+        e = x[:-2] - 2.0 * x[1:-1] + x[2:]
+        tri = (smooth * e * e).sum(axis=1)
+        on = mid >= 0
+        out += np.bincount(mid[on], weights=tri[on], minlength=n_runs)
+        return 0.5 * out
+
+    # the first QP's path is feasible: from here on, a window's round must lower its objective
+    rq, Jq = r.copy(), J.copy()
+    _linearize(problem, q, frames, wrist, elbow_pts, w, volumes, rq, Jq, within=KEEPOUT_NEAR, pts=pts)
+    best = run_objective(q, rq)
+    lam = np.zeros(n_runs)
+    live = np.ones(n_runs, dtype=bool)
+    rounds = GN_ROUNDS + (KEEPOUT_ROUNDS if keepout else 0)
+    for rnd in range(rounds + (KEEPOUT_EXTRA if keepout else 0)):
+        if rnd >= rounds:
+            # more rounds only for windows that still let a point well into the margin
+            deep = np.any(rq[frames, 6:] > KEEPOUT_WEIGHT / problem.length * KEEPOUT_TOLERANCE, axis=1)
+            live &= np.bincount(run_of[frames], weights=deep, minlength=n_runs) > 0
+            if not live.any():
+                break
+        sub = in_run & live[run_idx]
+        x, _ = qp(q, rq, Jq, np.where(in_run, lam[run_idx], 0.0), sub)
+        moved = np.abs(x - q).max(axis=1)
+        live &= np.bincount(run_of[frames], weights=moved[frames] >= GN_TOLERANCE, minlength=n_runs) > 0
+        fr = np.flatnonzero(in_run & live[run_idx])
+        if not fr.size:
+            break
+        # the full step, else (backtracking) a shorter one: q + a (x - q) is feasible too
+        # (limits, step bound and trust region are convex)
+        better = np.zeros(n_runs, dtype=bool)
+        f_new = best.copy()
+        step_x = x - q
+        q = q.copy()
+        for a in BACKTRACK:
+            fr = np.flatnonzero(in_run & (live & ~better)[run_idx])
+            if not fr.size:
+                break
+            xa = q + a * step_x
+            rx, Jx, px = rq.copy(), Jq.copy(), pts.copy()
+            _linearize(problem, xa, fr, wrist, elbow_pts, w, volumes, rx, Jx, within=KEEPOUT_NEAR, pts=px)
+            f = run_objective(xa, rx)
+            ok = (f < best) & live & ~better
+            take = np.flatnonzero(in_run & ok[run_idx])
+            q[take], rq[take], Jq[take], pts[take] = xa[take], rx[take], Jx[take], px[take]
+            f_new = np.where(ok, f, f_new)
+            better |= ok
+        live &= ~(better & (best - f_new < GN_RELATIVE * best))
+        best = np.where(better, f_new, best)
+        lam = np.where(better, lam * 0.3, np.maximum(10.0 * lam, LM_DAMPING))
+        if not live.any():
+            break
+    return q, pts
+
+
+#: Metres outside the margin within which a control point of the ideal path gets a
+#: keep-out constraint in the first QP (where the bounded path leaves the ideal one, a
+#: point that was clear may come closer).
+FIRST_NEAR = 0.05
+
+#: Interior-point tolerance of the rounds' QPs (each is checked on the true objective).
+ROUND_TOL = 1e-7
+
+#: Relative time-smoothness: the output's second differences cost like a residual of
+#: ``(SMOOTHING / dt)^2 x`` the joint acceleration times ``dt^2`` (see :func:`smoothing_weights`), s.
+SMOOTHING = 0.015
+
+#: Most a joint may move in one Gauss-Newton round after the first (rad): the
+#: linearization (keep-out normals above all) is trusted that far.
+TRUST_REGION = 0.2
+
+#: Gauss-Newton (Levenberg-Marquardt) rounds after the first QP, without keep-out rows.
+GN_ROUNDS = 2
+
+#: More rounds for arms with keep-out rows.
+KEEPOUT_ROUNDS = 3
+
+#: Rounds beyond those for the windows where a control point is still more than
+#: :data:`KEEPOUT_TOLERANCE` inside the margin.
+KEEPOUT_EXTRA = 6
+
+#: Metres inside the margin that earn a window the extra rounds.
+KEEPOUT_TOLERANCE = 0.003
+
+#: Times a round's QP is re-solved while its set of active keep-out rows changes.
+KEEPOUT_ACTIVE = 3
+
+#: Stop the rounds when no joint moves more than this (rad), or the objective falls by less
+#: than this fraction.
+GN_TOLERANCE = 1e-4
+GN_RELATIVE = 1e-3
+
+#: Step fractions tried in turn on a window whose round does not lower its objective.
+BACKTRACK = (1.0, 0.5, 0.25)
+
+#: Levenberg-Marquardt damping after a rejected round (grows x10 per rejection).
+LM_DAMPING = 1e-2
+
+
+def smoothing_weights(times: np.ndarray, k: int) -> np.ndarray:
+    """``(k,)`` weights of the output's squared second differences (rad^-2, per joint).
+
+    ``s = (SMOOTHING / dt)^4`` with ``dt`` the median frame time: the penalty on a joint's
+    acceleration ``a`` is then ``(SMOOTHING^2 a)^2`` per frame, the same whatever the frame
+    rate. Against a wrist residual whose curvature per joint is ``c`` (~0.2 per rad^2) it is
+    a low-pass of cut-off about ``c^(1/4) / SMOOTHING`` rad/s (~4 Hz): it removes chatter
+    at the frame rate and, where a joint hardly moves the wrist or elbow (the upper-arm yaw
+    of a straight arm: ``c`` ~ ``mu``), it holds that joint steady instead of letting it
+    wander.
+    """
+    if len(times) < 3:
+        return np.zeros(k)
+    dt = float(np.median(np.diff(times)))
+    return np.full(k, (SMOOTHING / dt) ** 4)
+
+
+def _rough(ideal: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """``(n,)`` frames where the ideal path's second difference exceeds half a step bound on
+    some joint (a branch change or a joint the targets hardly determine): optimized too."""
+    out = np.zeros(len(ideal), dtype=bool)
+    if len(ideal) > 2:
+        out[1:-1] = np.any(np.abs(ideal[:-2] - 2.0 * ideal[1:-1] + ideal[2:]) > ROUGH * steps[1:], axis=1)
+    return out
+
+
+#: A frame whose ideal second difference exceeds this fraction of the step bound is optimized.
+ROUGH = 0.5
 
 
 def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times: np.ndarray,
@@ -749,7 +1054,9 @@ def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
     w = options.elbow_weight
     inv_len = 1.0 / problem.length
     we = w / problem.upper_length
-    lam_eye = np.eye(k) * options.damping
+    rho, sigma = PREVIOUS_WEIGHT, POSTURE_WEIGHT
+    standing = problem.standing
+    lam_eye = np.eye(k) * (options.damping + rho + sigma)
     iterations = options.iterations
     tol = options.tolerance
     LWA = pin.LOCAL_WORLD_ALIGNED
@@ -773,6 +1080,7 @@ def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
         pt, et = wrist[t], elbow_pts[t]
         cost = 0.0
         q0 = qi
+        prev = ideal
         for _ in range(iterations):
             q0 = qi
             cJJ(m, d, qi)
@@ -786,10 +1094,14 @@ def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
             r[3:] *= we
             cost = dot(r, r)
             Jt = J.T
+            # damped toward the prediction, and (rho) toward the previous frame: a joint the
+            # targets hardly determine (upper-arm yaw of a straight arm) then stays put
+            # instead of carrying on at the predicted velocity
+            rhs = dot(Jt, r) + rho * (prev - qi) + sigma * (standing - qi)
             if dposv is not None:
-                dq = dposv(dot(Jt, J) + lam_eye, dot(Jt, r))[1]
+                dq = dposv(dot(Jt, J) + lam_eye, rhs)[1]
             else:  # pragma: no cover
-                dq = np.linalg.solve(dot(Jt, J) + lam_eye, dot(Jt, r))
+                dq = np.linalg.solve(dot(Jt, J) + lam_eye, rhs)
             qi = (qi + dq).clip(lower, upper)
             if abs(dq).max() < tol:
                 break
