@@ -7,7 +7,8 @@ Per clip (retargeted to g1, cached; key frames from ``mscript.keyframes``):
 - clusters (Gaussian ART, per-joint geometric-mean match, features in
   spreads), key frames -> visits (consecutive repeats merged), the share of
   self-transitions among consecutive *key frames* (what merging removes);
-- TV (target < 0.15, seeds 0-19 x 60 s), two definitions, both reported:
+- TV (target < 0.15, seeds 0-19 x 60 s; successors dealt from per-row decks,
+  see ``mscript.models.stochastic``), two definitions, both reported:
   *per motion*: for one generated motion, its transition frequencies between
   visits against the learned walk (:attr:`StochasticModel.walk`: the graph
   plus the source-end jumps), row by row ``1/2 sum_j |f(j|i) - P(j|i)|``
@@ -28,7 +29,7 @@ Per clip (retargeted to g1, cached; key frames from ``mscript.keyframes``):
   them plus ``mscript.timing.sample`` at 100 Hz (``time_pieces`` adds only the
   move from standing); the 300 ms budget is learn + generate + timing;
 - safety: ``--seeds-safety`` (default 100) seeds per clip, each generated
-  with the clearance checks, timed and validated
+  with the clearance checks (self-collision and balance, with margins), timed and validated
   (``mscript.validate.validate``: limits, self-collision, balance), counting
   limit violations and self-collisions (and, apart, balance) and the seeds
   with any.

@@ -308,6 +308,19 @@ def test_verbatim_limit_on_a_hand_made_cycle() -> None:
     assert verbatim_run(free.visits, m.sequences) > 5
     g = generate_motion(m, 60.0, 0)
     assert verbatim_run(g.visits, m.sequences) <= 5 and g.times[-1] >= 60.0
+    assert g.stats["verbatim_skips"] == 0
+
+
+def test_verbatim_limit_dropped_where_the_graph_does_not_allow_it() -> None:
+    # A B A B A B C A B C A B C A (the punch's graph at the present key frames): after A always B, so a
+    # walk is made of "AB" and "ABC" blocks, and every way on copies 6 visits ("ABAB" + "C" is always
+    # followed by A: A B A B C A is in the source; "AB AB AB" and "ABC ABC" are too). The search ends
+    # quickly; then each corner copies one step past the limit, and the motion reaches its duration.
+    m = learn([source("ABABABCABCABCA")], **SETTINGS)
+    g = generate_motion(m, 60.0, 0)
+    assert g.stats["verbatim_skips"] > 0 and g.times[-1] >= 60.0
+    assert g.stats["backtracks"] <= 1000 and verbatim_run(g.visits, m.sequences) <= 7
+    assert np.all(m.walk[g.visits[:-1], g.visits[1:]] > 0)
 
 
 @pytest.fixture(scope="module")
@@ -325,8 +338,10 @@ def punch_keys(shared_demos):
 
 def test_verbatim_and_range_on_a_real_clip(punch_keys) -> None:
     keys, robot = punch_keys
-    m = learn([keys], lower=robot.lower, upper=robot.upper)
-    assert 3 <= m.k <= 12 and np.trace(m.counts) == 0  # 3-4 at 50 key frames, 9 when the extractor gave more
+    # Vigilance 0.8: at the default 0.75 the present key frames (36) give a 3-cluster graph on which no
+    # long walk keeps the verbatim limit (every way on copies 6 visits of the source); 0.8 gives 4.
+    m = learn([keys], 0.8, lower=robot.lower, upper=robot.upper)
+    assert 3 <= m.k <= 12 and np.trace(m.counts) == 0
     lo = np.maximum(np.asarray(keys.q).min(axis=0), robot.lower)
     hi = np.minimum(np.asarray(keys.q).max(axis=0), robot.upper)
     for seed in range(10):
@@ -389,7 +404,7 @@ def test_generated_key_postures_keep_a_collision_margin_on_talos() -> None:
     robot = load_robot("talos")
     model = captured["model"]
     clearance = Clearance.for_model(robot, model)
-    margin = clearance.margins["key"]
+    margin = clearance.margins["key"][:-1]  # the pairs' (the last column: balance)
     assert np.all(margin <= KEY_MARGIN) and np.median(margin) == KEY_MARGIN
     for seed in (0, 1):
         g = generate_motion(model, 20.0, seed, clearance=clearance, initial=robot.standing_q)
@@ -400,8 +415,165 @@ def test_generated_key_postures_keep_a_collision_margin_on_talos() -> None:
             d = clearance.distances(q)
             if visit_keys is not None:
                 assert np.all(d > margin), (seed, i, float(d.min()))
-            assert np.all(d > clearance.margins["path"])
+                assert clearance.com_margin(q) > clearance.margins["key"][-1]
+            assert np.all(d > clearance.margins["path"][:-1])
         assert len(clearance.path_clear(g.times, g.postures)) == 0
         again = generate_motion(model, 20.0, seed, clearance=clearance, initial=robot.standing_q)
         assert again.postures.tobytes() == g.postures.tobytes() and again.times.tobytes() == g.times.tobytes()
         assert verbatim_run(g.visits, model.sequences) <= 5
+
+
+# --- decks: variance-reduced transition draws -----------------------------
+
+
+def test_quota_order_keeps_every_prefix_within_quota() -> None:
+    from mscript.models.stochastic import quota_order
+
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        w = rng.integers(0, 9, rng.integers(1, 7))
+        if w.sum() == 0:
+            continue
+        order = quota_order(w)
+        assert np.bincount(order, minlength=len(w)).tolist() == w.tolist()
+        counts = np.cumsum(np.eye(len(w), dtype=int)[order], axis=0)         # (L, k): after n + 1 cards
+        n = np.arange(1, len(order) + 1)[:, None]
+        p = w / w.sum()
+        assert np.all(counts >= np.floor(n * p - 1e-9)) and np.all(counts <= np.ceil(n * p + 1e-9))
+
+
+def test_decks_are_the_walk_exactly() -> None:
+    from mscript.models.stochastic import deck_weights
+
+    m = learn([source("ABACABCBA"), source("CAB")], **SETTINGS)
+    for c in range(m.k):
+        w = np.bincount(m.decks[c], minlength=m.k)
+        assert np.array_equal(w, deck_weights(m.walk[c]))
+        np.testing.assert_allclose(w / w.sum(), m.walk[c], rtol=0, atol=1e-15)
+    assert deck_weights(np.array([1 / 3, 2 / 3])).tolist() == [1, 2]
+    # Not a small fraction: MAX_DECK cards by largest remainders.
+    w = deck_weights(np.array([np.pi - 3, 4 - np.pi]))
+    assert w.sum() == 4096 and abs(w[0] / 4096 - (np.pi - 3)) < 1 / 4096
+
+
+def test_one_walk_tracks_every_row_within_two_cards() -> None:
+    # Cut at random, a deck dealt in quota order keeps every window of n cards within 2 of n * p:
+    # with nothing excluded (no verbatim limit), every row of one long walk does, at every prefix.
+    m = learn([long_source(300)], **SETTINGS)
+    for seed in (0, 1, 2):
+        v = generate_motion(m, 600.0, seed, max_verbatim=None).visits
+        assert np.all(m.walk[v[:-1], v[1:]] > 0)  # every transition follows a learned edge or jump
+        for c in range(m.k):
+            nxt = v[1:][v[:-1] == c]
+            counts = np.cumsum(np.eye(m.k, dtype=int)[nxt], axis=0)
+            n = np.arange(1, len(nxt) + 1)[:, None]
+            assert len(nxt) > 50 and np.all(np.abs(counts - n * m.walk[c]) < 2), (seed, c)
+
+
+def test_each_draw_alone_follows_the_learned_probabilities() -> None:
+    # The first departure from the start cluster, over many seeds: distributed as its row (the random
+    # cut makes every card of the deck equally likely to be first).
+    m = learn([source("ABACABACAC")], **SETTINGS)
+    assert m.walk[0].tolist() == [0.0, 0.4, 0.6]  # A -> B twice, A -> C three times
+    firsts = np.array([generate_motion(m, 0.6, s, max_verbatim=None).visits[1] for s in range(600)])
+    share = float(np.mean(firsts == 1))
+    assert abs(share - 0.4) < 4 * np.sqrt(0.24 / 600)  # 4 standard deviations of i.i.d. draws
+    # ... and different seeds do not all take the same way.
+    assert 0 < share < 1
+
+
+def test_decks_lower_the_per_motion_tv_distance() -> None:
+    # Short motions see few transitions per row: their frequencies track the graph far better than
+    # i.i.d. draws would (the expected TV distance of i.i.d. draws at these counts is ~0.2).
+    m = learn([long_source(300)], **SETTINGS)
+    tvs = []
+    for seed in range(20):
+        v = generate_motion(m, 8.0, seed, max_verbatim=None).visits
+        counts = np.zeros((m.k, m.k))
+        np.add.at(counts, (v[:-1], v[1:]), 1)
+        rows = counts.sum(axis=1)
+        ok = rows > 0
+        tv = 0.5 * np.abs(counts[ok] / rows[ok, None] - m.walk[ok]).sum(axis=1)
+        tvs.append(float((tv * rows[ok]).sum() / rows.sum()))
+    assert np.mean(tvs) < 0.1
+
+
+# --- batched kinematics, pair levers, balance -----------------------------
+
+
+@pytest.mark.parametrize("name", ["g1", "romeo"])
+def test_batched_kinematics_matches_pinocchio(name) -> None:
+    import pinocchio as pin
+
+    from mscript.models.safety import Kinematics
+    from mscript.robots import load_robot
+    from mscript.validate.geometry import collision_model
+
+    robot = load_robot(name)
+    model, data, cm = robot.model, robot.model.createData(), collision_model(robot)
+    gj = np.array([g.parentJoint for g in cm.hull.geometryObjects])
+    rng = np.random.default_rng(0)
+    moving = rng.random(model.nq) < 0.5
+    kin = Kinematics(model, gj, np.asarray(cm.sphere_centres), moving)
+    base = np.asarray(robot.standing_q, float)
+    Q = np.tile(base, (6, 1))
+    Q[:, moving] += rng.uniform(-0.6, 0.6, (6, int(moving.sum())))
+    for batch in (Q, np.vstack([Q, base + 0.2])):  # the second: the fixed joints differ too
+        centres, com = kin(batch)
+        for i, q in enumerate(batch):
+            pin.forwardKinematics(model, data, q)
+            H = np.array([m.homogeneous for m in data.oMi])[gj]
+            want = np.einsum("gij,gj->gi", H[:, :3, :3], np.asarray(cm.sphere_centres)) + H[:, :3, 3]
+            np.testing.assert_allclose(centres[i], want, atol=1e-12)
+            np.testing.assert_allclose(com[i], pin.centerOfMass(model, data, q, False), atol=1e-12)
+
+
+def test_pair_levers_bound_how_far_a_move_brings_two_bodies() -> None:
+    from mscript.models.safety import Clearance
+    from mscript.robots import load_robot
+
+    robot = load_robot("g1")
+    cl = Clearance(robot)
+    rng = np.random.default_rng(2)
+    cols = np.arange(cl.n_pairs)
+    lo, hi = cl.q_min, cl.q_max
+    for _ in range(6):
+        q0 = np.clip(np.asarray(robot.standing_q) + rng.uniform(-0.5, 0.5, robot.n_joints), lo, hi)
+        q1 = np.clip(q0 + rng.uniform(-0.15, 0.15, robot.n_joints), lo, hi)
+        d0, d1 = cl._exact(q0, cols), cl._exact(q1, cols)
+        bound = cl.levers[:-1] @ np.abs(q1 - q0)
+        assert np.all(np.abs(d1 - d0) <= bound + 1e-6)
+        # The tighter per-pair lever never exceeds the validator's per-joint one.
+        assert np.all(cl.levers[:-1] <= cl.cm.pair_joints[cl.pairs] * np.asarray(cl.cm.lever)[None, :] + 1e-12)
+        c0, c1 = cl.com_margin(q0), cl.com_margin(q1)
+        assert abs(c1 - c0) <= cl.levers[-1] @ np.abs(q1 - q0) + 1e-9
+
+
+def test_generated_dance_keeps_balance_and_validates(shared_demos) -> None:
+    """The Bandai dance on g1: every generated key posture keeps the balance key margin (the
+    validator's criterion: centre of mass inside the standing feet's support polygon), and the timed
+    motion passes validation (limits, self-collision, balance)."""
+    from mscript.compose import Piece
+    from mscript.compose.timed import time_pieces
+    from mscript.demos import read_demo
+    from mscript.keyframes.motion import extract_keyframes
+    from mscript.models.safety import Clearance
+    from mscript.retarget import Cache, retarget
+    from mscript.robots import load_robot
+    from mscript.validate import validate
+
+    robot = load_robot("g1")
+    path = retarget(read_demo(shared_demos / "bandai1" / "dataset-1_dance-short_normal_001.bvh"), robot,
+                    cache=Cache.default())
+    m = learn([extract_keyframes(path)], lower=robot.lower, upper=robot.upper)
+    cl = Clearance.for_model(robot, m)
+    assert 0 < cl.margins["key"][-1] <= 0.01
+    g = generate_motion(m, 20.0, 3, clearance=cl, initial=robot.standing_q)
+    assert g.stats["unsafe"] == 0
+    n_visit_keys = len(g.times) - g.stats["inserted"]
+    margins = np.array([cl.com_margin(q) for q in g.postures])
+    assert np.sum(margins > cl.margins["key"][-1]) >= n_visit_keys and np.all(margins > cl.margins["path"][-1])
+    traj, _ = time_pieces([Piece(np.asarray(g.times, float), np.array(g.postures, float), m.active, "stochastic",
+                                 keyframes=True)], robot)
+    report = validate(traj, robot)
+    assert report.ok, [(v.kind, v.subject, v.time) for v in report.violations][:5]

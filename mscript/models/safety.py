@@ -1,28 +1,52 @@
-"""Self-collision clearance for generated key postures and the moves between them.
+"""Self-collision clearance and static balance for generated key postures and the moves between them.
 
 :class:`Clearance` answers, for one robot, the questions generation asks
-(:func:`mscript.models.stochastic.generate_motion`, ``clearance=``):
+(:func:`mscript.models.stochastic.generate_motion`, ``clearance=``). Every
+answer is about *columns*: one per checked pair of bodies (the validator's
+collision model, :func:`mscript.validate.geometry.collision_model`) and a
+last one for balance:
 
-* :meth:`Clearance.distances` -- a lower bound, metres, of the distance
-  between the two bodies of every candidate pair that the model's joints can
-  move, in one posture (the validator's collision model,
-  :func:`mscript.validate.geometry.collision_model`): a bounding sphere per
-  shape first (one forward kinematics), then, for the pairs the spheres do
-  not settle (closer than :data:`EXACT_BELOW`), the distance between their
-  convex hulls (meshes for the pairs whose hulls overlap at standing);
-* :meth:`Clearance.chord_clear` -- is the straight joint-space move from one
-  posture to another clear by ``margin``? With distances ``d0``, ``d1`` at
-  the ends and the validator's travel bound ``M = sum_j lever_j |dq_j|``
-  (no point of either body moves relative to the other by more), the move
-  is clear where ``(d0 + d1 - M) / 2 > margin``; elsewhere it is bisected
-  (at most :data:`CHORD_DEPTH` levels; at the last level the sample
-  postures must be clear);
+* a pair's column is a lower bound, metres, of the distance between its two
+  bodies: a bounding sphere per shape (one batched forward kinematics for
+  many postures at once, :class:`Kinematics`), refined to the distance
+  between their convex hulls (meshes for the pairs whose hulls overlap at
+  standing) only where the sphere bound decides nothing: a test it fails
+  and the spheres are closer than :data:`EXACT_BELOW`;
+* the balance column is the validator's balance criterion
+  (:mod:`mscript.validate.balance`: the centre of mass projected on the
+  ground, its signed distance to the standing feet's support polygon,
+  positive inside, metres; :func:`~mscript.validate.balance.support_polygon`
+  and :func:`~mscript.validate.balance.signed_distance` themselves).
+
+Each column has a margin per *level*: ``key`` (a key posture), ``chord``
+(the straight joint-space move between consecutive key postures) and
+``path`` (the curve the timing stage really plays). Checks:
+
+* :meth:`Clearance.check_keys` -- every column of every key posture above its key margin;
+* :meth:`Clearance.check_chords` -- straight moves ``q0 -> q1``: with values
+  ``d0``, ``d1`` at the ends and the travel bound ``M = sum_j lever_j |dq_j|``
+  (no point of either body moves relative to the other by more, and the
+  centre of mass moves by at most ``sum_j com_lever_j |dq_j|``), a column is
+  clear along the move where ``(d0 + d1 - M) / 2 > margin``; elsewhere the
+  move is bisected (:data:`CHORD_DEPTH` levels); below them, every segment
+  must be proven free of contact (``(d0 + d1 - M) / 2 > 0``, every sample
+  keeping the margin), bisected at most :data:`CHORD_CONTACT_DEPTH` more
+  levels, else the move is not clear. All moves of a visit are bisected
+  together, level by level, one batched forward kinematics per level (the
+  margin levels' samples in one batch);
 * :meth:`Clearance.path_clear` -- the same along the curve the timing stage
-  will really play: the clamped C2 spline through the key postures
+  will play: the clamped C2 spline through the key postures
   (:class:`mscript.timing.pathtime.QuinticPath`, kept inside the limits like
   :func:`mscript.timing.time_segment` keeps it), sampled
-  :data:`PATH_SAMPLES` times per interval; returns the intervals that are not
-  clear.
+  :data:`PATH_SAMPLES` times per interval. An interval whose chord was
+  *proven* clear at the chord margins (by travel bounds, not only at its
+  last-level samples) is clear wherever the spline stays close to the
+  chord: the spline moves every column by at most ``lever . dev`` from the
+  chord (``dev``: each joint's largest distance of the sampled spline from
+  the chord), so ``chord margin - lever . dev >= path margin`` proves it
+  with no forward kinematics; only the other intervals are sampled and
+  bisected (between adjacent samples as chords, 2 levels). Returns the
+  intervals that are not clear.
 
 Pairs whose kinematic path holds no joint the model moves keep the distance
 they have in the sources' fixed posture; they are not checked.
@@ -32,9 +56,11 @@ This module imports pinocchio (through :mod:`mscript.validate`).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-__all__ = ["Clearance", "KEY_MARGIN", "CHORD_MARGIN", "PATH_MARGIN"]
+__all__ = ["Clearance", "Kinematics", "KeyCheck", "KEY_MARGIN", "CHORD_MARGIN", "PATH_MARGIN", "BALANCE_MARGINS"]
 
 #: metres: every generated key posture keeps at least this between any two bodies.
 KEY_MARGIN = 0.02
@@ -42,35 +68,308 @@ KEY_MARGIN = 0.02
 CHORD_MARGIN = 0.01
 #: metres: the timed spline through the key postures keeps this (checked after generation).
 PATH_MARGIN = 0.004
+#: metres, per level: the centre of mass stays this far inside the support polygon (at most; see
+#: :data:`REFERENCE_SHARE`).
+BALANCE_MARGINS = {"key": 0.01, "chord": 0.005, "path": 0.0025}
 #: metres: pairs whose sphere bound is at least this far apart are not measured on hulls.
 EXACT_BELOW = 0.04
 #: Bisection levels of a chord whose travel bound does not prove it clear.
 CHORD_DEPTH = 3
+#: Further bisection levels of a chord below :data:`CHORD_DEPTH`, where it must be proven clear of contact.
+CHORD_CONTACT_DEPTH = 4
 #: Samples per key interval along the spline.
 PATH_SAMPLES = 16
+#: Bisection levels between adjacent spline samples (as chords).
+PATH_SUBDEPTH = 2
 #: metres: demonstrated distances below this do not lower a pair's margins (that posture is not clear).
 MIN_REFERENCE = 0.002
 #: Demonstrated postures :meth:`Clearance.for_model` calibrates on, at most.
 CALIBRATION_POSTURES = 64
-#: A pair's margin is at most this share of its reference distance (see :meth:`Clearance.calibrate`).
+#: A column's margin is at most this share of its reference value (see :meth:`Clearance.calibrate`).
 REFERENCE_SHARE = {"key": 0.5, "chord": 0.35, "path": 0.25}
+#: Levels, in the order of the margins.
+LEVELS = ("key", "chord", "path")
+
+_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
+
+
+class Kinematics:
+    """Batched forward kinematics (numpy) of a fixed-base robot with revolute joints: the world
+    centre of every collision shape's bounding sphere and the centre of mass, for ``(N, nq)``
+    postures at once.
+
+    Joints are processed level by level of the kinematic tree (all joints at one depth in one
+    array operation). Joints that carry no ``moving`` joint on their path from the root keep one
+    placement for a whole batch when the batch agrees on their values (computed once per such
+    value with pinocchio, cached); otherwise every joint is computed per posture. A model with
+    other joint types (prismatic, free-flyer, ...) is evaluated posture by posture with pinocchio.
+
+    Args:
+        model: a pinocchio model (``nq`` = the robot's joints).
+        geom_joints: ``(G,)`` parent joint of each shape; ``centres`` ``(G, 3)`` m, sphere centres in it.
+        moving: ``(nq,)`` bool, the joints that vary from posture to posture.
+    """
+
+    def __init__(self, model, geom_joints: np.ndarray, centres: np.ndarray, moving: np.ndarray) -> None:
+        import pinocchio as pin
+
+        self._pin = pin
+        self.model = model
+        self.data = model.createData()
+        nj = model.njoints
+        self.nj = nj
+        par = np.array([int(p) for p in model.parents])
+        self.parents = par
+        self.qidx = np.zeros(nj, dtype=np.int64)
+        axes = np.zeros((nj, 3))
+        self.vectorized = True
+        for j in range(1, nj):
+            jm = model.joints[j]
+            name = jm.shortname()
+            self.qidx[j] = jm.idx_q
+            if name in _AXES:
+                axes[j] = _AXES[name]
+            elif name == "JointModelRevoluteUnaligned":
+                axes[j] = np.asarray(jm.extract().axis, float)
+            else:
+                self.vectorized = False
+        R0 = np.array([np.asarray(model.jointPlacements[j].rotation) for j in range(nj)])
+        K = np.zeros((nj, 3, 3))
+        K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -axes[:, 2], axes[:, 1], -axes[:, 0]
+        K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = axes[:, 2], -axes[:, 1], axes[:, 0]
+        # Rodrigues: R0 @ rot(axis, q) = A + sin(q) B + (1 - cos(q)) C, every array (nj, 3, 3).
+        self.A, self.B, self.C = R0, R0 @ K, R0 @ K @ K
+        self.t0 = np.array([np.asarray(model.jointPlacements[j].translation) for j in range(nj)])
+        # As pinocchio's centerOfMass (the validator's): the universe's inertia (a fixed base's root
+        # link) is not counted.
+        self.mass = np.array([0.0] + [float(model.inertias[j].mass) for j in range(1, nj)])
+        self.lever = np.array([np.asarray(model.inertias[j].lever) for j in range(nj)])
+        self.total_mass = float(self.mass.sum())
+        self.gjoint = np.asarray(geom_joints, dtype=np.int64)
+        self.centres = np.asarray(centres, float)
+        moving = np.asarray(moving, bool)
+        # dynamic[j]: joint j or one of its ancestors moves.
+        dyn = np.zeros(nj, bool)
+        for j in range(1, nj):
+            dyn[j] = bool(moving[self.qidx[j]]) or dyn[par[j]]
+        self._static_q = np.array(sorted({int(self.qidx[j]) for j in range(1, nj) if not dyn[j]}), dtype=np.int64)
+        self._dyn = dyn
+        self._static_cache: dict[tuple, tuple] = {}
+        depth = np.zeros(nj, dtype=np.int64)
+        for j in range(1, nj):
+            depth[j] = depth[par[j]] + 1
+        self._depth = depth
+        self._plans: dict[bool, tuple] = {}
+        self.n_postures = 0
+
+    def _plan(self, all_dynamic: bool) -> tuple:
+        """Levels of the joints computed per posture, and the shapes and bodies split by that."""
+        if all_dynamic not in self._plans:
+            dyn = np.ones(self.nj, bool) if all_dynamic else self._dyn.copy()
+            dyn[0] = False
+            need = np.flatnonzero(dyn)
+            slot = np.full(self.nj, -1, dtype=np.int64)
+            slot[need] = np.arange(len(need))
+            levels = []
+            for d in range(1, int(self._depth.max()) + 1):
+                J = np.flatnonzero(dyn & (self._depth == d))
+                if not len(J):
+                    continue
+                P = self.parents[J]
+                sp = slot[P]
+                moving_parent = sp >= 0
+                # per level: slots, the parents' slots (computed ones) or joint ids (fixed ones), the local
+                # translations as (len(J), 1, 3, 1)
+                levels.append((slot[J], np.flatnonzero(moving_parent), sp[moving_parent],
+                               np.flatnonzero(~moving_parent), P[~moving_parent], self.t0[J][:, None, :, None]))
+            self._plans[all_dynamic] = (dyn, levels, need, slot)
+        return self._plans[all_dynamic]
+
+    def _static(self, q: np.ndarray, dyn: np.ndarray) -> tuple:
+        """Placements of every joint at ``q`` (pinocchio), the sphere centres of the shapes on
+        non-computed joints and those joints' mass moment (cached by the static values)."""
+        key = (bool(dyn[1:].all()), q[self._static_q].tobytes())
+        hit = self._static_cache.get(key)
+        if hit is None:
+            pin = self._pin
+            pin.forwardKinematics(self.model, self.data, q)
+            R = np.array([np.asarray(m.rotation) for m in self.data.oMi])
+            t = np.array([np.asarray(m.translation) for m in self.data.oMi])
+            fixed_g = ~dyn[self.gjoint]
+            cg = np.einsum("gij,gj->gi", R[self.gjoint], self.centres) + t[self.gjoint]
+            fixed_j = ~dyn
+            moment = (self.mass[fixed_j, None] * (np.einsum("jik,jk->ji", R[fixed_j], self.lever[fixed_j])
+                                                   + t[fixed_j])).sum(axis=0)
+            hit = (R, t, np.where(fixed_g[:, None], cg, 0.0), moment)
+            if len(self._static_cache) > 64:
+                self._static_cache.clear()
+            self._static_cache[key] = hit
+        return hit
+
+    def __call__(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(centres (N, G, 3) m, com (N, 3) m)`` of ``(N, nq)`` postures (world = root frame)."""
+        Q = np.asarray(Q, dtype=float).reshape(-1, self.model.nq)
+        N = len(Q)
+        self.n_postures += N
+        if not self.vectorized:
+            return self._loop(Q)
+        same = bool(np.all(Q[:, self._static_q] == Q[0, self._static_q])) if len(self._static_q) else True
+        dyn, levels, need, slot = self._plan(not same)
+        Rs, ts, cg_fixed, moment = self._static(Q[0], dyn)
+        q = Q[:, self.qidx[need]].T                                    # (n_need, N)
+        s, c1 = np.sin(q)[:, None, None, :], (1.0 - np.cos(q))[:, None, None, :]
+        local = self.A[need][..., None] + s * self.B[need][..., None] + c1 * self.C[need][..., None]
+        R = np.empty((len(need), 3, 3, N))
+        t = np.empty((len(need), 3, N))
+        for sj, at_moving, sp, at_fixed, pf, t0 in levels:
+            Rp = np.empty((len(sj), 3, 3, N))
+            tp = np.empty((len(sj), 3, N))
+            if len(at_moving):
+                Rp[at_moving], tp[at_moving] = R[sp], t[sp]
+            if len(at_fixed):
+                Rp[at_fixed] = Rs[pf][..., None]
+                tp[at_fixed] = ts[pf][..., None]
+            B = local[sj]
+            R[sj] = Rp[:, :, 0:1] * B[:, 0:1] + Rp[:, :, 1:2] * B[:, 1:2] + Rp[:, :, 2:3] * B[:, 2:3]
+            t[sj] = (Rp * t0).sum(axis=2) + tp
+        centres = np.broadcast_to(cg_fixed, (N,) + cg_fixed.shape).copy()
+        gd = np.flatnonzero(dyn[self.gjoint])
+        if len(gd):
+            sg = slot[self.gjoint[gd]]
+            c = (R[sg] * self.centres[gd][:, None, :, None]).sum(axis=2) + t[sg]   # (g, 3, N)
+            centres[:, gd] = c.transpose(2, 0, 1)
+        m = self.mass[need]
+        com_dyn = ((R * self.lever[need][:, None, :, None]).sum(axis=2) + t) * m[:, None, None]
+        com = (com_dyn.sum(axis=0).T + moment[None, :]) / self.total_mass
+        return centres, com
+
+    def _loop(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        pin = self._pin
+        centres = np.empty((len(Q), len(self.gjoint), 3))
+        com = np.empty((len(Q), 3))
+        for i, q in enumerate(Q):
+            pin.forwardKinematics(self.model, self.data, q)
+            H = np.array([m.homogeneous for m in self.data.oMi])[self.gjoint]
+            centres[i] = np.einsum("gij,gj->gi", H[:, :3, :3], self.centres) + H[:, :3, 3]
+            com[i] = pin.centerOfMass(self.model, self.data, q, False)
+        return centres, com
+
+    def com_levers(self) -> np.ndarray:
+        """``(nq,)`` metres: rotating joint ``j`` by ``dq`` moves the centre of mass by at most
+        ``com_levers[j] * |dq|``: the mass it carries over the total, times the largest distance
+        from its origin to the centre of mass of any body it carries (the placements' translations
+        along the chain plus that body's centre-of-mass offset), an upper bound in every posture."""
+        model = self.model
+        nj = self.nj
+        seg = np.linalg.norm(self.t0, axis=1)
+        reach = np.zeros(nj)
+        carried = np.zeros(nj)
+        for i in range(1, nj):
+            chain, j = 0.0, i
+            r = float(np.linalg.norm(self.lever[i]))
+            while j > 0:
+                reach[j] = max(reach[j], chain + r)
+                carried[j] += self.mass[i]
+                chain += seg[j]
+                j = int(self.parents[j])
+        out = np.zeros(model.nq)
+        for j in range(1, nj):
+            out[self.qidx[j]] = carried[j] / self.total_mass * reach[j] if self.total_mass > 0 else 0.0
+            if not (model.joints[j].shortname() in _AXES or model.joints[j].shortname() == "JointModelRevoluteUnaligned"):
+                out[self.qidx[j]] = max(out[self.qidx[j]], carried[j] / max(self.total_mass, 1e-12))
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class KeyCheck:
+    """What :meth:`Clearance.check_visit` found for a visit's key postures that passed.
+
+    Attributes:
+        values: ``(m, n_columns)`` lower bounds at the key postures (pairs: metres of distance;
+            last column: the centre of mass's margin, metres).
+        exact: ``(m, n_columns)`` bool, entries already as good as they get (hull distances,
+            pairs the spheres keep :data:`EXACT_BELOW` apart, the balance column).
+        proven: ``(m,)`` bool, the chord *into* each key posture (from the previous visit's last,
+            or from the previous key posture) proven clear by travel bounds at every level
+            (not only accepted at its last-level samples); entry 0 is False when there was none.
+    """
+
+    values: np.ndarray
+    exact: np.ndarray
+    proven: np.ndarray
+
+
+class _Table:
+    """Postures and their column values, refined lazily: rows are added in batches (one forward
+    kinematics each), a pair's value starts as its sphere bound and becomes the hull distance
+    when a test asks for it."""
+
+    def __init__(self, cl: "Clearance", Q: np.ndarray | None = None) -> None:
+        self.cl = cl
+        self.n = 0
+        self._Q = np.zeros((0, cl.robot_nq))
+        self._V = np.zeros((0, cl.n_columns))
+        self._E = np.zeros((0, cl.n_columns), bool)
+        if Q is not None:
+            self.add(Q)
+
+    # Views of the rows added so far (the arrays grow by doubling).
+    Q = property(lambda self: self._Q[:self.n])
+    V = property(lambda self: self._V[:self.n])
+    E = property(lambda self: self._E[:self.n])
+
+    def add(self, Q: np.ndarray, V: np.ndarray | None = None, E: np.ndarray | None = None,
+            cols: np.ndarray | None = None) -> np.ndarray:
+        """Append postures (with known values, or measured: only the columns ``cols``, ``(n_columns,)``
+        bool, when given; the others are measured on hulls if a test ever asks); their row indices."""
+        Q = np.asarray(Q, float).reshape(-1, self.cl.robot_nq)
+        if V is None:
+            V, E = self.cl._bounds(Q, cols)
+        first, last = self.n, self.n + len(Q)
+        if last > len(self._Q):
+            cap = max(2 * len(self._Q), last, 16)
+            for name in ("_Q", "_V", "_E"):
+                old = getattr(self, name)
+                new = np.zeros((cap,) + old.shape[1:], dtype=old.dtype)
+                new[:first] = old[:first]
+                setattr(self, name, new)
+        self._Q[first:last], self._V[first:last], self._E[first:last] = Q, V, E
+        self.n = last
+        return np.arange(first, last)
+
+    def refine(self, rows: np.ndarray, want: np.ndarray) -> bool:
+        """Measure on hulls the entries ``want`` ``(len(rows), n_columns)`` of ``rows`` not yet exact;
+        whether any was measured."""
+        todo = want & ~self.E[rows]
+        if not todo.any():
+            return False
+        r_idx, c_idx = np.nonzero(todo)                     # row-major: grouped by row already
+        cuts = np.flatnonzero(np.diff(r_idx)) + 1
+        for r, cols in zip(r_idx[np.r_[0, cuts]].tolist(), np.split(c_idx, cuts)):
+            row = int(rows[r])
+            self._V[row, cols] = self.cl._exact(self._Q[row], cols)
+            self._E[row, cols] = True
+        return True
 
 
 class Clearance:
-    """Collision distances of one robot, for postures of ``(robot.n_joints,)`` rad.
+    """Collision distances and balance of one robot, for postures of ``(robot.n_joints,)`` rad.
 
     Args:
         robot: a :class:`mscript.robots.Robot`.
         joints: ``(n_joints,)`` bool, the joints that may move (default all);
             pairs no such joint moves are not checked.
         key_margin, chord_margin, path_margin: metres, see the module constants.
+        balance: check the balance column (default True).
     """
 
     def __init__(self, robot, joints: np.ndarray | None = None, *, key_margin: float = KEY_MARGIN,
-                 chord_margin: float = CHORD_MARGIN, path_margin: float = PATH_MARGIN) -> None:
+                 chord_margin: float = CHORD_MARGIN, path_margin: float = PATH_MARGIN,
+                 balance: bool = True) -> None:
         import pinocchio as pin
 
         from mscript.timing import Limits
+        from mscript.validate.balance import support_polygon
         from mscript.validate.geometry import collision_model
 
         self._pin = pin
@@ -80,6 +379,7 @@ class Clearance:
         self.model = robot.model
         self.data = self.model.createData()
         n = int(robot.n_joints)
+        self.robot_nq = n
         joints = np.ones(n, bool) if joints is None else np.asarray(joints, bool)
         sel = np.flatnonzero(cm.pair_joints[:, joints].any(axis=1)) if cm.n_pairs else np.zeros(0, int)
         self.pairs = sel
@@ -87,9 +387,14 @@ class Clearance:
         self.rsum = cm.sphere_radii[self.ga] + cm.sphere_radii[self.gb]
         self.direct = cm.hull_overlaps_at_standing[sel]
         self.gjoint = np.array([g.parentJoint for g in cm.hull.geometryObjects], dtype=int)
-        self.centres = np.asarray(cm.sphere_centres)
-        # Travel bound per pair: lever of every joint on the pair's path.
-        self.lever_pairs = (cm.pair_joints[sel].astype(float) * np.asarray(cm.lever)[None, :])
+        self.kin = Kinematics(self.model, self.gjoint, np.asarray(cm.sphere_centres), joints)
+        self.balance = bool(balance)
+        self.polygon = support_polygon(robot, cm).vertices if self.balance else None
+        # Travel bound per column: lever of every joint on the pair's path; the centre of mass's last.
+        lever_pairs = self._pair_levers(robot, cm, sel)
+        com_lever = self.kin.com_levers() if self.balance else np.zeros(n)
+        self.lever_pairs = lever_pairs
+        self.levers = np.vstack([lever_pairs, com_lever[None, :]])          # (n_columns, n)
         self.hd = pin.GeometryData(cm.hull)
         self.md = pin.GeometryData(cm.mesh) if self.direct.any() else None
         self.key_margin, self.chord_margin, self.path_margin = float(key_margin), float(chord_margin), \
@@ -97,24 +402,150 @@ class Clearance:
         limits = Limits.from_robot(robot)
         self.q_min, self.q_max = np.asarray(limits.q_min), np.asarray(limits.q_max)
         self.n_queries = 0  # postures measured
+        self.n_exact = 0    # hull (or mesh) distances computed
+        self._placed, self._mesh_placed = b"", False  # the posture the geometry data is placed at
         # The standing posture is clear by construction (pairs touching there are not candidates).
-        self.reference = np.full(len(sel), np.inf)
-        self.reference = np.maximum(self.distances(np.asarray(robot.standing_q, float)), 0.0)
+        self.reference = np.full(self.n_columns, np.inf)
+        self.reference = np.maximum(self.values(np.asarray(robot.standing_q, float)), 0.0)
         self.calibrate([])
 
+    @staticmethod
+    def _pair_levers(robot, cm, sel: np.ndarray) -> np.ndarray:
+        """``(len(sel), n_joints)`` metres: moving joint ``j`` by ``dq`` moves one body of pair ``p``
+        relative to the other by at most ``lever[p, j] * |dq|`` (0 off the pair's kinematic path).
+
+        The validator's lever (:attr:`~mscript.validate.geometry.CollisionModel.lever`) bounds the
+        reach of everything the joint carries (a shoulder's: the whole arm); a pair needs only the
+        body on the joint's side: the placements' translations along the chain from the joint down to
+        that body's joint, plus its shape's bounding sphere (centre offset and radius). Revolute joints;
+        others keep the validator's lever."""
+        model = robot.model
+        jids = np.array([int(model.getJointId(n)) for n in robot.joint_names])
+        col = {int(j): i for i, j in enumerate(jids)}
+        seg = np.array([np.linalg.norm(np.asarray(model.jointPlacements[j].translation)) for j in range(model.njoints)])
+        revolute = np.array([model.joints[j].shortname() in _AXES or model.joints[j].shortname() == "JointModelRevoluteUnaligned"
+                             for j in range(model.njoints)])
+        gjoint = [g.parentJoint for g in cm.hull.geometryObjects]
+        reach_g = np.linalg.norm(np.asarray(cm.sphere_centres), axis=1) + np.asarray(cm.sphere_radii)
+        base = np.asarray(cm.lever, float)
+        out = cm.pair_joints[sel].astype(float) * base[None, :]
+        for row, k in enumerate(sel.tolist()):
+            for g in cm.pairs[k]:
+                chain, j = 0.0, int(gjoint[g])
+                while j > 0:
+                    c = col.get(j)
+                    if c is not None and cm.pair_joints[k, c] and revolute[j]:
+                        out[row, c] = min(out[row, c], chain + float(reach_g[g]))
+                    chain += seg[j]
+                    j = int(model.parents[j])
+        return out
+
+    @property
+    def n_pairs(self) -> int:
+        return int(len(self.pairs))
+
+    @property
+    def n_columns(self) -> int:
+        """Checked pairs plus the balance column."""
+        return int(len(self.pairs)) + 1
+
+    # --- measuring ---------------------------------------------------------
+
+    def _bounds(self, Q: np.ndarray, cols: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(values (N, n_columns), exact (N, n_columns))`` of ``(N, n)`` postures: sphere bounds of the
+        pairs (exact where the spheres are :data:`EXACT_BELOW` apart or more) and the balance margin.
+        ``cols``: ``(n_columns,)`` bool, the pairs wanted (the others: ``-inf``, not exact)."""
+        Q = np.asarray(Q, float).reshape(-1, self.robot_nq)
+        self.n_queries += len(Q)
+        centres, com = self.kin(Q)
+        if cols is None:
+            diff = centres[:, self.ga] - centres[:, self.gb]
+            d = np.sqrt(np.einsum("npk,npk->np", diff, diff)) - self.rsum[None, :]
+        else:
+            sel = np.flatnonzero(np.asarray(cols, bool)[:-1])
+            diff = centres[:, self.ga[sel]] - centres[:, self.gb[sel]]
+            d = np.full((len(Q), self.n_pairs), -np.inf)
+            d[:, sel] = np.sqrt(np.einsum("npk,npk->np", diff, diff)) - self.rsum[None, sel]
+        if self.balance:
+            from mscript.validate.balance import signed_distance
+
+            b = signed_distance(com[:, :2], self.polygon)
+        else:
+            b = np.full(len(Q), np.inf)
+        V = np.concatenate([d, b[:, None]], axis=1)
+        E = np.concatenate([d >= EXACT_BELOW, np.ones((len(Q), 1), bool)], axis=1)  # -inf: not exact
+        return V, E
+
+    def _exact(self, q: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Hull (mesh, for pairs whose hulls overlap at standing) distances of the pair columns ``cols``
+        at ``q``, metres."""
+        pin = self._pin
+        q = np.asarray(q, float)
+        key = q.tobytes()
+        if key != self._placed:  # the hulls (and meshes, when asked) placed at q once
+            pin.forwardKinematics(self.model, self.data, q)
+            pin.updateGeometryPlacements(self.model, self.data, self.cm.hull, self.hd)
+            self._placed, self._mesh_placed = key, False
+        direct = self.direct[cols]
+        if self.md is not None and direct.any() and not self._mesh_placed:
+            pin.updateGeometryPlacements(self.model, self.data, self.cm.mesh, self.md)
+            self._mesh_placed = True
+        dist = pin.computeDistance
+        hull, mesh, hd, md = self.cm.hull, self.cm.mesh, self.hd, self.md
+        out = np.empty(len(cols))
+        for i, (k, dr) in enumerate(zip(self.pairs[cols].tolist(), direct.tolist())):
+            out[i] = dist(mesh, md, k).min_distance if dr else dist(hull, hd, k).min_distance
+        self.n_exact += len(cols)
+        return out
+
+    def values(self, q: np.ndarray) -> np.ndarray:
+        """``(n_columns,)``: :meth:`distances` of ``q`` and its balance margin (metres)."""
+        t = _Table(self, np.asarray(q, float)[None])
+        t.refine(np.array([0]), ~t.E[[0]] & (t.V[[0]] < EXACT_BELOW))
+        return t.V[0].copy()
+
+    def measure(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(values (n_columns,), exact (n_columns,) bool)`` of one posture, as :class:`KeyCheck` holds them."""
+        v = self.values(q)
+        return v, np.ones(len(v), bool)
+
+    def distances(self, q: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
+        """``(n_pairs,)`` metres, a lower bound of each checked pair's distance in posture ``q``
+        (hull distances where the spheres are closer than :data:`EXACT_BELOW`), or ``(len(idx),)``:
+        of the checked pairs ``idx`` only."""
+        d = self.values(q)[:-1]
+        return d if idx is None else d[np.asarray(idx)]
+
+    def com_margin(self, q: np.ndarray) -> float:
+        """The balance column of ``q``: metres from the centre of mass (on the ground) to the support
+        polygon's boundary, positive inside (the validator's criterion)."""
+        return float(self._bounds(np.asarray(q, float)[None])[0][0, -1])
+
+    # --- margins -----------------------------------------------------------
+
     def calibrate(self, postures) -> None:
-        """Lower each pair's reference distance to its smallest in ``postures`` (known-good ones: standing,
-        demonstrated key postures) and set the per-pair margins from it: a pair that the robot's own
+        """Lower each column's reference value to its smallest in ``postures`` (known-good ones: standing,
+        demonstrated key postures) and set the per-column margins from it: a pair that the robot's own
         design or the demonstration keeps a few millimetres apart (a head on its neck, a hand near
-        the torso) is held to a share of that distance (:data:`REFERENCE_SHARE`), not to the full margin."""
-        for q in postures:
-            d = self.distances(q)
-            # A posture that already (nearly) touches says nothing about a safe distance: ignored for that pair.
-            self.reference = np.where(d >= MIN_REFERENCE, np.minimum(self.reference, d), self.reference)
+        the torso), or a demonstration whose centre of mass comes near the support polygon's edge, is
+        held to a share of that value (:data:`REFERENCE_SHARE`), not to the full margin."""
+        postures = [np.asarray(q, float) for q in postures]
+        if postures:
+            t = _Table(self, np.array(postures))
+            rows = np.arange(len(postures))
+            t.refine(rows, t.V < EXACT_BELOW)
+            for v in t.V:
+                # A posture that already (nearly) touches says nothing about a safe value: ignored there.
+                self.reference = np.where(v >= MIN_REFERENCE, np.minimum(self.reference, v), self.reference)
         ref = np.maximum(self.reference, 0.0)
-        self.margins = {level: np.minimum(m, share * ref) for level, m, share in (
-            ("key", self.key_margin, REFERENCE_SHARE["key"]), ("chord", self.chord_margin, REFERENCE_SHARE["chord"]),
-            ("path", self.path_margin, REFERENCE_SHARE["path"]))}
+        full = {"key": self.key_margin, "chord": self.chord_margin, "path": self.path_margin}
+        self.margins = {}
+        for level in LEVELS:
+            m = np.minimum(np.r_[np.full(self.n_pairs, full[level]), BALANCE_MARGINS[level]],
+                           REFERENCE_SHARE[level] * ref)
+            if not self.balance:
+                m[-1] = -np.inf
+            self.margins[level] = m
 
     @classmethod
     def for_model(cls, robot, model, joints: np.ndarray | None = None, **margins) -> "Clearance":
@@ -130,110 +561,213 @@ class Clearance:
         out.calibrate(demo)
         return out
 
-    @property
-    def n_pairs(self) -> int:
-        return int(len(self.pairs))
+    # --- checks ------------------------------------------------------------
 
-    def distances(self, q: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
-        """``(n_pairs,)`` metres, a lower bound of each checked pair's distance in posture ``q``
-        (or ``(len(idx),)``: of the checked pairs ``idx`` only)."""
-        pin = self._pin
-        self.n_queries += 1
-        ga, gb, rsum = (self.ga, self.gb, self.rsum) if idx is None else (self.ga[idx], self.gb[idx], self.rsum[idx])
-        if not len(ga):
-            return np.full(0, np.inf)
-        q = np.asarray(q, dtype=float)
-        pin.forwardKinematics(self.model, self.data, q)
-        H = np.array([m.homogeneous for m in self.data.oMi])[self.gjoint]          # (n_geoms, 4, 4)
-        c = np.einsum("gij,gj->gi", H[:, :3, :3], self.centres) + H[:, :3, 3]
-        diff = c[ga] - c[gb]
-        d = np.sqrt(np.einsum("ij,ij->i", diff, diff)) - rsum
-        near = np.flatnonzero(d < EXACT_BELOW)
-        if len(near):
-            pairs = self.pairs if idx is None else self.pairs[idx]
-            direct = self.direct if idx is None else self.direct[idx]
-            hull, mesh = self.cm.hull, self.cm.mesh
-            pin.updateGeometryPlacements(self.model, self.data, hull, self.hd)
-            if self.md is not None and direct[near].any():
-                pin.updateGeometryPlacements(self.model, self.data, mesh, self.md)
-            dist = pin.computeDistance
-            for a, k, dr in zip(near.tolist(), pairs[near].tolist(), direct[near].tolist()):
-                d[a] = dist(mesh, self.md, k).min_distance if dr else dist(hull, self.hd, k).min_distance
-        return d
+    def _above(self, t: _Table, rows: np.ndarray, level: str, mask: np.ndarray | None = None) -> np.ndarray:
+        """``(len(rows),)`` bool: every (masked) column of each row above its ``level`` margin
+        (entries that fail on their sphere bound are measured on hulls first)."""
+        m = self.margins[level]
+        mask = np.ones((len(rows), self.n_columns), bool) if mask is None else mask
+        low = mask & (t.V[rows] <= m)
+        if low.any() and t.refine(rows, low):
+            low = mask & (t.V[rows] <= m)
+        return ~low.any(axis=1)
+
+    def _segments(self, t: _Table, items: np.ndarray, a: np.ndarray, b: np.ndarray, pa: np.ndarray,
+                  pb: np.ndarray, level: str, point, n_items: int, travel_of=None, proof_from: int = 0,
+                  fail_at_end: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Bisect moves level by level: segment ``s`` of item ``items[s]`` runs from table row ``a[s]``
+        (position ``pa[s]``) to ``b[s]`` (``pb[s]``, integer positions, ``pb - pa`` a power of 2);
+        ``point(items, positions, open_columns) -> (M,)`` table rows of the postures at positions in between
+        (only the open columns need measuring). A segment is clear
+        where the travel bound proves every column; the others are split at their middle, each half
+        checked for the columns left open; a segment of length 1 left open is accepted when its ends
+        are clear. ``travel_of(items, pa, pb) -> (S, n)``: each joint's travel along a segment (default:
+        ``|q_b - q_a|``, a straight move). Segments of length ``proof_from`` or less (whose ends keep the
+        margin) are also accepted where the travel bound proves them clear of contact (margin 0), and
+        with ``fail_at_end`` a segment of length 1 left open fails instead of being accepted. Returns
+        ``(clear (n_items,), proven (n_items,))``: proven, every segment proven at the margin."""
+        m = self.margins[level]
+        clear = np.ones(n_items, bool)
+        proven = np.ones(n_items, bool)
+        mask = np.ones((len(items), self.n_columns), bool)
+        # The ends keep the margin (each row is checked once: the ends here, then each new middle for
+        # the columns its segment left open).
+        ends_ok = self._above(t, a, level, mask) & self._above(t, b, level, mask)
+        clear[np.unique(items[~ends_ok])] = False
+        while len(items):
+            dq = np.abs(t.Q[b] - t.Q[a]) if travel_of is None else travel_of(items, pa, pb)
+            travel = dq @ self.levers.T                                                   # (S, C)
+            open_ = mask & (t.V[a] + t.V[b] - travel <= 2 * m)
+            if open_.any():
+                # Sphere bounds at the ends leave these open: measure them on hulls, then decide again.
+                changed = t.refine(a, open_ & (t.V[a] < EXACT_BELOW))
+                changed |= t.refine(b, open_ & (t.V[b] < EXACT_BELOW))
+                if changed:
+                    open_ = mask & (t.V[a] + t.V[b] - travel <= 2 * m)
+            short = (pb - pa) <= proof_from
+            if short.any():
+                # Short segments: the margin holds at their (measured) ends; between them, no contact.
+                at_zero = open_ & (t.V[a] + t.V[b] - travel <= 0.0)
+                loose = short & open_.any(axis=1) & ~at_zero.any(axis=1)
+                proven[np.unique(items[loose])] = False
+                open_ = np.where(short[:, None], at_zero, open_)
+            keep = open_.any(axis=1) & clear[items]
+            if not keep.any():
+                break
+            last = keep & (pb - pa <= 1)
+            if fail_at_end:
+                clear[np.unique(items[last])] = False
+            proven[np.unique(items[last])] = False
+            keep &= ~last & clear[items]
+            if not keep.any():
+                break
+            items, a, b, pa, pb, mask = items[keep], a[keep], b[keep], pa[keep], pb[keep], open_[keep]
+            pm = (pa + pb) // 2
+            mid = point(items, pm, mask)
+            clear[np.unique(items[~self._above(t, mid, level, mask)])] = False
+            items = np.r_[items, items]
+            a, b = np.r_[a, mid], np.r_[mid, b]
+            pa, pb = np.r_[pa, pm], np.r_[pm, pb]
+            mask = np.vstack([mask, mask])
+        return clear, proven & clear
+
+    def check_chords(self, t: _Table, a: np.ndarray, b: np.ndarray, level: str = "chord",
+                     depth: int = CHORD_DEPTH) -> tuple[np.ndarray, np.ndarray]:
+        """Straight moves between table rows ``a[i]`` and ``b[i]``: ``(clear, proven)`` per move.
+
+        ``depth`` levels of bisection at the margin; below them (segments of ``2**-depth`` of the move),
+        a segment whose ends keep the margin must be proven clear of contact by the travel bound,
+        bisected for at most :data:`CHORD_CONTACT_DEPTH` more levels, else the move is not clear."""
+        a, b = np.asarray(a, np.int64), np.asarray(b, np.int64)
+        q0, q1 = t.Q[a].copy(), t.Q[b].copy()
+        full = 2 ** (int(depth) + CHORD_CONTACT_DEPTH)
+        coarse = 2 ** CHORD_CONTACT_DEPTH                    # grid step of the margin levels
+        # Moves the travel bound alone does not prove need their samples: all of them, in one batch.
+        travel = np.abs(q1 - q0) @ self.levers.T
+        m = self.margins[level]
+        needs = np.flatnonzero((t.V[a] + t.V[b] - travel <= 2 * m).any(axis=1))
+        grid = np.full((len(a), full + 1), -1, dtype=np.int64)
+        grid[:, 0], grid[:, full] = a, b
+        if len(needs) and full > coarse:
+            pos = np.arange(coarse, full, coarse)
+            u = pos / full
+            pts = q0[needs, None, :] + u[None, :, None] * (q1 - q0)[needs, None, :]
+            grid[np.ix_(needs, pos)] = t.add(pts.reshape(-1, q0.shape[1])).reshape(len(needs), len(pos))
+
+        def point(items, pos, mask):
+            rows = grid[items, pos]
+            if np.any(rows < 0):  # not sampled in advance (below the margin levels): now, the open columns
+                miss = rows < 0
+                u = (pos[miss] / full)[:, None]
+                it = items[miss]
+                rows[miss] = t.add(q0[it] + u * (q1[it] - q0[it]), cols=mask[miss].any(axis=0))
+                grid[it, pos[miss]] = rows[miss]
+            return rows
+
+        n = len(a)
+        return self._segments(t, np.arange(n), a, b, np.zeros(n, np.int64), np.full(n, full, np.int64),
+                              level, point, n, proof_from=coarse, fail_at_end=True)
+
+    def check_visit(self, q: np.ndarray, prev: tuple | None, key_level: str = "key") -> KeyCheck | None:
+        """A visit's key postures ``q`` ``(m, n)``: every one above the ``key_level`` margins, every
+        move between consecutive ones and from ``prev`` (``(posture (n,), values, exact)`` of the key
+        posture before, or None) clear at the chord margins. A :class:`KeyCheck`, or None when not."""
+        q = np.asarray(q, float)
+        t = _Table(self, q)
+        keys = np.arange(len(q))
+        if not self._above(t, keys, key_level).all():
+            return None
+        a, b = list(keys[:-1]), list(keys[1:])
+        if prev is not None:
+            p = t.add(np.asarray(prev[0], float)[None], np.asarray(prev[1])[None], np.asarray(prev[2])[None])
+            a, b = [int(p[0])] + a, [0] + b
+        if a:
+            clear, proven = self.check_chords(t, np.array(a), np.array(b))
+            if not clear.all():
+                return None
+        else:
+            proven = np.zeros(0, bool)
+        into = np.zeros(len(q), bool)
+        if prev is not None:
+            into[:] = proven
+        else:
+            into[1:] = proven
+        return KeyCheck(values=t.V[keys].copy(), exact=t.E[keys].copy(), proven=into)
+
+    # --- compatibility: one posture, one chord -------------------------------
 
     def posture_clear(self, q: np.ndarray, level: str = "key") -> tuple[bool, np.ndarray]:
-        """``(clear, distances)``: every pair farther apart than its ``level`` margin."""
-        d = self.distances(q)
-        return bool(d.size == 0 or np.all(d > self.margins[level])), d
+        """``(clear, distances)``: every pair (and the balance margin) above its ``level`` margin."""
+        v = self.values(q)
+        return bool(np.all(v > self.margins[level])), v[:-1]
 
-    def chord_clear(self, q0: np.ndarray, d0: np.ndarray, q1: np.ndarray, d1: np.ndarray,
-                    level: str = "chord", depth: int = CHORD_DEPTH, idx: np.ndarray | None = None) -> bool:
-        """Whether the straight move ``q0 -> q1`` keeps every pair farther apart than its ``level``
-        margin, given the end distances ``d0``, ``d1`` (from :meth:`distances`; of the pairs ``idx``
-        when given). Only the pairs the travel bound leaves open are measured at the midpoints."""
-        if idx is None:
-            idx = np.arange(self.n_pairs)
-        if not len(idx):
-            return True
-        m = self.margins[level][idx]
-        if np.any(d0 <= m) or np.any(d1 <= m):
-            return False
-        travel = self.lever_pairs[idx] @ np.abs(np.asarray(q1) - np.asarray(q0))
-        open_ = d0 + d1 - travel <= 2 * m
-        if not open_.any():
-            return True
-        if depth <= 0:
-            return True  # the ends (and every sample above) are clear; the interval is short
-        sub = idx[open_]
-        qm = 0.5 * (np.asarray(q0) + np.asarray(q1))
-        dm = self.distances(qm, sub)
-        return (self.chord_clear(q0, d0[open_], qm, dm, level, depth - 1, sub)
-                and self.chord_clear(qm, dm, q1, d1[open_], level, depth - 1, sub))
+    def chord_clear(self, q0: np.ndarray, d0: np.ndarray | None, q1: np.ndarray, d1: np.ndarray | None,
+                    level: str = "chord", depth: int = CHORD_DEPTH) -> bool:
+        """Whether the straight move ``q0 -> q1`` keeps every column above its ``level`` margin
+        (``d0``, ``d1``: ignored, the ends are measured)."""
+        t = _Table(self, np.array([q0, q1], float))
+        return bool(self.check_chords(t, np.array([0]), np.array([1]), level, depth)[0][0])
 
-    def _spline_clear(self, seg, cum, a: int, b: int, da: np.ndarray, db: np.ndarray, idx: np.ndarray) -> bool:
-        """Samples ``a..b`` of one interval's spline samples ``seg`` (``cum``: cumulative joint travel):
-        clear by the travel bound between the measured ends (distances ``da``, ``db`` of the pairs
-        ``idx``), else bisected on the samples, measuring only the pairs left open; between adjacent
-        samples, as a chord."""
-        m = self.margins["path"][idx]
-        if np.any(da <= m) or np.any(db <= m):
-            return False
-        travel = self.lever_pairs[idx] @ (cum[b] - cum[a])
-        open_ = da + db - travel <= 2 * m
-        if not open_.any():
-            return True
-        sub = idx[open_]
-        if b - a <= 1:
-            return self.chord_clear(seg[a], da[open_], seg[b], db[open_], "path", depth=2, idx=sub)
-        c = (a + b) // 2
-        dc = self.distances(seg[c], sub)
-        return (self._spline_clear(seg, cum, a, c, da[open_], dc, sub)
-                and self._spline_clear(seg, cum, c, b, dc, db[open_], sub))
+    # --- the played curve ----------------------------------------------------
 
-    def path_clear(self, times: np.ndarray, postures: np.ndarray,
-                   key_distances: list[np.ndarray] | None = None, only: np.ndarray | None = None) -> np.ndarray:
+    def path_clear(self, times: np.ndarray, postures: np.ndarray, keys: KeyCheck | None = None,
+                   only: np.ndarray | None = None) -> np.ndarray:
         """``(m,)`` int, the key intervals ``i`` (from key frame ``i`` to ``i + 1``) along which the spline
-        the timing stage plays through ``postures`` at ``times`` comes closer than ``margin``
-        (each pair's path margin); ``only``: check just these intervals."""
+        the timing stage plays through ``postures`` at ``times`` comes closer than the path margins
+        (a pair's, or the balance margin); ``only``: check just these intervals. ``keys``: the key
+        postures' values and which chords are proven (module docs), for all ``postures``; None: measured."""
         from mscript.timing.pathtime import QuinticPath
 
-        m = self.margins["path"]
         times = np.asarray(times, float)
         q = np.asarray(postures, float)
-        if len(times) < 2 or not len(self.pairs):
+        if len(times) < 2:
             return np.zeros(0, dtype=np.int64)
-        path = QuinticPath(times - times[0], np.clip(q, self.q_min, self.q_max), self.q_min, self.q_max)
+        qc = np.clip(q, self.q_min, self.q_max)
+        path = QuinticPath(times - times[0], qc, self.q_min, self.q_max)
         h = np.diff(times)
+        idx = np.arange(len(h)) if only is None else np.unique(np.clip(np.asarray(only, np.int64), 0, len(h) - 1))
         u = np.linspace(0.0, 1.0, PATH_SAMPLES + 1)
-        s = (times[:-1, None] - times[0] + h[:, None] * u[None, :])          # (N, S+1)
-        vals = np.asarray(path(s.ravel(), 0)).reshape(len(h), len(u), -1)      # (N, S+1, n)
-        if key_distances is None:
-            key_distances = [self.distances(x) for x in q]
-        bad = []
-        every = np.arange(self.n_pairs)
-        for i in (range(len(h)) if only is None else np.unique(np.clip(only, 0, len(h) - 1)).tolist()):
-            seg = vals[i]
-            cum = np.vstack([np.zeros((1, seg.shape[1])), np.cumsum(np.abs(np.diff(seg, axis=0)), axis=0)])
-            if not self._spline_clear(seg, cum, 0, len(u) - 1, key_distances[i], key_distances[i + 1], every):
-                bad.append(i)
-        return np.asarray(bad, dtype=np.int64)
+        s = times[idx, None] - times[0] + h[idx, None] * u[None, :]                 # (I, S+1)
+        vals = np.asarray(path(s.ravel(), 0)).reshape(len(idx), len(u), -1)        # (I, S+1, n)
+        t = _Table(self)
+        if keys is None:
+            rows = t.add(qc)
+            proven = np.zeros(len(h), bool)
+        else:
+            rows = t.add(qc, keys.values, keys.exact)
+            proven = np.asarray(keys.proven[1:], bool)
+        # Where the chord is proven at the chord margins, the spline's distance from it bounds how much
+        # closer it comes: no forward kinematics where that leaves the path margins.
+        chord = qc[idx, None, :] + u[None, :, None] * (qc[idx + 1] - qc[idx])[:, None, :]
+        dev = np.abs(vals - chord).max(axis=1)                                        # (I, n)
+        slack = self.margins["chord"][None, :] - dev @ self.levers.T                  # (I, C)
+        easy = proven[idx] & np.all(slack >= self.margins["path"][None, :], axis=1)
+        hard = idx[~easy]
+        if not len(hard):
+            return np.zeros(0, dtype=np.int64)
+        sub = 2 ** PATH_SUBDEPTH
+        full = PATH_SAMPLES * sub
+        hv = vals[~easy]                                                             # (H, S+1, n)
+
+        def point(items, pos, mask):
+            k, r = pos // sub, (pos % sub) / sub
+            lo = hv[items, k]
+            hi = hv[items, np.minimum(k + 1, PATH_SAMPLES)]
+            return t.add(lo + r[:, None] * (hi - lo), cols=mask.any(axis=0))
+
+        # Each joint's travel along the sampled curve (the polyline through the samples), per position.
+        step = np.abs(np.diff(hv, axis=1))                                           # (H, S, n)
+        cum = np.concatenate([np.zeros((len(hv), 1, hv.shape[2])), np.cumsum(step, axis=1)], axis=1)
+
+        def travel_of(items, pa, pb):
+            def at(pos):
+                k, r = pos // sub, (pos % sub) / sub
+                kk = np.minimum(k, PATH_SAMPLES - 1)
+                return cum[items, k] + np.where(k < PATH_SAMPLES, r, 0.0)[:, None] * step[items, kk]
+            return at(pb) - at(pa)
+
+        n = len(hard)
+        clear, _ = self._segments(t, np.arange(n), rows[hard], rows[hard + 1], np.zeros(n, np.int64),
+                                  np.full(n, full, np.int64), "path", point, n, travel_of)
+        return np.asarray(hard[~clear], dtype=np.int64)

@@ -19,8 +19,9 @@ sequence: key times and key postures of one demo or action):
    cluster.
 
 Generation (:func:`generate`, paper 6.2): a start cluster, then each next
-cluster drawn from the current one's outgoing transition probabilities
-(with a limit on verbatim copies of the sources, below); per visit one
+cluster dealt from the current one's *deck* (below: every single draw
+follows the outgoing transition probabilities; a motion's frequencies track
+them closely) with a limit on verbatim copies of the sources (below); per visit one
 observed run of that cluster is drawn and **replayed from a drawn entry
 posture**: its entry is the run's demonstrated entry plus noise from the
 cluster's spread, and every key frame of the run follows at the run's
@@ -31,15 +32,42 @@ duration is reached. (Replaying only a run's first and last key frame left
 seconds-long gaps between fast moves, and the timing stage's C2 spline
 through them swung by up to 13 rad.)
 
+**Decks: variance-reduced transition draws.** Drawing each successor
+independently, a 60 s motion leaves each cluster only ~5 times, and its
+transition frequencies are off the graph by a total-variation distance of
+0.2-0.3 from sampling noise alone (the Bandai dance on g1). Instead each row
+of :attr:`StochasticModel.walk` is a **deck**: ``L_c`` cards, ``L_c *
+walk[c, j]`` of them naming ``j`` (the row's exact fractions, see
+:func:`deck_weights`), laid out in the order of Balinski and Young's quota
+method (:func:`quota_order`: after every ``n`` cards each ``j`` has been dealt
+``floor`` or ``ceil`` of ``n * walk[c, j]`` times), **cut at a uniformly random
+card** per motion and row; the walk's ``n``-th departure from ``c`` takes the
+deck's ``n``-th card after the cut (cyclically). Because the cut is uniform,
+every single draw, taken alone, names ``j`` with probability exactly
+``walk[c, j]``, as an independent draw would. What changes is only the joint
+statistics: the draws from one row are not independent (that is the point),
+so the walk is not a Markov chain in the strict sense (given the draws
+before, the next is not distributed as the row): any ``n`` consecutive cards
+of a row name each ``j`` within 2 of ``n * walk[c, j]`` times (the window of a
+sequence whose every prefix is within 1), where independent draws stray by
+``sqrt(n)``. Where the verbatim limit or the clearance checks exclude the
+card, the first allowed card after it is dealt instead and the two swap
+places (the excluded one is dealt later); where every card is excluded, the
+walk jumps (drawn from the row of :attr:`StochasticModel.jumps`) or
+backtracks, and a backtracked departure's card is dealt again.
+
 **Safety** (``clearance=``, a :class:`mscript.models.safety.Clearance`):
 each visit's key postures must keep the key margin between every pair of
-bodies and the straight moves between consecutive ones the chord margin;
+bodies and the straight moves between consecutive ones the chord margin,
+and the centre of mass (the validator's balance criterion,
+:mod:`mscript.validate.balance`) the balance margins inside the support polygon;
 a visit that does not is redrawn (:data:`POSTURE_REDRAWS` entry draws),
 then the cluster's demonstrated runs are tried noise-free, then the cluster
 is excluded at that step and the next cluster redrawn (backtracking as for
 the verbatim limit). Last, the spline the timing stage will play through the
-key postures is checked; where it comes closer than the path margin, the
-chord's midpoint is inserted as a key frame (:data:`PATH_ROUNDS` rounds).
+key postures is checked (pairs and balance); where it comes closer than
+the path margins, the chord's midpoint is inserted as a key frame
+(:data:`PATH_ROUNDS` rounds).
 Every draw still comes from the one seeded generator.
 
 **Posture features and scale.** Gaussian ART sees the joints that *shape*
@@ -68,8 +96,10 @@ standard deviation of the key postures it learned, per joint, in radians
 the source. ``max_verbatim`` (default 5) bounds the longest run of the
 generated *merged* cluster sequence that occurs, in order, in a source's
 merged sequence: a next cluster that would make it longer is excluded from
-that step's draw (the others renormalised); if every learned edge is
-excluded the walk jumps (as at a source end).
+that step's draw (the first allowed card is dealt instead, see decks); if every learned edge is
+excluded the walk jumps (as at a source end); if that is excluded too, it backtracks (at most
+:data:`MAX_BACKTRACKS` times per motion; after that, at every corner one step may copy past the
+limit, the clearance checks staying).
 
 **Source ends and dead ends.** A source's last visit has no successor:
 the source *ended* there. Each end is counted as an observation like a
@@ -101,7 +131,9 @@ again to repeat a motion.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from fractions import Fraction
 from types import MappingProxyType
 from typing import Any, Mapping, Sequence
 
@@ -112,7 +144,8 @@ from mscript.models.gaussian_art import Clusters, GaussianART
 
 __all__ = [
     "StochasticModel", "Generated", "learn", "generate", "generate_motion", "resolve_seed", "merge_repeats",
-    "verbatim_run", "DEFAULT_VIGILANCE", "DEFAULT_GAMMA", "DEFAULT_MAX_VERBATIM", "DEAD_END_POLICIES",
+    "verbatim_run", "deck_weights", "quota_order", "DEFAULT_VIGILANCE", "DEFAULT_GAMMA", "DEFAULT_MAX_VERBATIM",
+    "DEAD_END_POLICIES",
 ]
 
 #: Default Gaussian ART vigilance (scripts may set their own), per-joint geometric-mean match.
@@ -129,14 +162,18 @@ DEFAULT_MAX_VERBATIM = 5
 DEAD_END_POLICIES = ("restart", "nearest")
 #: Joints whose demonstrated range is at most this (rad) are constant.
 CONSTANT_RANGE = 1e-9
-#: Most backtracking steps of one generation under the verbatim limit (then copying is allowed).
-MAX_BACKTRACKS = 10000
+#: Most backtracking steps of one generation; where the search runs out at a corner, one step may copy
+#: past the verbatim limit (the clearance checks stay) and a tenth as many more backtracks remain; where
+#: even that collides, postures are accepted unchecked.
+MAX_BACKTRACKS = 1000
 #: Generated entry posture = a demonstrated entry + this fraction of the cluster's std times N(0, 1).
 NOISE_FRACTION = 0.3
 #: rad: generated key postures stay this far inside the joint limits (when the demonstrated range allows).
 LIMIT_MARGIN = 0.01
 #: Quantile of the demonstrated joint speeds between key frames that bounds a generated move.
 SPEED_QUANTILE = 0.9
+#: Most cards in a row's deck (see :func:`deck_weights`).
+MAX_DECK = 4096
 #: Redraws of an out-of-range joint value before it is clipped.
 RESAMPLE_ROUNDS = 8
 #: With a clearance check: draws of a visit's entry before the cluster's demonstrated runs are tried.
@@ -230,6 +267,9 @@ class StochasticModel:
         vigilance, gamma, sigma_min: the Gaussian ART settings (gamma, sigma_min in spreads).
         dead_end: the dead-end policy, one of :data:`DEAD_END_POLICIES`.
         joint_names: ``(d,)`` names, when the sources had them, else ``()``.
+        decks: per cluster, ``(L_c,)`` int, its row of ``walk`` as a deck of cards (successor
+            clusters, ``L_c * walk[c, j]`` cards of ``j``) in the order they are dealt
+            (:func:`quota_order`); generation cuts each at a random card (module docs: decks).
     """
 
     clusters: Clusters
@@ -262,6 +302,7 @@ class StochasticModel:
     sigma_min: float
     dead_end: str
     joint_names: tuple[str, ...] = ()
+    decks: tuple[np.ndarray, ...] = ()
 
     @property
     def k(self) -> int:
@@ -316,7 +357,10 @@ class Generated:
         stats: what the clearance check did: ``redraws`` (entry postures drawn again),
             ``fallbacks`` (demonstrated runs used), ``bans`` (clusters excluded at a step),
             ``backtracks``, ``inserted`` (key frames added on the spline), ``unsafe``
-            (1 when the search gave up and accepted unchecked postures).
+            (1 when the search gave up and accepted unchecked postures; 1 more when the
+            spline still came too close after :data:`PATH_ROUNDS` rounds of inserted key frames),
+            ``verbatim_skips`` (steps that copied past the verbatim limit because no way on kept it:
+            after :data:`MAX_BACKTRACKS` backtracks, every such corner takes one step past it).
     """
 
     times: np.ndarray
@@ -492,7 +536,8 @@ def learn(sequences: Sequence[Any], vigilance: float = DEFAULT_VIGILANCE, *,
         lower=_readonly(_limits(lower, d, -np.inf, "lower")), upper=_readonly(_limits(upper, d, np.inf, "upper")),
         active=_readonly(active), features=_readonly(features), center=_readonly(center),
         scale=_readonly(scale), speed=_readonly(speed), vigilance=float(vigilance), gamma=float(gamma), sigma_min=float(art.sigma_min),
-        dead_end=dead_end, joint_names=names)
+        dead_end=dead_end, joint_names=names,
+        decks=tuple(_readonly(quota_order(deck_weights(row))) for row in walk))
 
 
 def _jumps(live: np.ndarray, start: np.ndarray, means: np.ndarray, policy: str,
@@ -547,6 +592,53 @@ def _pick(cum: np.ndarray, x: float) -> int:
     return i
 
 
+def deck_weights(p: np.ndarray) -> np.ndarray:
+    """``(k,)`` int card counts ``W`` with ``W / W.sum() == p``: a row of the walk as a deck.
+
+    The rows are ratios of observation counts (transitions, source ends, start counts), so each
+    entry is recovered as a fraction with denominator at most :data:`MAX_DECK` and the deck has
+    their least common multiple of cards. A row that is no such fraction (not from :func:`learn`)
+    gets ``MAX_DECK`` cards by largest remainders (each probability then off by under ``1 / MAX_DECK``).
+
+    >>> deck_weights(np.array([0.5, 0.25, 0.25, 0.0])).tolist()
+    [2, 1, 1, 0]
+    """
+    p = np.asarray(p, dtype=float)
+    if p.ndim != 1 or not np.all(np.isfinite(p)) or np.any(p < 0) or not p.sum() > 0:
+        raise MscriptError(f"a deck needs non-negative finite probabilities with a positive sum, got {p}")
+    fr = [Fraction(float(x)).limit_denominator(MAX_DECK) for x in p]
+    size = 1
+    for f in fr:
+        size = math.lcm(size, f.denominator)
+    if size <= MAX_DECK and all(abs(float(f) - x) <= 1e-12 for f, x in zip(fr, p)) and sum(fr) == 1:
+        return np.array([int(f * size) for f in fr], dtype=np.int64)
+    x = p / p.sum() * MAX_DECK
+    w = np.floor(x).astype(np.int64)
+    w[np.argsort(-(x - w), kind="stable")[:MAX_DECK - int(w.sum())]] += 1
+    return w
+
+
+def quota_order(weights: np.ndarray) -> np.ndarray:
+    """``(L,)`` int, ``L = weights.sum()``: the order a deck with ``weights[j]`` cards of each ``j`` is
+    dealt in, such that after every prefix of ``n`` cards each ``j`` has been dealt ``floor(n p_j)`` or
+    ``ceil(n p_j)`` times (``p = weights / L``): Balinski and Young's quota method (1975), which
+    gives the next card to the ``j`` with the largest ``weights[j] / (dealt_j + 1)`` among those still
+    under their upper quota ``dealt_j < (n + 1) p_j``.
+
+    >>> quota_order(np.array([2, 1, 1])).tolist()
+    [0, 1, 0, 2]
+    """
+    w = np.asarray(weights, dtype=np.int64)
+    size = int(w.sum())
+    dealt = np.zeros(len(w), dtype=np.int64)
+    out = np.empty(size, dtype=np.int64)
+    for n in range(size):
+        priority = np.where(dealt * size < (n + 1) * w, w / (dealt + 1.0), -1.0)
+        j = int(np.argmax(priority))
+        out[n] = j
+        dealt[j] += 1
+    return out
+
 def generate_motion(model: StochasticModel, duration_s: float, seed: int | None = None,
                     lower: np.ndarray | None = None, upper: np.ndarray | None = None, *,
                     start: int | None = None, max_verbatim: int | None = DEFAULT_MAX_VERBATIM,
@@ -564,17 +656,20 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
             to copy a source's (see the module docs); None: no limit.
         clearance: a :class:`mscript.models.safety.Clearance` for the robot
             (postures are its ``(n_joints,)`` vectors), or None: no collision
-            checks. With it, every key posture keeps the key margin, every move
-            between consecutive key postures the chord margin, and the spline
-            the timing stage plays through them the path margin (see the
+            or balance checks. With it, every key posture keeps the key margins
+            (pairs of bodies, and the centre of mass inside the support polygon),
+            every move between consecutive key postures the chord margins, and
+            the spline the timing stage plays through them the path margins (see the
             module docs: redraws, demonstrated fallbacks, bans, inserted key frames).
         initial: ``(d,)`` rad, where the robot is before the motion (the move
             from it to the first key posture is checked too); None: not checked.
 
-    Draws, in this order: the start cluster (one uniform, unless given) and
-    its visit's run (one uniform), then that visit's entry noise; then per
-    step three uniforms (the next cluster, the interval, the run of the next
-    visit) and the next visit's entry noise: a ``(d,)`` standard-normal vector,
+    Draws, in this order: the cut of every row's deck (``k`` uniforms), the
+    start cluster (one uniform, unless given) and its visit's run (one
+    uniform), then that visit's entry noise; then per step two uniforms (the
+    interval, the run of the next visit; the next cluster is the row's next
+    card, one more uniform only for a jump when every card is excluded) and
+    the next visit's entry noise: a ``(d,)`` standard-normal vector,
     then for up to :data:`RESAMPLE_ROUNDS` rounds a redraw of every value
     outside its bounds (the rest clipped); a posture redrawn for clearance
     draws again in the same way.
@@ -604,13 +699,33 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
     pooled = model.all_intervals
     if len(pooled) == 0:
         pooled = np.array([float(np.median(np.concatenate([model.dwells[c] for c in range(k)]))) or 0.5])
-    walk = np.asarray(model.walk)
     n_runs = np.array([len(model.dwells[c]) for c in range(k)])
     # The sources' merged sequences, one array with -1 between sources, for the verbatim limit.
     src = np.concatenate([np.r_[s, -1] for s in model.sequences]).astype(np.int64)
     limit = None if max_verbatim is None else int(max_verbatim)
     rng = np.random.Generator(np.random.PCG64(seed))
-    stats = {"redraws": 0, "fallbacks": 0, "bans": 0, "backtracks": 0, "inserted": 0, "unsafe": 0}
+    # One deck per row of the walk (module docs: decks), cut at a random card; departures[c]: cards
+    # dealt from row c so far (the walk's departures from c).
+    decks = [np.array(dk) for dk in (model.decks or tuple(quota_order(deck_weights(r)) for r in model.walk))]
+    cut = [min(int(x * len(dk)), len(dk) - 1) for x, dk in zip(rng.random(k), decks)]
+    departures = np.zeros(k, dtype=np.int64)
+
+    def deal(c: int, banned: np.ndarray | None) -> int | None:
+        """The next card of row ``c``'s deck; where it is ``banned``, the first allowed card after it
+        (the two swap places: the banned one is dealt later); None when no card is allowed."""
+        dk = decks[c]
+        at = int((cut[c] + departures[c]) % len(dk))
+        if banned is None or not banned[dk[at]]:
+            return int(dk[at])
+        order = (at + np.arange(len(dk))) % len(dk)
+        ok = ~banned[dk[order]]
+        if not ok.any():
+            return None
+        i = int(order[int(np.argmax(ok))])
+        dk[at], dk[i] = dk[i], dk[at]
+        return int(dk[at])
+    stats = {"redraws": 0, "fallbacks": 0, "bans": 0, "backtracks": 0, "inserted": 0, "unsafe": 0,
+             "verbatim_skips": 0}
     forced = [False]  # once the search is exhausted, postures are accepted unchecked
 
     def draw_entry(c: int, r: int) -> np.ndarray:
@@ -632,19 +747,9 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
         return np.asarray(offsets, float), q
 
     def check(q: np.ndarray, prev, key_level: str):
-        """Distances of every key posture if ``q`` (and the move from ``prev``) is clear, else None."""
-        dist = []
-        for x in q:
-            ok, dx = clearance.posture_clear(x, key_level)
-            if not ok:
-                return None
-            dist.append(dx)
-        if prev is not None and not clearance.chord_clear(prev[0], prev[1], q[0], dist[0]):
-            return None
-        for i in range(1, len(q)):
-            if not clearance.chord_clear(q[i - 1], dist[i - 1], q[i], dist[i]):
-                return None
-        return dist
+        """The :class:`~mscript.models.safety.KeyCheck` of a visit's key postures ``q`` if they (and the
+        moves between them and from ``prev``) are clear, else None."""
+        return clearance.check_visit(q, prev, key_level)
 
     def place(c: int, r: int, prev):
         """``(run, offsets, key postures, distances or None)`` of a visit of ``c`` from the drawn run ``r``,
@@ -671,7 +776,7 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
 
     init = None
     if clearance is not None and initial is not None:
-        init = (np.asarray(initial, float), clearance.distances(initial))
+        init = (np.asarray(initial, float),) + clearance.measure(initial)
 
     # The first visit: from the start distribution, another start where no clear posture was found.
     start_bans = np.zeros(k, dtype=bool)
@@ -703,41 +808,53 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
     matches = [(src == c).astype(np.int64)]  # per visit: length of the copied run ending at each source position
     bans = [np.zeros(k, dtype=bool)]  # per visit: successors excluded by backtracking or clearance
     backtracks = 0
+    budget = MAX_BACKTRACKS
+    skip_limit = False  # this step ignores the verbatim limit (the search for a way on that keeps it failed)
     while ends_at[-1] < duration_s:
-        u = rng.random(3)
+        u = rng.random(2)
         c = visits[-1]
-        p = walk[c]
         banned = bans[-1].copy()
-        if limit is not None:
+        if limit is not None and not skip_limit:
             cand = np.r_[0, matches[-1][:-1]] + 1
             ext = np.zeros(k, dtype=np.int64)  # the copied run's length if the next visit were j
             np.maximum.at(ext, src[src >= 0], cand[src >= 0])
             banned |= ext > limit
-        if banned.any():
-            p = p * ~banned
-            if p.sum() == 0:  # every learned edge is excluded: jump instead
-                p = model.jumps[c] * ~banned
-            if p.sum() == 0:
-                if len(visits) > 1 and backtracks < MAX_BACKTRACKS:
-                    # A corner: every way on copies the source or collides. Undo the last visit,
-                    # exclude it, redraw.
-                    backtracks += 1
-                    bad = visits.pop()
-                    for stack in (placements, begins, ends_at, matches, bans):
-                        stack.pop()
-                    bans[-1] = bans[-1].copy()
-                    bans[-1][bad] = True
-                    continue
-                p = walk[c]  # out of backtracks: copying (and, with clearance, anything) allowed
-                if clearance is not None and backtracks >= MAX_BACKTRACKS:
+        nxt = deal(c, banned if banned.any() else None)
+        if nxt is None:  # every card of the row is excluded: jump instead
+            p = model.jumps[c] * ~banned
+            if p.sum() > 0:
+                nxt = _pick(np.cumsum(p / p.sum()), rng.random())
+            elif len(visits) > 1 and backtracks < budget:
+                # A corner: every way on copies the source or collides. Undo the last visit,
+                # exclude it, redraw.
+                backtracks += 1
+                bad = visits.pop()
+                departures[visits[-1]] -= 1  # the undone departure's card is dealt again (or its stand-in)
+                for stack in (placements, begins, ends_at, matches, bans):
+                    stack.pop()
+                bans[-1] = bans[-1].copy()
+                bans[-1][bad] = True
+                continue
+            elif limit is not None and not skip_limit:
+                # Out of backtracks under the verbatim limit: the graph does not allow it here. This one
+                # step may copy past it (the clearance checks stay); this step's exclusions are forgotten.
+                skip_limit = True
+                if not stats["verbatim_skips"]:  # the graph is that tight: search less from now on
+                    budget = backtracks + MAX_BACKTRACKS // 10
+                stats["verbatim_skips"] += 1
+                bans[-1] = np.zeros(k, dtype=bool)
+                continue
+            else:  # out of backtracks with every way on colliding: anything allowed, unchecked
+                nxt = deal(c, None)
+                if clearance is not None:
                     forced[0] = True
-        nxt = _pick(np.cumsum(p / p.sum()), u[0])
         edge = model.intervals.get((c, nxt))
         ivals = edge if edge is not None else pooled
-        gap = float(ivals[min(int(u[1] * len(ivals)), len(ivals) - 1)])
-        run = min(int(u[2] * n_runs[nxt]), n_runs[nxt] - 1)
+        gap = float(ivals[min(int(u[0] * len(ivals)), len(ivals) - 1)])
+        run = min(int(u[1] * n_runs[nxt]), n_runs[nxt] - 1)
         prev = placements[-1]
-        placed = place(nxt, run, None if prev[3] is None else (prev[2][-1], prev[3][-1]))
+        placed = place(nxt, run, None if prev[3] is None else
+                       (prev[2][-1], prev[3].values[-1], prev[3].exact[-1]))
         if placed is None:  # no clear posture of nxt from here: exclude it at this step
             stats["bans"] += 1
             bans[-1] = bans[-1].copy()
@@ -745,6 +862,8 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
             continue
         # An interval is at least what the move between the two postures takes at the demonstrated speed.
         gap = max(gap, float(np.max(np.abs(placed[2][0] - prev[2][-1]) / model.speed)))
+        departures[c] += 1
+        skip_limit = False
         visits.append(nxt)
         placements.append(placed)
         begins.append(ends_at[-1] + gap)
@@ -760,14 +879,27 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
     ids = np.concatenate([np.full(len(pl[1]), c, dtype=np.int64) for c, pl in zip(v, placements)])
     if clearance is not None:
         # The curve the timing stage plays (the spline through the key postures) must keep the path
-        # margin too: where it does not, the chord's midpoint (clear) becomes a key frame, which pulls
+        # margins too: where it does not, the chord's midpoint (clear) becomes a key frame, which pulls
         # the spline onto the chord.
-        dist = []
-        for pl in placements:
-            dist.extend(pl[3] if pl[3] is not None else [clearance.distances(x) for x in pl[2]])
+        from mscript.models.safety import KeyCheck
+
+        parts = [pl[3] if pl[3] is not None else None for pl in placements]
+        vals, exact, proven = [], [], []
+        for pl, kc in zip(placements, parts):
+            if kc is None:  # accepted unchecked (the search gave up): measured now, nothing proven
+                for x in pl[2]:
+                    measured_v, measured_e = clearance.measure(x)
+                    vals.append(measured_v)
+                    exact.append(measured_e)
+                    proven.append(False)
+            else:
+                vals.extend(kc.values)
+                exact.extend(kc.exact)
+                proven.extend(kc.proven.tolist())
+        keys = KeyCheck(values=np.array(vals), exact=np.array(exact), proven=np.array(proven, bool))
         only = None
         for _ in range(PATH_ROUNDS):
-            bad = clearance.path_clear(times, q, dist, only)
+            bad = clearance.path_clear(times, q, keys, only)
             if not len(bad):
                 break
             stats["inserted"] += len(bad)
@@ -777,13 +909,16 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
             times = np.insert(times, at, mid_t)
             q = np.insert(q, at, mid_q, axis=0)
             ids = np.insert(ids, at, ids[bad])
-            for j, x in zip(at[::-1], mid_q[::-1]):
-                dist.insert(int(j), clearance.distances(x))
+            measured = [clearance.measure(x) for x in mid_q]
+            # A half of a proven chord is proven: the chord into the new key frame inherits its chord's flag.
+            keys = KeyCheck(values=np.insert(keys.values, at, [m[0] for m in measured], axis=0),
+                            exact=np.insert(keys.exact, at, [m[1] for m in measured], axis=0),
+                            proven=np.insert(keys.proven, at, keys.proven[at]))
             # The spline changes mostly next to the new key frames: check those intervals again.
             new_at = at + np.arange(len(at))
             only = (new_at[:, None] + np.arange(-PATH_RECHECK - 1, PATH_RECHECK + 1)[None, :]).ravel()
         else:
-            stats["unsafe"] += int(len(clearance.path_clear(times, q, dist, only)) > 0)
+            stats["unsafe"] += int(len(clearance.path_clear(times, q, keys, only)) > 0)
     return Generated(times=_readonly(times), postures=_readonly(q), cluster_ids=_readonly(ids),
                      visits=_readonly(v), seed=seed, stats=MappingProxyType(stats))
 
