@@ -113,3 +113,30 @@ def test_stochastic_motion_lasts_what_was_asked(tmp_path) -> None:
     assert 12.0 * 0.9 <= gen.end - gen.start <= 12.0 * 1.1
     again = interp.run_text(text, str(tmp_path / "x.motion"))
     assert np.array_equal(again.q, traj.q)  # same seed, same motion
+
+
+def test_generated_piece_cut_to_length_both_ways() -> None:
+    """The cut of a slowed-down generated walk lands within 2% of the length
+    asked even where the slow-down is not uniform along the walk (here the
+    first half plays 3x slower than demonstrated, the rest at tempo), and
+    takes key frames back when a first estimate came out short."""
+    from types import SimpleNamespace
+
+    from mscript.compose import Piece
+    from mscript.compose.timed import _to_length
+
+    times = np.linspace(0.0, 60.0, 241)
+    q = np.zeros((241, 2))
+
+    def timed(qk, tk, limits, **kw):      # timed duration: 3x on [0, 20] s, 1x after
+        span = tk[-1] - tk[0]
+        return SimpleNamespace(duration=3.0 * min(span, 20.0) + max(span - 20.0, 0.0), n=len(tk))
+
+    piece = Piece(times=times, q=q, driven=np.ones(2, bool), label="walk", keyframes=True, target=60.0)
+    seg, qk = _to_length(timed(q, times, None), times, q, piece, None, False, timed)
+    assert abs(seg.duration - 60.0) <= 0.02 * 60.0
+    assert len(qk) == seg.n < len(times)
+    # a walk already short enough is kept whole
+    short = Piece(times=times, q=q, driven=np.ones(2, bool), label="walk", keyframes=True, target=200.0)
+    seg2, qk2 = _to_length(timed(q, times, None), times, q, short, None, False, timed)
+    assert len(qk2) == len(times) and seg2.duration == 100.0

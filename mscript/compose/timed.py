@@ -113,19 +113,34 @@ def _safe_transition(q0, q1, limits, robot, label: str, check: bool) -> list:
 def _to_length(seg, times, q, piece: Piece, limits, fastest: bool, time_segment):
     """A generated motion timed to last its requested length: where the
     limits slow the walk down, it ends at the key frame that reaches the
-    length (at most two re-timings); a walk already short enough is kept."""
+    length (within 2%); a walk already short enough is kept.
+
+    The slow-down is not uniform along a walk, so the cut is found by a
+    secant search on the kept span of key time against the timed duration,
+    from the full walk's average slow-down, in at most four re-timings; the
+    attempt nearest the length is kept."""
     target = float(piece.target)
-    for _ in range(2):
-        if seg.duration <= target * 1.02 or len(times) <= 3:
+    n_full = len(times)
+    rel = times - times[0]
+    seen = [(float(rel[-1]), seg.duration, n_full, seg)]   # (key span, timed duration, keep, segment)
+    for _ in range(4):
+        span, dur, keep, _s = seen[-1]
+        if abs(dur - target) <= 0.02 * target or (dur < target and keep == n_full) or (dur > target and keep <= 3):
             break
-        ratio = seg.duration / max(times[-1] - times[0], 1e-9)
-        keep = int(np.searchsorted(times - times[0], target / ratio, side="right")) + 1
-        keep = min(max(keep, 3), len(times))
-        if keep == len(times):
+        if len(seen) == 1:
+            guess = target * span / max(dur, 1e-9)
+        else:
+            s0, d0 = seen[-2][:2]
+            slope = (dur - d0) / (span - s0) if span != s0 else 0.0
+            guess = span + (target - dur) / slope if slope > 0 else target * span / max(dur, 1e-9)
+        new_keep = min(max(int(np.searchsorted(rel, guess, side="right")) + 1, 3), n_full)
+        if any(k == new_keep for _a, _b, k, _c in seen):
             break
-        times, q = times[:keep], q[:keep]
-        seg = time_segment(q, times, limits, fastest=fastest, label=piece.label, span=piece.span)
-    return seg, q
+        cut = time_segment(q[:new_keep], times[:new_keep], limits, fastest=fastest, label=piece.label,
+                           span=piece.span)
+        seen.append((float(rel[new_keep - 1]), cut.duration, new_keep, cut))
+    _span, _dur, keep, best = min(seen, key=lambda o: abs(o[1] - target))
+    return best, q[:keep]
 
 
 def time_pieces(pieces: list[Piece], robot, *, rate: float = 100.0, velocity_scale: float = 1.0,
