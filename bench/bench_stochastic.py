@@ -133,7 +133,7 @@ def timing(path, robot, vigilance: float, gamma: float, cache) -> dict:
     limits = Limits.from_robot(robot)
     for seed in range(5):
         t0 = time.perf_counter()
-        extract_keyframes(path)
+        extract_keyframes(path, position_limits=(robot.lower, robot.upper))
         t1 = time.perf_counter()
         keys = _source_keyframes(view, "dance", ctx)
         t2 = time.perf_counter()
@@ -201,7 +201,7 @@ def main() -> int:
     data = {}
     for name, file in CLIPS.items():
         path = retarget(read_demo(DEMOS / file), robot, cache=cache)
-        keys = extract_keyframes(path)
+        keys = extract_keyframes(path, position_limits=(robot.lower, robot.upper))
         data[name] = (keys, path)
         print(f"\n{name} ({file}, {path.duration:.1f} s, {path.n_frames} frames)")
         evaluate(name, keys, robot, args.vigilance, args.gamma)

@@ -1,4 +1,5 @@
-"""Key frames: Lowe and DP on hand-made curves, Fuzzy ART on hand-made indices, real clips, the command."""
+"""Key frames: Lowe and DP on hand-made curves, Fuzzy ART on hand-made indices, the refinement's spline
+against the timing stage's, the error bounds on real clips (spline and timing path), the command."""
 
 from __future__ import annotations
 
@@ -7,14 +8,17 @@ import io
 import json
 from pathlib import Path
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 from mscript.demos import read_demo
 from mscript.errors import MscriptError
 from mscript.keyframes import (KeyframeMotion, KeyframeOptions, as_curve, douglas_peucker, extract_keyframes,
-                               fuzzy_art, interpolate, lowe, select_keyframes)
+                               fuzzy_art, interpolate, lowe, lowe_columns, select_keyframes, timing_path)
 from mscript.keyframes import command
+from mscript.keyframes.refine import refine_spline_keys, spline_slopes, spline_values
 from mscript.retarget import Cache, retarget
 from mscript.robots import load_robot
 
@@ -85,7 +89,64 @@ def test_lowe_long_curve_no_recursion_limit():
     assert kept[0] == 0 and kept[-1] == 20000 and np.all(np.diff(kept) > 0)
 
 
+def test_lowe_columns_is_lowe_on_each_column():
+    t = np.linspace(0, 3, 91)
+    x = t * 90
+    rng = np.random.default_rng(5)
+    cols = np.column_stack([
+        np.where(t <= 1.3, 30 * t / 1.3, 30 * (3 - t) / 1.7),      # a triangle: its apex, frame 39
+        np.zeros_like(t),                                          # still: its ends
+        20 * np.sin(2 * np.pi * t) + rng.normal(0, 0.3, t.size),   # a noisy wave
+        np.round(5 * np.sin(7 * t)),                               # plateaus: ties in the deviations
+    ])
+    for floor in (0.05, 1.0, 4.0):
+        got = lowe_columns(x, cols, floor)
+        assert got[0].tolist() == lowe(x, cols[:, 0], floor).tolist()
+        assert got[1].tolist() == [0, 90]
+        for j in range(cols.shape[1]):
+            assert got[j].tolist() == lowe(x, cols[:, j], floor).tolist()
+    assert lowe_columns(x, cols, 0.05)[0].tolist() == [0, 39, 90]
+
+
 # -------------------------------------------------------------------------- ART
+
+
+def _textbook_art(x, rho, alpha=1e-3, beta=1.0, epochs=10):
+    """Fuzzy ART written straight from its definition: every category's choice, for every input."""
+    W, labels = [], [-1] * len(x)
+    for _ in range(epochs):
+        changed = False
+        for i in np.argsort(x, kind="stable"):
+            inp = np.array([x[i], 1 - x[i]])
+            scores = [(np.minimum(inp, w).sum() / (alpha + w.sum()), -j) for j, w in enumerate(W)
+                      if np.minimum(inp, w).sum() >= rho - 1e-12]
+            if scores:
+                j = -max(scores)[1]
+                W[j] = beta * np.minimum(inp, W[j]) + (1 - beta) * W[j]
+            else:
+                W.append(inp)
+                j = len(W) - 1
+            changed |= labels[i] != j
+            labels[i] = j
+        if not changed:
+            break
+    return labels, W
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.6, 0.9, 0.97, 0.995, 1.0])
+def test_art_matches_the_textbook_algorithm(rho):
+    rng = np.random.default_rng(int(rho * 1000))
+    for n in (1, 7, 60, 300):
+        x = rng.uniform(0, 1, n)
+        x[: n // 3] = np.round(x[: n // 3] * 20) / 20          # repeated values too
+        for beta in (1.0, 0.4):
+            labels, W = _textbook_art(x, rho, beta=beta)
+            art = fuzzy_art(x, rho, beta=beta)
+            # the same partition (numbering aside) and the same category intervals
+            pairs = {(a, b) for a, b in zip(labels, art.labels.tolist())}
+            assert len(pairs) == len(set(labels)) == art.n_categories
+            used = [W[a] for a, _ in sorted(pairs, key=lambda p: p[1])]
+            np.testing.assert_allclose(art.weights, np.array(used), atol=1e-12)
 
 
 def test_art_well_separated_groups_one_cluster_each():
@@ -116,11 +177,41 @@ def test_art_is_order_independent_by_construction_and_validates():
         fuzzy_art(np.array([1.5]), 0.5)
 
 
-def test_select_keyframes_one_per_cluster_plus_ends():
+def test_select_keyframes_one_per_cluster_at_its_centre_plus_ends():
     cands = np.array([0, 10, 11, 12, 50, 51, 99])
     keys = select_keyframes(cands, 100, vigilance=0.95)
-    assert keys.tolist() == [0, 11, 50, 99]
+    assert keys.tolist() == [0, 11, 50, 99]          # [10, 12] -> 11, [50, 51] -> 50 (a tie: the earlier)
     assert select_keyframes(cands, 100, vigilance=1.0).tolist() == cands.tolist()
+    # the centre of the interval, not a member: two joints turning at 20 and 24 give frame 22
+    assert select_keyframes(np.array([0, 20, 24, 99]), 100, vigilance=0.95).tolist() == [0, 22, 99]
+
+
+# ------------------------------------------------------------------ refinement
+
+
+def test_refinement_spline_is_the_timing_stage_spline():
+    from mscript.timing.pathtime import QuinticPath, _clamped_spline
+
+    rng = np.random.default_rng(2)
+    for k in (2, 3, 4, 9, 60):
+        x = np.cumsum(rng.uniform(0.02, 0.5, k))
+        y = rng.normal(0, 1, (k, 3))
+        m = spline_slopes(x, y)
+        np.testing.assert_allclose(m, _clamped_spline(x, y)[0], atol=1e-10)
+        t = np.linspace(x[0], x[-1], 301)
+        np.testing.assert_allclose(spline_values(x, y, m, t), QuinticPath(x - x[0], y)(t - x[0]), atol=1e-10)
+        np.testing.assert_allclose(spline_values(x, y, m, t), interpolate(x, y, t), atol=1e-10)
+
+
+def test_refinement_bounds_a_hand_made_curve():
+    t = np.linspace(0, 4, 121)
+    y = np.column_stack([40 * np.sin(2 * np.pi * 0.75 * t), np.where(t < 2, 0.0, 30.0)])   # deg; a step
+    keys = refine_spline_keys(t, y, np.array([0, 120]), 3.0, 8.0)
+    e = np.abs(interpolate(t[keys], y[keys], t) - y)
+    assert e.max() <= 8.0 + 1e-9 and np.sqrt((e ** 2).mean(axis=0)).max() <= 3.0 + 1e-9
+    assert keys[0] == 0 and keys[-1] == 120 and len(keys) < 40
+    # three cycles of a wave need a few keys per cycle
+    assert len(keys) >= 7
 
 
 # ------------------------------------------------------------------ real clips
@@ -147,6 +238,7 @@ def test_reconstruction_within_bounds_on_real_clips(clip, paths):
     path = paths[clip]
     opt = KeyframeOptions()
     motion = extract_keyframes(path, opt, source=clip)
+    assert motion.lower is None
     err = motion.error(path)
     assert err.worst_rms_deg <= opt.rms_tolerance + 1e-9
     assert err.worst_max_deg <= opt.max_tolerance + 1e-9
@@ -156,6 +248,61 @@ def test_reconstruction_within_bounds_on_real_clips(clip, paths):
     # playback passes through every key posture
     np.testing.assert_allclose(motion.reconstruct(motion.times), motion.q, atol=1e-12)
     assert not motion.q.flags.writeable
+
+
+@pytest.mark.parametrize("clip", CLIPS)
+def test_with_position_limits_the_error_is_the_timing_paths(clip, paths, robot):
+    """With the robot's limits the playback is the timing stage's path (clipped postures, QuinticPath,
+    s from the first key: as time_segment builds it), and the bounds hold on it."""
+    from mscript.timing.pathtime import QuinticPath
+
+    path = paths[clip]
+    lo, hi = np.array(robot.lower, float), np.array(robot.upper, float)
+    writeable = np.asarray(robot.lower).flags.writeable
+    motion = extract_keyframes(path, source=clip, position_limits=(robot.lower, robot.upper))
+    assert np.asarray(robot.lower).flags.writeable == writeable          # the robot's own arrays untouched
+    np.testing.assert_array_equal(motion.lower, lo)
+    s = np.asarray(path.times, float) - path.times[0]
+    played = QuinticPath(motion.times - motion.times[0], np.clip(motion.q, lo, hi), lo, hi)(s)
+    np.testing.assert_allclose(motion.reconstruct(s), played, atol=1e-12)
+    d = np.degrees(played - path.q)
+    assert np.abs(d).max() <= 8.0 + 1e-9
+    assert np.sqrt((d ** 2).mean(axis=0)).max() <= 3.0 + 1e-9
+    err = motion.error(path)
+    assert err.worst_max_deg == pytest.approx(np.abs(d).max(), abs=1e-9)
+
+
+def test_timing_path_flattens_at_a_limit_where_the_spline_would_overshoot():
+    # a joint driven against its upper limit (1 rad), held there, and back: the spline overshoots
+    t = np.linspace(0, 2, 61)
+    q = np.clip(1.4 * np.sin(np.pi * t / 2), -1, 1)[:, None]
+    keys = np.array([0, 10, 20, 40, 50, 60])
+    lo, hi = np.array([-1.0]), np.array([1.0])
+    spline = interpolate(t[keys], q[keys], t)
+    played = timing_path(t[keys], q[keys], t, lo, hi)
+    assert spline.max() > 1.0 + 1e-3                  # the plain spline leaves the limits
+    assert played.max() <= 1.0 + 1e-9                 # the timing stage's path does not
+    path = SimpleNamespace(times=t, q=q, joint_names=("j",), limbs=(), robot="r", n_frames=61, duration=2.0)
+    m = extract_keyframes(path, position_limits=(lo, hi))
+    d = np.degrees(m.reconstruct(t) - q)
+    assert np.abs(d).max() <= 8.0 + 1e-9 and np.sqrt((d ** 2).mean()) <= 3.0 + 1e-9
+    with pytest.raises(MscriptError):
+        extract_keyframes(path, position_limits=(hi, lo))
+
+
+def test_few_keys_are_left_removable(paths):
+    """The batched pruning estimates removals locally; check exactly that it left little to remove."""
+    path = paths["bandai2/dataset-2_wave-left-hand_normal_001.bvh"]
+    m = extract_keyframes(path)
+    t = np.asarray(path.times, float)
+    moving = np.ptp(path.q, axis=0) > 0
+    y = np.degrees(path.q[:, moving])
+    removable = 0
+    for r in range(1, m.n_keyframes - 1):
+        keys = np.delete(m.indices, r)
+        e = np.abs(interpolate(t[keys], y[keys], t) - y)
+        removable += e.max() <= 8.0 and np.sqrt((e ** 2).mean(axis=0)).max() <= 3.0
+    assert removable <= 0.1 * m.n_keyframes
 
 
 def test_compression_on_calm_clips(paths):

@@ -357,7 +357,9 @@ def _keyframe_code_digest() -> bytes:
 def _source_keyframes(view, label: str, ctx: BuildContext):
     """``extract_keyframes(view)``, cached in-process and on disk next to the retargeting cache
     (``<cache>/keyframes/<key>.npy``: the key frames' indices), keyed by the piece's content
-    (times, postures, joint names, robot) and the extractor's code."""
+    (times, postures, joint names, robot and its position limits) and the extractor's code.
+    The key frames are chosen for the played path, flattened at the robot's position limits
+    (``extract_keyframes(position_limits=...)``), as the timing stage plays it."""
     from mscript.keyframes.motion import KeyframeMotion, extract_keyframes
 
     h = hashlib.sha256()
@@ -366,6 +368,12 @@ def _source_keyframes(view, label: str, ctx: BuildContext):
         h.update(f"{a.dtype.str}{a.shape}".encode())
         h.update(a.tobytes())
     h.update("\0".join((view.robot,) + tuple(view.joint_names)).encode())
+    lower = np.ascontiguousarray(ctx.robot.lower, float)
+    upper = np.ascontiguousarray(ctx.robot.upper, float)
+    lower, upper = lower.copy(), upper.copy()
+    lower.setflags(write=False)
+    upper.setflags(write=False)
+    h.update(lower.tobytes() + upper.tobytes())       # playback is flattened at the limits
     key = h.hexdigest()
     keys = _KEYFRAME_MEMO.get(key)
     folder = getattr(ctx.cache, "folder", None) if ctx.cache is not None else None
@@ -379,7 +387,7 @@ def _source_keyframes(view, label: str, ctx: BuildContext):
         except (OSError, ValueError):
             keys = None
     if keys is None:
-        kf = extract_keyframes(view, source=label)
+        kf = extract_keyframes(view, source=label, position_limits=(lower, upper))
         keys = np.asarray(kf.indices, dtype=np.int64)
         if file is not None:
             try:
@@ -398,7 +406,8 @@ def _source_keyframes(view, label: str, ctx: BuildContext):
     for a in (times, q):
         a.setflags(write=False)
     return KeyframeMotion(times=times, q=q, joint_names=tuple(view.joint_names), limbs=tuple(view.limbs),
-                          source=label, robot=view.robot, indices=keys, frames=view.n_frames)
+                          source=label, robot=view.robot, indices=keys, frames=view.n_frames,
+                          lower=lower, upper=upper)
 
 
 def learn_stochastic(ir: L.Stochastic, ctx: BuildContext):

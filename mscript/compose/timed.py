@@ -51,7 +51,7 @@ def _keyframes(piece: Piece, robot) -> tuple[np.ndarray, np.ndarray]:
     from mscript.keyframes.motion import extract_keyframes
 
     view = _PathView(robot.name, piece.times - piece.times[0], piece.q, tuple(robot.joint_names), ())
-    kf = extract_keyframes(view, source=piece.label)
+    kf = extract_keyframes(view, source=piece.label, position_limits=(robot.lower, robot.upper))
     return np.asarray(kf.times, float) + float(piece.times[0]), np.asarray(kf.q, float)
 
 

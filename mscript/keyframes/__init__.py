@@ -2,6 +2,9 @@
 
 ``JointPath --extract_keyframes--> KeyframeMotion --reconstruct(times)--> (m, n_joints)``
 
+Pass ``position_limits=(robot.lower, robot.upper)`` so that the playback the
+error is measured on is the timing stage's path (flattened at the limits).
+
 >>> import numpy as np
 >>> from types import SimpleNamespace
 >>> t = np.linspace(0, 2, 61)
@@ -14,9 +17,10 @@
 
 from mscript.keyframes.art import FuzzyART, fuzzy_art
 from mscript.keyframes.motion import (INTERPOLATIONS, KeyframeMotion, KeyframeOptions, ReconstructionError,
-                                      candidates, extract_keyframes, interpolate, refine_keys, select_keyframes)
-from mscript.keyframes.simplify import as_curve, douglas_peucker, lowe, max_deviation
+                                      candidates, extract_keyframes, interpolate, refine_keys, select_keyframes,
+                                      timing_path)
+from mscript.keyframes.simplify import as_curve, douglas_peucker, lowe, lowe_columns, max_deviation
 
 __all__ = ["KeyframeMotion", "KeyframeOptions", "ReconstructionError", "extract_keyframes", "candidates",
-           "select_keyframes", "refine_keys", "interpolate", "INTERPOLATIONS", "lowe", "douglas_peucker",
-           "as_curve", "max_deviation", "fuzzy_art", "FuzzyART"]
+           "select_keyframes", "refine_keys", "interpolate", "timing_path", "INTERPOLATIONS", "lowe", "lowe_columns",
+           "douglas_peucker", "as_curve", "max_deviation", "fuzzy_art", "FuzzyART"]

@@ -60,6 +60,34 @@ class FuzzyART:
         return np.column_stack([self.weights[:, 0], 1.0 - self.weights[:, 1]])
 
 
+def _settled(x: np.ndarray, labels: list[int], a_w: list[float], b_w: list[float], vigilance: float,
+             alpha: float, width: float) -> bool:
+    """Whether one more pass would change nothing: every input inside its own category's interval (so
+    learning leaves the weights as they are) and choosing it again. With the weights fixed, every input's
+    choice is one array operation over the categories that can resonate with it."""
+    a = np.array(a_w)
+    b = np.array(b_w)
+    lab = np.array(labels)
+    if np.any((x < a[lab]) | (1.0 - x > b[lab])):
+        return False
+    order = np.argsort(a, kind="stable")
+    lo = np.searchsorted(a[order], x - width - 1e-12, side="left")
+    hi = np.searchsorted(a[order], x + width + 1e-12, side="right")
+    band = int((hi - lo).max(initial=0))
+    if band == 0:
+        return False
+    idx = lo[:, None] + np.arange(band)[None, :]
+    valid = idx < hi[:, None]
+    j = order[np.minimum(idx, len(order) - 1)]                  # (n, band) category numbers
+    aa, bb = a[j], b[j]
+    match = np.minimum(x[:, None], aa) + np.minimum(1.0 - x[:, None], bb)
+    choice = np.where(valid & (match >= vigilance - 1e-12), match / (alpha + (aa + bb)), -np.inf)
+    best = choice.max(axis=1)
+    # the lowest category number among the best choices (as the sequential pass breaks ties)
+    winner = np.where(choice == best[:, None], j, len(a)).min(axis=1)
+    return bool(np.all(winner == lab))
+
+
 def fuzzy_art(values: np.ndarray, vigilance: float, alpha: float = 1e-3, beta: float = 1.0,
               epochs: int = 10) -> FuzzyART:
     """Cluster ``(n,)`` values in [0, 1] with Fuzzy ART (module docstring).
@@ -73,35 +101,59 @@ def fuzzy_art(values: np.ndarray, vigilance: float, alpha: float = 1e-3, beta: f
     if not 0 <= vigilance <= 1 or not alpha > 0 or not 0 < beta <= 1:
         raise ValueError(f"bad Fuzzy ART parameters: vigilance {vigilance}, alpha {alpha}, beta {beta}")
     order = np.argsort(x, kind="stable")
-    I = np.column_stack([x, 1.0 - x])                     # complement coding, |I| = 1
-    W = np.zeros((0, 2))
-    labels = np.full(len(x), -1)
+    xs = x.tolist()
+    # Only a category whose interval, grown to take x, is at most 1 - rho wide can
+    # resonate; its lower end u is then within 1 - rho of x. So categories are kept
+    # in buckets of that width by u, and an input looks at three buckets: the same
+    # choice as over all categories (ties: the lowest category number), without a
+    # numpy call per input.
+    width = 1.0 - vigilance + 1e-12
+    size = max(width, 1e-9)
+    a_w: list[float] = []                      # w_j = (a_j, b_j) = (u_j, 1 - v_j)
+    b_w: list[float] = []
+    bucket_of: list[int] = []
+    buckets: dict[int, list[int]] = {}
+    labels = [-1] * len(xs)
     done = 0
     for done in range(1, epochs + 1):
         changed = False
-        for i in order:
-            inp = I[i]
-            if len(W):
-                match = np.minimum(inp, W).sum(axis=1)       # |I ^ w_j|
-                choice = match / (alpha + W.sum(axis=1))
-                ok = match >= vigilance - 1e-12               # resonance (|I| = 1)
-                if ok.any():
-                    cand = np.where(ok, choice, -np.inf)
-                    j = int(np.argmax(cand))
-                else:
-                    j = -1
+        for i in order.tolist():
+            xi = xs[i]
+            ci = 1.0 - xi
+            home = int(xi // size)
+            best, best_choice = -1, -np.inf
+            for bk in (home - 1, home, home + 1):
+                for j in buckets.get(bk, ()):
+                    a, b = a_w[j], b_w[j]
+                    match = (xi if xi < a else a) + (ci if ci < b else b)   # |I ^ w_j|, |I| = 1
+                    if match >= vigilance - 1e-12:
+                        choice = match / (alpha + (a + b))
+                        if choice > best_choice or (choice == best_choice and j < best):
+                            best, best_choice = j, choice
+            if best < 0:
+                a_w.append(xi)
+                b_w.append(ci)
+                best = len(a_w) - 1
+                bucket_of.append(home)
+                buckets.setdefault(home, []).append(best)
             else:
-                j = -1
-            if j < 0:
-                W = np.vstack([W, inp])
-                j = len(W) - 1
-            else:
-                W[j] = beta * np.minimum(inp, W[j]) + (1.0 - beta) * W[j]
-            if labels[i] != j:
-                labels[i] = j
+                a, b = a_w[best], b_w[best]
+                a_w[best] = beta * (xi if xi < a else a) + (1.0 - beta) * a
+                b_w[best] = beta * (ci if ci < b else b) + (1.0 - beta) * b
+                nb = int(a_w[best] // size)
+                if nb != bucket_of[best]:
+                    buckets[bucket_of[best]].remove(best)
+                    buckets.setdefault(nb, []).append(best)
+                    bucket_of[best] = nb
+            if labels[i] != best:
+                labels[i] = best
                 changed = True
-        if not changed:
+        if not changed or (beta == 1.0 and done < epochs and _settled(x, labels, a_w, b_w, vigilance, alpha, width)):
+            # (fast learning) a pass that would change nothing, checked at once: it is the last pass
+            done += changed
             break
+    W = np.column_stack([np.array(a_w, dtype=float), np.array(b_w, dtype=float)]).reshape(-1, 2)
+    labels = np.array(labels, dtype=int)
     # drop categories that lost all their inputs, renumber by first appearance in sorted order
     used = []
     for i in order:

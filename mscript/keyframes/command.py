@@ -10,7 +10,8 @@ Retargets the demo (cached), extracts key frames and writes JSON::
 ``index`` is the frame in the dense retargeted motion, ``time`` seconds
 from 0, ``q`` radians in ``joint_names`` order. The errors are the worst
 joint's RMS and the largest error of any joint, degrees, of playback from
-the key frames against the dense motion. The file is written atomically.
+the key frames (the timing stage's path through them, inside the robot's
+position limits) against the dense motion. The file is written atomically.
 """
 
 from __future__ import annotations
@@ -76,7 +77,8 @@ def run(args: argparse.Namespace, stdout: TextIO | None = None) -> int:
     cache = None if getattr(args, "no_cache", False) else Cache.default()
     path = retarget(demo, robot, limbs, cache=cache)
     options = KeyframeOptions(refine=not getattr(args, "paper", False))
-    motion = extract_keyframes(path, options, source=str(args.demo))
+    motion = extract_keyframes(path, options, source=str(args.demo),
+                               position_limits=(robot.lower, robot.upper))
     error = motion.error(path)
     write_json(to_json(motion, error), Path(args.output))
     print(f"{motion.n_keyframes} key frames from {motion.frames} frames ({motion.compression:.1f}x) onto "

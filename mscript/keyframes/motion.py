@@ -1,9 +1,9 @@
 r"""Key frames of a dense :class:`~mscript.retarget.JointPath` (paper 4.1) and playing them back.
 
 1. **Candidates.** Every joint-angle trajectory is simplified by Lowe's
-   method (:func:`~mscript.keyframes.simplify.lowe`). Each frame that any
-   joint keeps is a key-frame candidate. Joints that do not move keep only
-   the two ends.
+   method (:func:`~mscript.keyframes.simplify.lowe_columns`, all joints at
+   once). Each frame that any joint keeps is a key-frame candidate. Joints
+   that do not move keep only the two ends.
 2. **Clustering.** The candidates' frame indices, normalized to [0, 1]
    (``index / (n_frames - 1)``), are clustered by Fuzzy ART
    (:func:`~mscript.keyframes.art.fuzzy_art`; complement coding, choice
@@ -11,20 +11,25 @@ r"""Key frames of a dense :class:`~mscript.retarget.JointPath` (paper 4.1) and p
    cluster's width to ``1 - rho`` of the clip. By default it comes from a
    time window, ``rho = 1 - window / duration``, so clusters are at most
    ``window`` seconds wide whatever the clip's length.
-3. **Key frames.** Each cluster gives one key frame: the candidate nearest the
-   mean of the cluster's candidates (the cluster's centre). The first and
-   last frames are always key frames.
+3. **Key frames.** Each cluster gives one key frame: the frame at the centre
+   of its category's interval (:func:`select_keyframes`). The first and last
+   frames are always key frames.
 4. **Refinement** (``refine=True``, the default; not in the paper). Lowe +
    ART bound nothing about the playback error. So keys are inserted where
    playback is worst until every joint is within ``rms_tolerance`` (RMS) and
-   ``max_tolerance`` (any frame), and then every key whose removal keeps both
-   bounds is dropped (:func:`refine_keys`). ``refine=False`` is the paper's
-   method alone.
-5. **Playback.** :meth:`KeyframeMotion.reconstruct` interpolates the key
-   postures with the curve the timing stage fits through postures: a C2
-   cubic spline with zero velocity at both ends (``interpolation="spline"``).
-   ``"pchip"`` (shape-preserving, never overshoots a key) is the
-   alternative.
+   ``max_tolerance`` (any frame), and then keys are removed, and pairs of
+   keys merged into one, while both bounds hold
+   (:mod:`mscript.keyframes.refine`). ``refine=False`` is the paper's method
+   alone.
+5. **Playback.** :meth:`KeyframeMotion.reconstruct` is the curve the timing
+   stage (:func:`mscript.timing.time_segment`) runs through the key
+   postures: the C2 cubic spline with zero velocity at both ends and, when
+   the motion knows the robot's position limits (``position_limits=`` of
+   :func:`extract_keyframes`), flattened where it would leave them
+   (:class:`~mscript.timing.pathtime.QuinticPath`). So the error reported is
+   the error of the motion the robot plays. ``"pchip"``
+   (shape-preserving, never overshoots a key) is an alternative for study;
+   the timing stage does not play it.
 """
 
 from __future__ import annotations
@@ -35,18 +40,21 @@ import numpy as np
 
 from mscript.errors import MscriptError
 from mscript.keyframes.art import fuzzy_art
-from mscript.keyframes.simplify import as_curve, douglas_peucker, lowe
+from mscript.keyframes.refine import refine_spline_keys
+from mscript.keyframes.simplify import as_curve, douglas_peucker, lowe_columns
 
 #: Playback interpolants: name -> what the docs call it.
 INTERPOLATIONS = {"spline": "clamped C2 cubic spline", "pchip": "shape-preserving cubic (PCHIP)"}
 
-__all__ = ["INTERPOLATIONS", "refine_keys", "interpolate", "KeyframeOptions", "KeyframeMotion", "ReconstructionError", "candidates", "extract_keyframes",
-           "select_keyframes"]
+__all__ = ["INTERPOLATIONS", "refine_keys", "interpolate", "timing_path", "KeyframeOptions", "KeyframeMotion",
+           "ReconstructionError", "candidates", "extract_keyframes", "select_keyframes"]
 
 
 @dataclass(frozen=True)
 class KeyframeOptions:
-    """How key frames are chosen. The defaults are tuned by ``bench/bench_keyframes.py``.
+    """How key frames are chosen. The defaults were chosen with ``bench/bench_keyframes.py`` on G1 and
+    checked on Talos (``floor`` and ``window`` set the paper stage; the refinement bounds the error
+    whatever they are).
 
     Attributes:
         angular_speed: deg/s. Time is scaled by it to be compared with angles
@@ -62,17 +70,20 @@ class KeyframeOptions:
         method: ``"lowe"`` or ``"dp"`` (Douglas-Peucker at tolerance ``floor``, for comparison).
         interpolation: how key postures are played back: ``"spline"`` (a C2
             cubic spline, zero velocity at both ends: the curve the timing
-            stage fits through postures) or ``"pchip"`` (shape-preserving
-            cubic, no overshoot).
+            stage fits through postures, flattened at the position limits
+            when :func:`extract_keyframes` is given them) or ``"pchip"``
+            (shape-preserving cubic, no overshoot; the timing stage does not
+            play it).
         refine: after clustering, make the playback error bounded: insert
-            the worst frame while any joint is over ``rms_tolerance`` (RMS)
-            or ``max_tolerance`` (any frame), then drop every key whose
-            removal keeps both bounds (see :func:`refine_keys`).
+            keys where any joint is over ``rms_tolerance`` (RMS) or
+            ``max_tolerance`` (any frame), then remove keys, and merge pairs
+            of keys into one, while both bounds hold (see
+            :mod:`mscript.keyframes.refine`).
         rms_tolerance, max_tolerance: deg, the bounds ``refine`` keeps.
     """
 
     angular_speed: float = 90.0
-    floor: float = 5.0
+    floor: float = 2.0
     max_deviation: float | None = None
     significance: float = 1.0
     vigilance: float | None = None
@@ -143,6 +154,8 @@ class KeyframeMotion:
         frames: the number of frames of that dense path.
         interpolation: how :meth:`reconstruct` plays the keys back
             (a key of :data:`INTERPOLATIONS`).
+        lower, upper: ``(n_joints,)`` rad, the position limits the timing
+            stage keeps the path inside, or ``None`` (then the plain spline).
     """
 
     times: np.ndarray
@@ -154,6 +167,8 @@ class KeyframeMotion:
     indices: np.ndarray
     frames: int
     interpolation: str = "spline"
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         t, q = np.asarray(self.times), np.asarray(self.q)
@@ -162,6 +177,10 @@ class KeyframeMotion:
                                f"got {t.shape} and {q.shape}")
         if np.any(np.diff(t) <= 0):
             raise MscriptError("key-frame times must be strictly increasing")
+        if (self.lower is None) != (self.upper is None) or (self.lower is not None and not (
+                np.shape(self.lower) == np.shape(self.upper) == (len(self.joint_names),)
+                and np.all(np.asarray(self.lower) <= np.asarray(self.upper)))):
+            raise MscriptError(f"key-frame position limits need lower <= upper, both ({len(self.joint_names)},)")
 
     @property
     def n_keyframes(self) -> int:
@@ -179,16 +198,24 @@ class KeyframeMotion:
     def reconstruct(self, times: np.ndarray) -> np.ndarray:
         """``(m, n_joints)`` postures (rad) at ``(m,)`` times (s), interpolated through the key postures.
 
-        The interpolant is :attr:`interpolation`. Times outside the key times
-        hold the first or last posture.
+        The interpolant is :attr:`interpolation`; for ``"spline"`` with
+        :attr:`lower` and :attr:`upper` set, the timing stage's path through
+        the postures (clipped to the limits, flattened where the spline would
+        leave them: :func:`timing_path`). Times outside the key times hold the
+        first or last posture.
         """
+        if self.interpolation == "spline" and self.lower is not None:
+            return timing_path(self.times, self.q, times, self.lower, self.upper)
         return interpolate(self.times, self.q, times, self.interpolation)
 
     def error(self, path) -> ReconstructionError:
-        """Playback error against the dense ``path`` (a :class:`~mscript.retarget.JointPath`), per joint."""
+        """Playback error against the dense ``path`` (a :class:`~mscript.retarget.JointPath`), per joint.
+
+        The key times count from the path's first frame (as :func:`extract_keyframes` makes them)."""
         if tuple(path.joint_names) != tuple(self.joint_names):
             raise MscriptError("the path and the key frames have different joints")
-        diff = np.degrees(self.reconstruct(path.times) - path.q)
+        t = np.asarray(path.times, dtype=float)
+        diff = np.degrees(self.reconstruct(t - t[0]) - path.q) if len(t) else np.zeros((0, len(self.joint_names)))
         rms = np.sqrt(np.mean(diff ** 2, axis=0)) if len(diff) else np.zeros(len(self.joint_names))
         mx = np.abs(diff).max(axis=0) if len(diff) else np.zeros(len(self.joint_names))
         return ReconstructionError(self.joint_names, rms, mx)
@@ -214,6 +241,83 @@ def interpolate(key_times: np.ndarray, key_q: np.ndarray, times: np.ndarray, kin
     if kind not in INTERPOLATIONS:
         raise MscriptError(f"unknown interpolation '{kind}' (expected one of: {', '.join(INTERPOLATIONS)})")
     return _clamped_cubic(key_times, key_q, t)
+
+
+def timing_path(key_times: np.ndarray, key_q: np.ndarray, times: np.ndarray, lower: np.ndarray,
+                upper: np.ndarray) -> np.ndarray:
+    """``(m, n)`` rad: the path :func:`mscript.timing.time_segment` plays through ``(k, n)`` key postures at
+    ``(k,)`` key times, at ``(m,)`` times (held outside the keys).
+
+    The same construction: postures clipped to ``[lower, upper]`` ``(n,)``
+    rad, then :class:`~mscript.timing.pathtime.QuinticPath` on ``s = time -
+    first key time``: the clamped C2 spline, with the knots around any
+    interval that would leave the limits flattened (zero slope and
+    curvature). Where no joint comes near a limit this is the plain spline.
+    """
+    from mscript.timing.pathtime import QuinticPath
+
+    key_times = np.asarray(key_times, dtype=float)
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    q = np.clip(np.asarray(key_q, dtype=float), lower, upper)
+    s = np.clip(np.asarray(times, dtype=float), key_times[0], key_times[-1]) - key_times[0]
+    if len(key_times) == 1:
+        return np.tile(q[0], (len(s), 1))
+    return QuinticPath(key_times - key_times[0], q, lower, upper)(s)
+
+
+#: rad: a joint whose plain spline stays this far inside its limits everywhere is played as the plain
+#: spline by the timing stage (it flattens only where the curve comes within 1e-5 rad of a limit).
+NEAR_LIMIT = 0.01
+
+
+def _spline_range(x: np.ndarray, y: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(min, max)``, each ``(n,)``, of the cubic Hermite curve through ``y`` ``(k, n)`` with slopes ``m``
+    at ``x`` ``(k,)``, everywhere (not only at samples): the knots and each piece's interior turning points."""
+    h = np.diff(x)[:, None]
+    d = np.diff(y, axis=0) / h
+    m0, m1 = m[:-1], m[1:]
+    c2 = (3 * d - 2 * m0 - m1) / h
+    c3 = (m0 + m1 - 2 * d) / h ** 2
+    lo, hi = y.min(axis=0), y.max(axis=0)
+    # p'(u) = m0 + 2 c2 u + 3 c3 u^2 = 0 on (0, h)
+    a, b, c = 3 * c3, 2 * c2, m0
+    disc = b * b - 4 * a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        root = np.sqrt(np.where(disc >= 0, disc, np.nan))
+        quad = np.abs(a) > 1e-12 * (np.abs(b) + np.abs(c) + 1e-300)
+        cands = [np.where(quad, (-b - root) / (2 * a), -c / b), np.where(quad, (-b + root) / (2 * a), np.nan)]
+    for u in cands:
+        ok = np.isfinite(u) & (u > 0) & (u < h)
+        val = np.where(ok, ((c3 * u + c2) * u + m0) * u + y[:-1], np.nan)
+        lo = np.fmin(lo, np.nanmin(np.where(ok, val, np.inf), axis=0))
+        hi = np.fmax(hi, np.nanmax(np.where(ok, val, -np.inf), axis=0))
+    return lo, hi
+
+
+def _timing_playback(times: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray):
+    """``playback(keys) -> (n, j)`` degrees at every frame, for
+    :func:`~mscript.keyframes.refine.refine_spline_keys`: the timing path through ``q[keys]`` (``q``
+    ``(n, j)`` rad; :func:`timing_path`). Joints are independent in it, and a joint whose plain spline
+    stays :data:`NEAR_LIMIT` inside its limits everywhere is the plain spline; only the others are built
+    as :class:`~mscript.timing.pathtime.QuinticPath`."""
+    from mscript.keyframes.refine import spline_slopes, spline_values
+    from mscript.timing.pathtime import QuinticPath
+
+    t = np.asarray(times, dtype=float)
+
+    def playback(keys: np.ndarray) -> np.ndarray:
+        tk = t[keys]
+        qk = np.clip(q[keys], lower, upper)
+        m = spline_slopes(tk, qk)
+        out = spline_values(tk, qk, m, t)
+        if len(keys) > 1:
+            lo, hi = _spline_range(tk, qk, m)
+            near = (hi > upper - NEAR_LIMIT) | (lo < lower + NEAR_LIMIT)
+            if near.any():
+                out[:, near] = QuinticPath(tk - tk[0], qk[:, near], lower[near], upper[near])(t - tk[0])
+        return np.degrees(out)
+
+    return playback
 
 
 def _clamped_cubic(key_times: np.ndarray, key_q: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -247,16 +351,20 @@ def _errors(times, q, keys, kind):
 
 
 def refine_keys(times: np.ndarray, q_deg: np.ndarray, keys: np.ndarray, rms_tolerance: float,
-                max_tolerance: float, kind: str = "spline", prune: bool = True) -> np.ndarray:
+                max_tolerance: float, kind: str = "spline", prune: bool = True, playback=None) -> np.ndarray:
     """Key indices whose playback is within both tolerances on every column of ``q_deg``.
 
     Args:
         times: ``(n,)`` s. q_deg: ``(n, j)`` degrees (only moving joints need be passed).
         keys: ``(k,)`` starting key indices (sorted, ends included).
         rms_tolerance, max_tolerance: deg, per column.
-        kind: the interpolant (see :func:`interpolate`).
+        kind: the interpolant (see :func:`interpolate`). ``"spline"`` uses
+            :func:`~mscript.keyframes.refine.refine_spline_keys` (batched);
+            the others the plain loop below.
         prune: after inserting, drop keys whose removal keeps both bounds,
             trying first those whose posture the neighbours predict best.
+        playback: for ``"spline"``, the curve the keys are really played as
+            (see :func:`~mscript.keyframes.refine.refine_spline_keys`).
 
     Insertion: while some column breaks a bound, the frame where it is worst
     becomes a key (for the max bound, the frame of the largest error of any
@@ -264,6 +372,8 @@ def refine_keys(times: np.ndarray, q_deg: np.ndarray, keys: np.ndarray, rms_tole
     always ends: with every frame a key the error is zero.
     """
     n = len(times)
+    if kind == "spline":
+        return refine_spline_keys(times, q_deg, keys, rms_tolerance, max_tolerance, prune, playback)
     keys = sorted(set(int(k) for k in keys) | {0, n - 1})
     if q_deg.shape[1] == 0 or n <= 2:
         return np.array(keys, dtype=int)
@@ -307,18 +417,18 @@ def candidates(path, options: KeyframeOptions | None = None) -> tuple[np.ndarray
     """
     options = options or KeyframeOptions()
     n = path.n_frames
-    per_joint = []
-    for j in range(path.q.shape[1]):
-        col = path.q[:, j]
-        if n <= 2 or np.ptp(col) == 0:
-            per_joint.append(np.array([0, n - 1]) if n > 1 else np.array([0]))
-            continue
-        x, y = as_curve(path.times, col, options.angular_speed)
+    q = np.asarray(path.q, dtype=float)
+    ends = np.array([0, n - 1]) if n > 1 else np.array([0])
+    per_joint = [ends] * q.shape[1]
+    moving = np.flatnonzero(np.ptp(q, axis=0) > 0) if n > 2 else np.array([], dtype=int)
+    if len(moving):
+        x, y = as_curve(path.times, q[:, moving], options.angular_speed)
         if options.method == "dp":
-            kept = douglas_peucker(x, y, options.floor)
+            kept = [douglas_peucker(x, y[:, c], options.floor) for c in range(len(moving))]
         else:
-            kept = lowe(x, y, options.floor, options.max_deviation, options.significance)
-        per_joint.append(kept)
+            kept = lowe_columns(x, y, options.floor, options.max_deviation, options.significance)
+        for j, k in zip(moving.tolist(), kept):
+            per_joint[j] = k
     union = np.unique(np.concatenate(per_joint)) if per_joint else np.arange(min(n, 1))
     return union, per_joint
 
@@ -327,19 +437,22 @@ def select_keyframes(cands: np.ndarray, n_frames: int, vigilance: float, alpha: 
                      beta: float = 1.0) -> np.ndarray:
     """Key-frame indices ``(k,)`` from candidate indices ``(c,)``: one per Fuzzy ART cluster, plus the ends.
 
-    The representative of a cluster is the candidate nearest the mean of its
-    candidates (ties go to the earlier frame).
+    A cluster's key frame is the centre of its category: Fuzzy ART codes a
+    category as the interval ``[u, v]`` of the inputs it has learnt (with
+    ``beta = 1``: from its first to its last candidate), and the frame
+    nearest ``(u + v) / 2`` stands for it (ties go to the earlier frame). It
+    need not be a candidate itself: two joints turning two frames apart give
+    the frame between them.
     """
     cands = np.unique(np.asarray(cands, dtype=int))
     if n_frames <= 1:
         return np.zeros(min(n_frames, 1), dtype=int)
     art = fuzzy_art(cands / (n_frames - 1), vigilance, alpha, beta)
-    keys = {0, n_frames - 1}
-    for c in range(art.n_categories):
-        members = cands[art.labels == c]
-        centre = members.mean()
-        keys.add(int(members[np.argmin(np.abs(members - centre))]))
-    return np.array(sorted(keys), dtype=int)
+    # the categories' intervals, back in frames (beta = 1: the first and last frame each has learnt)
+    u, v = np.asarray(art.intervals, dtype=float).T * (n_frames - 1)
+    centre = np.ceil((u + v) / 2 - 0.5 - 1e-9).astype(int)      # nearest; a tie goes to the earlier frame
+    centre = np.clip(centre, 0, n_frames - 1)
+    return np.union1d(centre, [0, n_frames - 1]).astype(int)
 
 
 @dataclass(frozen=True, eq=False)
@@ -366,30 +479,45 @@ class PathView:
         return float(self.times[-1] - self.times[0]) if len(self.times) else 0.0
 
 
-def extract_keyframes(path, options: KeyframeOptions | None = None, *, source: str = "") -> KeyframeMotion:
+def extract_keyframes(path, options: KeyframeOptions | None = None, *, source: str = "",
+                      position_limits: tuple[np.ndarray, np.ndarray] | None = None) -> KeyframeMotion:
     """Key frames of a dense joint path (paper 4.1; see the module docstring).
 
     Args:
         path: a :class:`~mscript.retarget.JointPath` (times ``(n,)`` s, q ``(n, n_joints)`` rad).
         options: :class:`KeyframeOptions`.
         source: recorded in the result (e.g. the demo's path).
+        position_limits: ``(lower, upper)``, each ``(n_joints,)`` rad: the
+            robot's position limits (``robot.lower, robot.upper``). With them
+            the playback, and so the refinement's bounds and the reported
+            error, is the timing stage's path, which is flattened where the
+            spline would leave the limits; without them, the plain spline.
     """
     options = options or KeyframeOptions()
     n = path.n_frames
     if n == 0:
         raise MscriptError(f"{source or 'the motion'}: no frames to take key frames from")
+    q_all = np.asarray(path.q, dtype=float)
+    lower = upper = None
+    if position_limits is not None:
+        lower, upper = (np.array(a, dtype=float) for a in position_limits)
+        if lower.shape != (q_all.shape[1],) or upper.shape != lower.shape or np.any(lower > upper):
+            raise MscriptError(f"{source or 'the motion'}: position limits need lower <= upper, "
+                               f"both ({q_all.shape[1]},), got {lower.shape} and {upper.shape}")
     cands, _ = candidates(path, options)
     keys = select_keyframes(cands, n, options.vigilance_for(path.duration), options.alpha, options.beta)
     if options.refine and n > 2:
-        moving = np.flatnonzero(np.ptp(path.q, axis=0) > 0)
+        moving = np.flatnonzero(np.ptp(q_all, axis=0) > 0)
         t = np.asarray(path.times, dtype=float)
-        keys = refine_keys(t, np.degrees(path.q[:, moving]), keys, options.rms_tolerance,
-                           options.max_tolerance, options.interpolation)
+        playback = None
+        if lower is not None and options.interpolation == "spline":
+            playback = _timing_playback(t, q_all[:, moving], lower[moving], upper[moving])
+        keys = refine_keys(t, np.degrees(q_all[:, moving]), keys, options.rms_tolerance,
+                           options.max_tolerance, options.interpolation, playback=playback)
     times = np.asarray(path.times, dtype=float)[keys] - float(path.times[0])
-    q = np.array(path.q[keys], dtype=float)
-    for a in (times, q, keys):
+    q = np.array(q_all[keys], dtype=float)
+    for a in (times, q, keys) + ((lower, upper) if lower is not None else ()):
         a.setflags(write=False)
     return KeyframeMotion(times=times, q=q, joint_names=tuple(path.joint_names), limbs=tuple(path.limbs),
                           source=source, robot=path.robot, indices=keys, frames=n,
-                          interpolation=options.interpolation)
-
+                          interpolation=options.interpolation, lower=lower, upper=upper)

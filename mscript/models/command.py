@@ -132,7 +132,7 @@ def model_from_demo(demo_path: str | Path, robot_name: str, using: str = "upper 
         raise MscriptError("key-frame extraction (mscript.keyframes) is not available") from None
     robot = load_robot(robot_name)
     path = retarget(read_demo(demo_path), robot, limbs_for(using), cache=Cache.default() if cache else None)
-    keys = extract_keyframes(path, source=str(demo_path))
+    keys = extract_keyframes(path, source=str(demo_path), position_limits=(robot.lower, robot.upper))
     return learn([keys], vigilance, gamma=gamma, lower=robot.lower, upper=robot.upper)
 
 

@@ -277,7 +277,7 @@ def _keys_of(robot, times: np.ndarray, q: np.ndarray, limbs, hold: bool, source:
     from mscript.keyframes.motion import PathView
 
     view = PathView(robot.name, t[idx], np.asarray(q, dtype=float)[idx], tuple(robot.joint_names), tuple(limbs))
-    motion = extract_keyframes(view, source=source)
+    motion = extract_keyframes(view, source=source, position_limits=(robot.lower, robot.upper))
     keys = idx[np.asarray(motion.indices, dtype=int)]
     return keys, motion.reconstruct(t)
 
