@@ -66,6 +66,24 @@ from mscript.validate import validate  # noqa: E402
 
 DEMOS = Path(__file__).resolve().parents[2] / "shared" / "demos" / "bandai1"
 CLIPS = {"punch": "dataset-1_punch_normal_001.bvh", "dance": "dataset-1_dance-short_normal_001.bvh"}
+#: Vigilance per clip, as a script would set it (``vigilance`` in the ``stochastic`` block). The
+#: 7.4 s punch has ~42 key frames: at the default 0.75 they fall into 3 postures (26, 15 and 1 key
+#: frames), a graph on which no walk keeps the verbatim limit and the learned frequencies both
+#: (TV 0.26, see ``--sweep``); 0.9 gives 5 postures. The 63 s dance keeps the default.
+VIGILANCE = {"punch": 0.9, "dance": DEFAULT_VIGILANCE}
+
+
+def _vigilance(text: str | None) -> dict[str, float]:
+    """``--vigilance``: one number for both clips, or ``punch=0.9,dance=0.75``."""
+    out = dict(VIGILANCE)
+    if text:
+        for part in text.split(","):
+            name, _, value = part.rpartition("=")
+            for clip in ([name] if name else list(out)):
+                if clip not in out:
+                    raise SystemExit(f"--vigilance: unknown clip '{clip}' (expected one of: {', '.join(out)})")
+                out[clip] = float(value)
+    return out
 SEEDS = range(20)
 DURATION = 60.0
 
@@ -188,15 +206,18 @@ def safety(keys, robot, vigilance: float, gamma: float, n: int) -> tuple[Counter
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--vigilance", type=float, default=DEFAULT_VIGILANCE)
+    ap.add_argument("--vigilance", default=None,
+                    help="one number for both clips, or per clip: punch=0.9,dance=0.75 (default: VIGILANCE)")
     ap.add_argument("--gamma", type=float, default=DEFAULT_GAMMA)
     ap.add_argument("--seeds-safety", type=int, default=100, help="seeds per clip for validation (0: skip)")
     ap.add_argument("--sweep", action="store_true", help="also print a vigilance x gamma table for both clips")
     args = ap.parse_args()
+    vigilance = _vigilance(args.vigilance)
 
     robot = load_robot("g1")
     cache = Cache.default()
-    print(f"g1, Gaussian ART vigilance {args.vigilance:g} (per-joint geometric mean), gamma {args.gamma:g} "
+    print(f"g1, Gaussian ART vigilance {', '.join(f'{k} {v:g}' for k, v in vigilance.items())} "
+          f"(per-joint geometric mean), gamma {args.gamma:g} "
           f"spreads; {len(SEEDS)} seeds x {DURATION:.0f} s")
     data = {}
     for name, file in CLIPS.items():
@@ -204,9 +225,9 @@ def main() -> int:
         keys = extract_keyframes(path, position_limits=(robot.lower, robot.upper))
         data[name] = (keys, path)
         print(f"\n{name} ({file}, {path.duration:.1f} s, {path.n_frames} frames)")
-        evaluate(name, keys, robot, args.vigilance, args.gamma)
+        evaluate(name, keys, robot, vigilance[name], args.gamma)
 
-    t = timing(data["dance"][1], robot, args.vigilance, args.gamma, cache)
+    t = timing(data["dance"][1], robot, vigilance["dance"], args.gamma, cache)
     budget = t["learn"] + t["generate"] + t["time_segment"] + t["sample"]
     print(f"\ndance, 60 s, one core, median of 5 (ms):")
     print(f"  key frames of the 63 s source: first extraction {t['keyframes'] * 1e3:.0f}, "
@@ -218,7 +239,7 @@ def main() -> int:
 
     if args.seeds_safety:
         for name, (keys, path) in data.items():
-            kinds, bad, unbalanced, per, stats = safety(keys, robot, args.vigilance, args.gamma, args.seeds_safety)
+            kinds, bad, unbalanced, per, stats = safety(keys, robot, vigilance[name], args.gamma, args.seeds_safety)
             limits_n = sum(v for k, v in kinds.items() if k in ("position", "velocity", "acceleration", "jerk"))
             print(f"{name}: {args.seeds_safety} seeds generated (clearance checks), timed and validated: "
                   f"{limits_n} limit violations, {kinds.get('collision', 0)} self-collisions "
