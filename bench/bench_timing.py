@@ -9,25 +9,31 @@ Per motion (a synthetic 60 s smooth walk at 30 Hz and as key frames every
   ``sample`` at 100 Hz, warm (imports excluded), default and fastest mode
   (target >= 50x);
 * default mode: output duration vs demonstrated;
-* fastest mode vs toppra's time-optimal duration for the same path and hard
-  velocity/acceleration limits, no jerk limit (target within 5%), on the
-  default grid and on the finer grid fastest mode plans on
-  (``refine_grid``); vs ``jerk_bound_duration`` (the same with the path's
-  own jerk ``q''' sd^3`` within the jerk limit: what the jerk limit alone
-  forces); and uniform time scaling / fastest (target >= 1.5x);
+* fastest mode vs the time-optimal duration for the same path and hard
+  velocity/acceleration limits, no jerk limit (target within 5%), on four
+  grids: toppra on the default grid, on the finer grid fastest mode plans on
+  (``refine_grid``), on toppra's own automatic grid, and mscript's
+  reachability pass on the default grid split 32 times ("converged": the
+  continuous optimum within ~0.3%, the lowest of the four); vs
+  ``jerk_bound_duration`` on that converged grid (the same with the path's
+  own jerk ``q''' sd^3`` within the jerk limit: about what the jerk limit
+  alone forces); and uniform time scaling / fastest (target >= 1.5x);
 * the rounds of the check-and-lower loop, default / fastest;
 * the worst limit ratio per kind (position: how far into the range; velocity,
   acceleration, jerk: reported states and finite differences), <= 1;
 * the largest distance from the output samples to the planned path (rad),
   measured geometrically (projection on a dense polyline of the path).
 
-Measured (docs/timing.md has the table; 2 cores under load): fastest mode
-0.94-1.04x toppra's optimum on 10 of the 11 motions, 1.075x on infinity
-(the jerk bound alone is 1.09x there); 1.01-1.11x the optimum on the refined
-grid; uniform / fastest 2.05-3.49x on the demos, 2.74x and 1.34x on the
-synthetic motions; default / demonstrated 1.00-1.15x except boxing and the
-dances (1.49-1.86x, velocity and acceleration bound); every worst ratio
-<= 1; path deviation <= 5.4e-05 rad.
+Measured (docs/timing.md has the table; 2 cores under load, ~20-35 s):
+fastest mode 1.021-1.088x the optimum on its refined grid on the demos
+(boxing 1.069, handshake 1.059, heart 1.078, infinity 1.070, introduce
+1.064, raise_left 1.088), 1.050-1.114x the converged optimum, 0.94-1.08x
+toppra's on the default grid; toppra on its own grid is 0.6-2.1% above the
+converged optimum and fails on raise_left; the jerk bound alone is
+1.007-1.045x the converged optimum; uniform / fastest 2.08-3.33x on the
+demos, 2.75x and 1.34x on the synthetic motions; default / demonstrated
+1.00-1.10x except boxing and the dances (1.41-1.75x, velocity and
+acceleration bound); every worst ratio <= 1; path deviation <= 3.7e-05 rad.
 """
 
 from __future__ import annotations
@@ -49,6 +55,11 @@ from mscript.robots import load_robot  # noqa: E402
 from mscript.timing import Limits, sample, time_segment, worst_ratios  # noqa: E402
 from mscript.timing.parameterize import (jerk_bound_duration, toppra_optimal_duration,  # noqa: E402
                                          uniform_scaling_duration)
+
+
+#: The converged reference: every grid interval split in this many (about 1 ms
+#: of demonstrated time on 30 Hz mocap; within 0.3% of 64 on the demos).
+CONVERGED_SPLIT = 32
 
 
 def smooth_walk(g1, limits, T=60.0, hz=30.0, amp=0.5, seed=0):
@@ -112,7 +123,12 @@ def run(name, q, t, limits, rate=100.0):
         opt_r = toppra_optimal_duration(q, t, limits, refined=True)
     except Exception:  # noqa: BLE001
         opt_r = toppra_optimal_duration(q, t, limits, solver="own", refined=True)
-    jb = jerk_bound_duration(q, t, limits)
+    try:
+        opt_a = toppra_optimal_duration(q, t, limits, automatic_grid=True)
+    except Exception:  # noqa: BLE001
+        opt_a = float("nan")
+    opt_c = toppra_optimal_duration(q, t, limits, solver="own", subdivide=CONVERGED_SPLIT)
+    jb = jerk_bound_duration(q, t, limits, subdivide=CONVERGED_SPLIT)
     uni = uniform_scaling_duration(q, t, limits)
     r = worst_ratios(traj, limits)
     rf = worst_ratios(traj_f, limits)
@@ -126,8 +142,10 @@ def run(name, q, t, limits, rate=100.0):
     print(f"  default : {traj.duration:7.2f} s ({traj.duration / demo:.3f}x demonstrated), "
           f"{len(seg.slowdowns)} slow-downs; stage {wall:.3f} s = {traj.duration / wall:.0f}x faster than the motion")
     print(f"  fastest : {traj_f.duration:7.2f} s; optimal ({opt_by}) {opt:.2f} s -> {traj_f.duration / opt:.3f}x "
-          f"(on fastest mode's refined grid {opt_r:.2f} s -> {traj_f.duration / opt_r:.3f}x); "
-          f"jerk bound {jb:.2f} s ({jb / opt:.2f}x optimal) -> {traj_f.duration / jb:.3f}x; "
+          f"(on fastest mode's refined grid {opt_r:.2f} s -> {traj_f.duration / opt_r:.3f}x; "
+          f"on toppra's automatic grid {opt_a:.2f} s -> {traj_f.duration / opt_a:.3f}x; "
+          f"converged {opt_c:.2f} s -> {traj_f.duration / opt_c:.3f}x); "
+          f"jerk bound {jb:.2f} s ({jb / opt_c:.3f}x converged) -> {traj_f.duration / jb:.3f}x; "
           f"uniform {uni:.2f} s -> {uni / traj_f.duration:.2f}x shorter; stage {wall_f:.3f} s "
           f"= {traj_f.duration / wall_f:.0f}x")
     print("  worst limit ratio (default / fastest): " + ", ".join(
@@ -135,8 +153,11 @@ def run(name, q, t, limits, rate=100.0):
     print(f"  largest distance from the path: {dev:.2e} / {dev_f:.2e} rad")
     return {"name": name, "speed": min(traj.duration / wall, traj_f.duration / wall_f),
             "default": traj.duration / demo, "opt": traj_f.duration / opt, "opt_r": traj_f.duration / opt_r,
+            "opt_a_cell": (f"{traj_f.duration / opt_a:.3f}" if 0.5 < opt_a / opt_c < 2.0
+                           else f"fails (toppra {opt_a:.1f} s)"),
+            "opt_c": traj_f.duration / opt_c,
             "jb": traj_f.duration / jb, "rounds": (seg.info["rounds"], seg_f.info["rounds"]),
-            "jb_opt": jb / opt, "uni": uni / traj_f.duration,
+            "jb_opt": jb / opt_c, "uni": uni / traj_f.duration,
             "worst": {k: max(r[k], rf[k]) for k in r}, "dev": max(dev, dev_f)}
 
 
@@ -167,13 +188,14 @@ def main() -> None:
             except Exception as exc:  # noqa: BLE001 - benchmark: report and go on
                 print(f"\n{path.stem}: skipped ({exc})")
     print("\n| motion | stage speed | default / demonstrated | fastest / toppra optimal | same, refined grid "
-          "| fastest / jerk bound | jerk bound / optimal | uniform / fastest | rounds | worst v / a / j | position "
-          "| path deviation (rad) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+          "| same, toppra's grid | same, converged | fastest / jerk bound | jerk bound / converged "
+          "| uniform / fastest | rounds | worst v / a / j | position | path deviation (rad) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         w = r["worst"]
-        print(f"| {r['name']} | {r['speed']:.0f}x | {r['default']:.3f} | {r['opt']:.3f} | {r['opt_r']:.3f} | {r['jb']:.3f} | "
-              f"{r['jb_opt']:.2f} | {r['uni']:.2f} | {r['rounds'][0]} / {r['rounds'][1]} | "
+        print(f"| {r['name']} | {r['speed']:.0f}x | {r['default']:.3f} | {r['opt']:.3f} | {r['opt_r']:.3f} | "
+              f"{r['opt_a_cell']} | {r['opt_c']:.3f} | {r['jb']:.3f} | "
+              f"{r['jb_opt']:.3f} | {r['uni']:.2f} | {r['rounds'][0]} / {r['rounds'][1]} | "
               f"{w['velocity']:.3f} / {w['acceleration']:.3f} / "
               f"{w['jerk']:.3f} | {w['position']:.4f} | {r['dev']:.1e} |")
 

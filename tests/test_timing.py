@@ -149,6 +149,24 @@ def test_own_reachability_matches_toppra(g1, limits):
     assert own == pytest.approx(ref, rel=5e-3)
 
 
+def test_converged_optimum_is_the_lowest_reference(g1, limits):
+    # the v/a optimum falls as the grid gets finer (a coarse grid holds d2s/dt2
+    # constant over each interval) and converges: 32 pieces per interval is
+    # within 0.3% of 64; toppra agrees on the same finer grid; no timing of
+    # fastest mode (nor toppra on its own grid) beats the converged optimum
+    for q, t in (jump_path(g1, limits)[:2], smooth_walk(g1, limits, T=6.0, seed=4)):
+        refined = toppra_optimal_duration(q, t, limits, solver="own", refined=True)
+        conv = toppra_optimal_duration(q, t, limits, solver="own", subdivide=32)
+        finer = toppra_optimal_duration(q, t, limits, solver="own", subdivide=64)
+        assert finer <= conv * (1 + 1e-9) and conv <= refined * (1 + 1e-9)
+        assert finer == pytest.approx(conv, rel=3e-3)
+        assert toppra_optimal_duration(q, t, limits, subdivide=4) == pytest.approx(
+            toppra_optimal_duration(q, t, limits, solver="own", subdivide=4), rel=5e-3)
+        assert toppra_optimal_duration(q, t, limits, automatic_grid=True) >= conv * 0.999
+        assert time_segment(q, t, limits, fastest=True).duration >= conv * 0.999
+        assert jerk_bound_duration(q, t, limits, subdivide=32) >= conv * (1 - 1e-9)
+
+
 def test_timing_imports_neither_toppra_nor_scipy_interpolate():
     code = ("import sys, numpy as np\n"
             "from mscript.robots import load_robot\n"
@@ -225,6 +243,40 @@ def test_demos_stay_on_path(g1, limits, name):
             fine = toppra_optimal_duration(jp.q, jp.times, limits, solver="own", refined=True)
             assert fine * 0.999 <= traj.duration <= fine * 1.15
             assert traj.duration <= opt * 1.05
+
+
+def test_gentle_lowering_is_shorter_and_inside(g1, limits):
+    # fastest mode lowers a failing window by half the factor each round
+    # (more rounds): on heart 2% shorter than full steps (measured 1.077 vs
+    # 1.098x the refined-grid optimum), every 100 Hz sample still inside
+    from pathlib import Path
+
+    from mscript.demos import read_demo
+    from mscript.retarget import retarget
+    from mscript.timing.parameterize import (ACCELERATION_SHARE, END_REFINEMENT, FASTEST_TEMPO_CAP,
+                                             MAX_GRID_STEP, VELOCITY_SHARE, _grid, _Path, smoothing_window)
+    from mscript.timing.pathtime import PathTimer, refine_grid
+
+    folder = Path(__file__).resolve().parents[1] / "library" / "demos"
+    jp = retarget(read_demo(folder / "heart.bvh"), g1)
+    q = np.clip(jp.q, limits.q_min, limits.q_max)
+    s = jp.times - jp.times[0]
+    path = _Path(s, q, limits)
+    cols = np.flatnonzero(np.ptp(q, axis=0) > 0)
+    grid = refine_grid(path, _grid(s, MAX_GRID_STEP, END_REFINEMENT), cols, limits.v_max[cols] * VELOCITY_SHARE,
+                       limits.a_max[cols] * ACCELERATION_SHARE, FASTEST_TEMPO_CAP)
+    out = {}
+    for gentle in (False, True):
+        timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, v_share=VELOCITY_SHARE,
+                          a_share=ACCELERATION_SHARE, sd_cap=FASTEST_TEMPO_CAP, window=smoothing_window(limits),
+                          cols=cols, gentle=gentle)
+        timer.refine(0.01)
+        r, _ = timer.ratios_at(0.01, np.arange(timer.n_samples(0.01) + 1))
+        assert r.max() <= 1.0
+        out[gentle] = timer.timing.duration
+    assert out[True] <= 0.99 * out[False]
+    seg = time_segment(jp.q, jp.times, limits, fastest=True)
+    assert seg.duration == out[True]
 
 
 def test_transition_rest_to_rest_shortest(g1, limits):

@@ -355,9 +355,17 @@ def uniform_scaling_duration(q, t_demo, limits: Limits, *, max_step: float = MAX
     return float(s[-1] / c)
 
 
+def _subdivide(grid: np.ndarray, k: int) -> np.ndarray:
+    """``grid`` with every interval split in ``k`` equal pieces."""
+    if k <= 1:
+        return grid
+    d = np.diff(grid)
+    return np.concatenate([(grid[:-1, None] + d[:, None] * (np.arange(k) / k)).ravel(), grid[-1:]])
+
+
 def toppra_optimal_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_GRID_STEP,
                             automatic_grid: bool = False, solver: str = "toppra",
-                            refined: bool = False) -> float:
+                            refined: bool = False, subdivide: int = 1) -> float:
     """The time-optimal duration (s) for the same path (the one
     :func:`time_segment` plays: the spline kept inside the position limits)
     under the hard velocity and acceleration limits (no margin, no jerk
@@ -367,7 +375,15 @@ def toppra_optimal_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_
     parametrizer; ``solver="own"`` uses mscript's reachability pass instead
     of toppra (same discretization, tested equal). ``refined`` uses the grid
     that fastest mode plans on (:func:`mscript.timing.pathtime.refine_grid`:
-    split where the acceleration between grid points would be missed)."""
+    split where the acceleration between grid points would be missed).
+    ``subdivide=k`` splits every grid interval in ``k`` more: the optimum
+    converges as the grid gets finer (a coarse grid holds ``d2s/dt2``
+    constant over each interval, which overstates the optimum); on the
+    bundled demos ``k = 32`` (about 1 ms of demonstrated time) is within 0.3%
+    of ``k = 64``: the continuous optimum, for all practical purposes.
+    ``automatic_grid`` returns the constant-``d2s/dt2`` duration of toppra's
+    profile on the grid toppra proposes (its spline parametrizer's duration
+    is unreliable: 64x on one demo)."""
     q = np.asarray(q, dtype=np.float64)
     s = np.asarray(t_demo, dtype=np.float64) - float(t_demo[0])
     path = _Path(s, q, limits)
@@ -377,6 +393,7 @@ def toppra_optimal_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_
         cols = cols if len(cols) else np.arange(1)
         grid = refine_grid(path, grid, cols, limits.v_max[cols] * VELOCITY_SHARE,
                            limits.a_max[cols] * ACCELERATION_SHARE, FASTEST_TEMPO_CAP)
+    grid = _subdivide(grid, int(subdivide))
     if solver == "own":
         n1 = len(grid)
         d1, d2 = path.derivatives(grid, (1, 2))
@@ -392,11 +409,15 @@ def toppra_optimal_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_
     if automatic_grid:
         cons = [constraint.JointVelocityConstraint(limits.v_max),
                 constraint.JointAccelerationConstraint(limits.a_max)]
-        inst = toppra.algorithm.TOPPRA(cons, path, solver_wrapper="seidel")
-        traj = inst.compute_trajectory(0.0, 0.0)
-        if traj is None:
+        cons.append(_tempo_constraint(FASTEST_TEMPO_CAP))
+        inst = toppra.algorithm.TOPPRA(cons, path, solver_wrapper="seidel", parametrizer="ParametrizeConstAccel")
+        inst.compute_parameterization(0.0, 0.0)
+        data = inst.problem_data
+        if data.return_code != toppra.algorithm.ParameterizationReturnCode.Ok or data.sd_vec is None:
             raise MscriptError("toppra found no time-optimal parameterization")
-        return float(traj.duration)
+        t, _ = _const_accel_times(np.asarray(data.gridpoints, dtype=np.float64),
+                                  np.asarray(data.sd_vec, dtype=np.float64).reshape(-1))
+        return float(t[-1])
     sd, _ = _toppra_solve(path, grid, limits.v_max, limits.a_max, FASTEST_TEMPO_CAP)
     if sd is None:
         raise MscriptError("toppra found no time-optimal parameterization")
@@ -404,18 +425,21 @@ def toppra_optimal_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_
     return float(t[-1])
 
 
-def jerk_bound_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_GRID_STEP) -> float:
+def jerk_bound_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_GRID_STEP,
+                        subdivide: int = 1) -> float:
     """What the jerk limit alone forces on this path (s): the time-optimal
     duration under the hard velocity and acceleration limits plus ``ds/dt <=
     (j_max / |q3|)^(1/3)`` at every grid point, i.e. the path's own jerk
     ``q3 sd^3`` (q3 = d3q/ds3) within the limit (the other jerk terms, which involve
     ``sdd`` and ``sddd``, left out). An estimate rather than a strict bound
     (the terms can cancel), but a jerk-limited timing that stays on the path
-    cannot be much shorter; on 30 Hz mocap it is 1.2-1.5x the plain optimum."""
+    cannot be much shorter. ``subdivide`` as in :func:`toppra_optimal_duration`
+    (``subdivide=32``: against the converged optimum, 1.01-1.04x on the
+    bundled demos on g1)."""
     q = np.asarray(q, dtype=np.float64)
     s = np.asarray(t_demo, dtype=np.float64) - float(t_demo[0])
     path = _Path(s, q, limits)
-    grid = _grid(s, max_step, END_REFINEMENT)
+    grid = _subdivide(_grid(s, max_step, END_REFINEMENT), int(subdivide))
     n1 = len(grid)
     d1, d2 = path.derivatives(grid, (1, 2))
     g0, g1 = grid[:-1], grid[1:]
@@ -502,7 +526,7 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
             grid = refine_grid(path, grid, cols, limits.v_max[cols] * VELOCITY_SHARE,
                                limits.a_max[cols] * ACCELERATION_SHARE, sd_cap)
         timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, v_share=VELOCITY_SHARE,
-                          a_share=ACCELERATION_SHARE, sd_cap=sd_cap, window=w, cols=cols)
+                          a_share=ACCELERATION_SHARE, sd_cap=sd_cap, window=w, cols=cols, gentle=fastest)
         timer.refine(1.0 / check_rate)
     except (ValueError, ArithmeticError, FloatingPointError) as exc:
         raise MscriptError(f"cannot time {what}: no jerk-limited timing found ({exc})"

@@ -742,6 +742,19 @@ LOWER_STEP = 0.97
 #: Most rounds of lowering local bounds before giving up.
 MAX_ROUNDS = 60
 
+#: Gentle lowering (fastest mode): each round takes only this power of the
+#: factor a failing ratio asks for, and at least :data:`GENTLE_STEP`. The
+#: factor assumes every term of the failing limit scales with ``ds/dt``; a
+#: sample's window also mixes in stretches that did not cause the failure, so
+#: the full factor over-lowers. Halfway steps need more rounds (fastest mode
+#: on the demos: 3-33 instead of 1-13) and leave the demos 0-2.1% shorter.
+GENTLE_POWER = 0.5
+GENTLE_STEP = 0.99
+
+#: Rounds of gentle lowering in one :meth:`PathTimer.refine`; then the full
+#: factors, with :data:`MAX_ROUNDS` more rounds (so it ends as before).
+GENTLE_ROUNDS = 30
+
 #: Samples either side of a changed stretch that a local re-check includes
 #: (the finite-difference stencils reach three samples).
 _STENCIL = 3
@@ -762,11 +775,14 @@ class PathTimer:
         cols: the joints that move (None: all); the others are constant along
             the path, so they can bind no limit and are left out of the
             profile and of the checks (:meth:`full` puts them back).
+        gentle: lower in smaller steps (:data:`GENTLE_POWER`): a shorter
+            timing for more rounds (fastest mode).
     """
 
     def __init__(self, path: QuinticPath, grid, v_max, a_max, j_max, *, v_share: float, a_share: float,
-                 sd_cap: float, window: float, cols=None):
+                 sd_cap: float, window: float, cols=None, gentle: bool = False):
         self.path = path
+        self.gentle = bool(gentle)
         self.grid = np.asarray(grid, float)
         cols = np.arange(path.dof) if cols is None else np.asarray(cols, dtype=np.int64)
         self.cols = cols
@@ -928,9 +944,10 @@ class PathTimer:
     # -- lowering
 
     def lower(self, times, ratios, pad: float, detect: float = HARD_TARGET,
-              target: float = CHECK_TARGET) -> bool:
+              target: float = CHECK_TARGET, power: float = 1.0, step: float = LOWER_STEP) -> bool:
         """Lower the bounds on the grid points under the windows of the samples
-        above ``detect``, towards ``target``; False if none is."""
+        above ``detect``, towards ``target`` (``power`` of the factor that
+        would get there, at least ``step``); False if none is."""
         bad = ratios > detect
         cols = np.flatnonzero(bad.any(axis=0))
         if len(cols) == 0:
@@ -944,11 +961,11 @@ class PathTimer:
         i0 = np.clip(np.searchsorted(tg, tt - self.w - pad, side="left") - 1, 0, n1 - 1)
         i1 = np.clip(np.searchsorted(tg, tt + pad, side="right"), 0, n1 - 1)
         rv, ra, rj = np.maximum(ratios[:, cols], 1e-300)
-        fv = np.where(rv > detect, np.minimum(LOWER_STEP, target / rv), 1.0)
-        fa = np.where(ra > detect, np.minimum(LOWER_STEP, target / ra), 1.0)
-        fj = np.where(rj > detect, np.minimum(LOWER_STEP, target / rj), 1.0)
-        fs = np.minimum(np.minimum(fv, np.sqrt(fa)), np.cbrt(fj))
-        fu = np.minimum(fa, fj ** (2.0 / 3.0))
+        fv = np.where(rv > detect, np.minimum(step, target / rv), 1.0)
+        fa = np.where(ra > detect, np.minimum(step, target / ra), 1.0)
+        fj = np.where(rj > detect, np.minimum(step, target / rj), 1.0)
+        fs = np.minimum(np.minimum(fv, np.sqrt(fa)), np.cbrt(fj)) ** power
+        fu = np.minimum(fa, fj ** (2.0 / 3.0)) ** power
         # every grid point of each failing sample's range gets the smallest factor
         length = i1 - i0 + 1
         start = np.repeat(np.cumsum(length) - length, length)
@@ -1000,12 +1017,15 @@ class PathTimer:
             return
         idx = None
         r0 = self.rounds
-        while self.rounds - r0 < MAX_ROUNDS:
+        gentle_rounds = GENTLE_ROUNDS if self.gentle else 0
+        while self.rounds - r0 < MAX_ROUNDS + gentle_rounds:
             full = idx is None
             if full:
                 idx = np.arange(self.n_samples(dt) + 1)
             r, states = self.ratios_at(dt, idx)
-            if not self.lower(idx * dt, r, 2 * dt):
+            gentle = self.rounds - r0 < gentle_rounds
+            step = (GENTLE_POWER, GENTLE_STEP) if gentle else (1.0, LOWER_STEP)
+            if not self.lower(idx * dt, r, 2 * dt, power=step[0], step=step[1]):
                 if full:
                     self._verified = (dt, self.timing, idx * dt, states)
                     return
@@ -1019,7 +1039,7 @@ class PathTimer:
         self._slow_all()
 
     def _slow_all(self) -> None:
-        raise ArithmeticError(f"the limit checks still fail after {MAX_ROUNDS} rounds")
+        raise ArithmeticError(f"the limit checks still fail after {self.rounds} rounds")
 
 
 #: Grid intervals are split until the acceleration the reachability pass
