@@ -37,6 +37,11 @@ p95 x1.00-1.22); against the bare reference it misses the mean on raise-up-both
 which "ref+ko" shows to be the keep-out's price. Talos misses on all seven clips
 (mean x1.11-4.25; its reference's own elbow error is 10-14 deg on five). Details and
 the before/after figures: docs/retargeting.md, "Measured".
+
+retarget-6 (2026-12-13, same machine, same load): the same outputs to solver tolerance,
+less overhead: CPU time of the G1 dance solve 1.38 s against 1.67-1.76 s for retarget-5
+(interleaved; ~46x real time); this script's xRT column (wall time) is too noisy on the
+shared machine to show it (docs/retargeting.md, "Speed, retarget-6").
 """
 
 from __future__ import annotations

@@ -417,3 +417,66 @@ def test_a_slow_bow_gives_a_smooth_arm_path(demos):
         assert d2.mean() < 0.6 and d2.max() < 15.0, side
         assert clear[side].min() > -0.03, side
         assert path.wrist_error[side].mean() < 0.25, side
+
+
+def test_bounded_qp_with_inert_rows_on_some_frames_matches_a_generic_solver():
+    """Frames whose constraint rows are all zero (``b > 0``: inert) are skipped by the rows'
+    products; the answer is still the true optimum of the constrained QP."""
+    from scipy.optimize import minimize
+    from mscript.retarget.bounded import bounded_qp
+
+    rng = np.random.default_rng(11)
+    n, k, m = 24, 3, 2
+    y = np.cumsum(rng.normal(size=(n, k)) * 0.2, axis=0)
+    B = rng.normal(size=(n, k, k))
+    H = np.einsum("tij,tkj->tik", B, B) + 0.1 * np.eye(k)
+    g = rng.normal(size=(n, k)) * 0.1
+    step = np.full((n - 1, k), 0.15)
+    lo, hi = y.min(axis=0) + 0.1, y.max(axis=0) - 0.1
+    y = np.clip(y, lo, hi)
+    w = np.full((n - 2, k), 0.5)
+    A = rng.normal(size=(n, m, k))
+    A[::3] = 0.0                                        # inert frames
+    A[1, 1] = 0.0                                       # and one inert row in an active frame
+    b = np.abs(rng.normal(size=(n, m))) * 0.05 + 0.02
+    d = bounded_qp(H, g, y, lo, hi, step, smooth=w, rows=(A, b), tol=1e-10)
+
+    def f(v):
+        dd = v.reshape(n, k)
+        e = (y + dd)[:-2] - 2 * (y + dd)[1:-1] + (y + dd)[2:]
+        return 0.5 * np.einsum("ti,tij,tj->", dd, H, dd) - np.sum(g * dd) + 0.5 * np.sum(w * e * e)
+
+    cons = [{"type": "ineq", "fun": lambda v, s=s: step.ravel() - s * np.diff(y + v.reshape(n, k), axis=0).ravel()}
+            for s in (1.0, -1.0)]
+    cons.append({"type": "ineq", "fun": lambda v: (b - np.einsum("tmk,tk->tm", A, v.reshape(n, k))).ravel()})
+    ref = minimize(f, np.zeros(n * k), constraints=cons, bounds=list(zip((lo - y).ravel(), (hi - y).ravel())),
+                   method="SLSQP", options={"maxiter": 1000, "ftol": 1e-14})
+    assert np.all(np.einsum("tmk,tk->tm", A, d) <= b + 1e-7)
+    assert ref.success and f(d.ravel()) <= ref.fun + 1e-7
+    assert np.abs(d - ref.x.reshape(n, k)).max() < 1e-4
+
+
+def test_batched_polish_matches_the_per_frame_polish():
+    """The keep-out re-solve and the first frame's multi-start search polish many postures
+    at once (:func:`_polish_batch`); each row is the per-posture Levenberg-Marquardt of
+    :func:`_polish` (Pinocchio), to round-off, keep-out rows included."""
+    from mscript.retarget.ik import _BATCH, _polish, _polish_batch, _starts
+
+    g1 = load_robot("g1")
+    options = RetargetOptions()
+    problem = arm_problem(g1, "left")
+    wrist, elbow = problem.targets(_through_the_torso(g1))          # the hand swept through the torso
+    m = max(_BATCH, 12)
+    frames = np.linspace(0, len(wrist) - 1, m).astype(int)
+    q0 = _starts(problem, m, 4)
+    q0[0] = problem.standing
+    elbow_pts = problem.elbow_points(elbow[frames])
+    q, cost = _polish_batch(problem, q0, wrist[frames], elbow_pts, options, 12)
+    inside = 0
+    for i in range(m):
+        qi, ci = _polish(problem, q0[i].copy(), wrist[frames[i]], elbow_pts[i], options, 12)
+        assert np.allclose(q[i], qi, atol=1e-8) and abs(cost[i] - ci) < 1e-10
+        r, _ = problem.augmented(qi, wrist[frames[i]], elbow_pts[i], options.elbow_weight)
+        inside += bool(np.any(r[6:] != 0.0))
+    assert inside >= 2                                  # the keep-out rows took part
+    assert np.all(q >= problem.lower) and np.all(q <= problem.upper)

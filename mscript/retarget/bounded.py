@@ -35,7 +35,9 @@ forward-clamped; the QP itself uses the bound shrunk by a relative 1e-9.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_solve_banded, cholesky_banded
+from scipy.linalg.blas import dsbmv as _dsbmv
+from scipy.linalg.lapack import dpbtrf as _dpbtrf
+from scipy.linalg.lapack import dpbtrs as _dpbtrs
 from scipy.linalg.lapack import dpttrf, dpttrs
 
 __all__ = ["bounded_qp", "best_bounded_path", "bounded_windows", "clamp_forward", "clamp_zero_phase", "MARGIN"]
@@ -76,20 +78,9 @@ def clamp_zero_phase(x: np.ndarray, lower, upper, step: np.ndarray) -> np.ndarra
     return 0.5 * (f + b)
 
 
-_SGN = np.array([1.0, -1.0])[:, None, None]
-
-
-def _gt(vp: np.ndarray, vq: np.ndarray) -> np.ndarray:
-    """``G^T [vp; vq]`` for ``G = [D; -D; I; -I]`` (D: forward differences in time)."""
-    w = vp[0] - vp[1]
-    out = vq[0] - vq[1]
-    out[1:] += w
-    out[:-1] -= w
-    return out
-
-
 def _max_step(s: np.ndarray, ds: np.ndarray) -> float:
-    r = float(np.max(-ds / s)) if s.size else 0.0
+    """The largest ``a <= 1`` with ``s + a ds >= 0`` (``s > 0``)."""
+    r = -float(np.min(ds / s)) if s.size else 0.0
     return 1.0 if r <= 1.0 else 1.0 / r
 
 
@@ -123,6 +114,11 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
             ``A_t d_t <= b_t`` per frame (block ``H``; a zero row with ``b > 0`` is inert).
     Returns:
         ``(n, k)`` the (approximately optimal, approximately feasible) offset ``d``.
+
+    All slacks and multipliers live in one flat vector each (``[step+, step-, upper, lower,
+    rows]``), so that each interior-point operation is one numpy call; the rows' terms are
+    computed only on the frames where ``A`` is not zero (elsewhere they are exactly zero);
+    the Newton matrix is factored by LAPACK ``dpbtrf`` (``dpttrf`` for diagonal ``H``).
     """
     n, k = y.shape
     if smooth is not None and (n < 3 or not np.any(smooth)):
@@ -137,38 +133,66 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
     upper = np.broadcast_to(upper, (n, k))
     diag = H.ndim == 2
     N = n * k
+    P = (n - 1) * k                                          # step rows per sign
+    Q = N                                                    # box rows per sign
     dy = y[1:] - y[:-1]
-    hp = np.stack((step - dy, step + dy))                  # D d <= step - D y ; -D d <= step + D y
-    hq = np.stack((upper - y, y - lower))                  # d <= upper - y ; -d <= y - lower
-    d = np.clip(y, lower, upper) - y
-    scale = 0.1 * max(float(np.max(step)) if step.size else 0.1, 1e-9)
-    dd = d[1:] - d[:-1]
-    sp = np.maximum(hp - dd * _SGN, scale)
-    sq = np.maximum(hq - d * _SGN, scale)
-    zp = np.full_like(sp, 1.0)
-    zq = np.full_like(sq, 1.0)
-    m = sp.size + sq.size
+    parts = [(step - dy).ravel(), (step + dy).ravel(), (upper - y).ravel(), (y - lower).ravel()]
+    na = 0
     if rows is not None:
         A, b = rows
-        sa = np.maximum(b - np.einsum("tmk,tk->tm", A, d), scale)
-        za = np.ones_like(sa)
-        m += sa.size
-        AT = np.ascontiguousarray(A.transpose(0, 2, 1))
-        amul = lambda v: np.matmul(A, v[:, :, None])[:, :, 0]  # noqa: E731
-        atmul = lambda v: np.matmul(AT, v[:, :, None])[:, :, 0]  # noqa: E731
+        mr = A.shape[1]
+        act = np.flatnonzero(np.any(A != 0.0, axis=(1, 2)))  # frames whose rows are not all zero
+        na = len(act)
+        A_act = np.ascontiguousarray(A[act])
+        AT_act = np.ascontiguousarray(A_act.transpose(0, 2, 1))
+        parts.append(np.asarray(b, dtype=float).ravel())
+    h = np.concatenate(parts)
+    M = h.size
+    o_q = 2 * P
+    o_a = 2 * P + 2 * Q
+
+    def G(v: np.ndarray) -> np.ndarray:
+        """``G v`` (flat) for ``(n, k)`` ``v``: ``[D v; -D v; v; -v; A v]``."""
+        out = np.empty(M)
+        op = out[:o_q].reshape(2, n - 1, k)
+        np.subtract(v[1:], v[:-1], out=op[0])
+        np.negative(op[0], out=op[1])
+        oq = out[o_q:o_a].reshape(2, n, k)
+        oq[0] = v
+        np.negative(v, out=oq[1])
+        if rows is not None:
+            oa = out[o_a:].reshape(n, mr)
+            oa[:] = 0.0
+            if na:
+                oa[act] = np.matmul(A_act, v[act][:, :, None])[:, :, 0]
+        return out
+
+    def GT(t: np.ndarray) -> np.ndarray:
+        """``G^T t`` ``(n, k)`` for flat ``t``."""
+        tp = t[:o_q].reshape(2, n - 1, k)
+        tq = t[o_q:o_a].reshape(2, n, k)
+        w = tp[0] - tp[1]
+        out = tq[0] - tq[1]
+        out[1:] += w
+        out[:-1] -= w
+        if na:
+            out[act] += np.matmul(AT_act, t[o_a:].reshape(n, mr)[act][:, :, None])[:, :, 0]
+        return out
+
+    d = np.clip(y, lower, upper) - y
+    scale = 0.1 * max(float(np.max(step)) if step.size else 0.1, 1e-9)
+    s = np.maximum(h - G(d), scale)
+    z = np.ones(M)
     if diag:
         Hd = H
         hmul = lambda v: Hd * v  # noqa: E731
     else:
-        Hband = np.zeros((k, n, k))                         # Hband[o, t, j] = H_t[j + o, j]
+        bw = k if smooth is None else 2 * k                  # bandwidth of the Newton matrix
+        base = np.zeros((bw + 1, N))                         # H (+ S) in LAPACK lower band storage
+        bv = base[:k].reshape(k, n, k)                       # base[o, t k + j] = H_t[j + o, j]
         for o in range(k):
-            Hband[o, :, : k - o] = np.diagonal(H, offset=-o, axis1=1, axis2=2)
-        off = np.zeros((n, k))                              # offset k: same joint, next frame
-        if smooth is None:
-            ab = np.zeros((k + 1, N))
-            hmul = lambda v: np.einsum("tij,tj->ti", H, v)  # noqa: E731
-            s_off1 = 0.0
-        else:
+            bv[o, :, : k - o] = np.diagonal(H, offset=-o, axis1=1, axis2=2)
+        if smooth is not None:
             # S = D2^T W D2 per joint: diagonal, offset k (next frame) and 2k (frame after)
             w = smooth
             s_diag = np.zeros((n, k))
@@ -178,111 +202,89 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
             s_off1 = np.zeros((n, k))
             s_off1[:-2] -= 2.0 * w
             s_off1[1:-1] -= 2.0 * w
-            s_off2 = np.zeros((n, k))
-            s_off2[:-2] = w
-            Hband[0] += s_diag
-            ab = np.zeros((2 * k + 1, N))
-            ab[2 * k] = s_off2.reshape(N)
-            hmul = lambda v: np.einsum("tij,tj->ti", H, v) + _second_difference(v, w)  # noqa: E731
-        ab[1:k] = Hband[1:].reshape(k - 1, N)
+            bv[0] += s_diag
+            base[k] = s_off1.reshape(N)
+            base[2 * k].reshape(n, k)[:-2] = w
+        hmul = lambda v: _dsbmv(bw, 1.0, base, v.reshape(N), lower=1).reshape(n, k)  # noqa: E731
+        if na:
+            # the rows' (k, k) blocks sum_m wa_m a_m a_m^T, lower band entries (offset o, column j)
+            po, pj = np.array([(o, j) for o in range(k) for j in range(k - o)]).T
+            AA = A_act[:, :, pj + po] * A_act[:, :, pj]     # (na, m, pairs)
+            AAT = np.ascontiguousarray(AA.transpose(0, 2, 1))
+            nd = k                                           # the first k pairs are the diagonal
     for _ in range(max_iter):
-        rd = hmul(d) - g + _gt(zp, zq)
-        dd = d[1:] - d[:-1]
-        rpp = dd * _SGN + sp - hp
-        rpq = d * _SGN + sq - hq
-        mu = (np.vdot(sp, zp) + np.vdot(sq, zq)) / m
-        ra_max = 0.0
-        if rows is not None:
-            rd += atmul(za)
-            rpa = amul(d) + sa - b
-            mu += np.vdot(sa, za) / m
-            ra_max = np.abs(rpa).max()
-        if mu < tol * 1e-2 and max(np.abs(rpq).max(), np.abs(rpp).max() if rpp.size else 0.0, ra_max) < tol \
-                and np.abs(rd).max() < tol:
+        rd = hmul(d) - g + GT(z)
+        rp = G(d)
+        rp += s
+        rp -= h
+        mu = np.dot(s, z) / M
+        if mu < tol * 1e-2 and np.abs(rp).max() < tol and np.abs(rd).max() < tol:
             break
-        wp, wq = zp / sp, zq / sq
+        wv = z / s
+        wp = wv[:o_q].reshape(2, n - 1, k)
+        wq = wv[o_q:o_a].reshape(2, n, k)
         a = wp[0] + wp[1]
         dia = wq[0] + wq[1]
         dia[1:] += a
         dia[:-1] += a
-        try:
-            if diag:
-                dia += Hd
-                e = np.zeros((k, n))
-                e[:, :-1] = -a.T
-                fd, fe, info = dpttrf(dia.T.reshape(N), e.reshape(N)[:-1])
-                if info != 0:
-                    break
-                solve = lambda r: dpttrs(fd, fe, r.T.reshape(N))[0].reshape(k, n).T  # noqa: E731
-            else:
-                if rows is not None:
-                    Ma = np.matmul(AT * (za / sa)[:, None, :], A)
-                    for o in range(1, k):
-                        ab[o, :] = (Hband[o] + _lower_diagonal(Ma, o)).reshape(N)
-                    dia = dia + np.diagonal(Ma, axis1=1, axis2=2)
-                ab[0] = (dia + Hband[0]).reshape(N)
-                off[:-1] = -a
-                ab[k] = (off + s_off1).reshape(N)
-                L = cholesky_banded(ab, lower=True, check_finite=False)
-                solve = lambda r: cho_solve_banded((L, True), r.reshape(N), check_finite=False).reshape(n, k)  # noqa: E731
-        except np.linalg.LinAlgError:
-            break
+        if diag:
+            dia += Hd
+            e = np.zeros((k, n))
+            e[:, :-1] = -a.T
+            fd, fe, info = dpttrf(dia.T.reshape(N), e.reshape(N)[:-1])
+            if info != 0:
+                break
+            solve = lambda r: dpttrs(fd, fe, r.T.reshape(N))[0].reshape(k, n).T  # noqa: E731
+        else:
+            ab = base.copy()
+            if na:
+                band = np.matmul(AAT, wv[o_a:].reshape(n, mr)[act][:, :, None])[:, :, 0]   # (na, pairs)
+                dia[act] += band[:, :nd]
+                abv = ab[:k].reshape(k, n, k)
+                abv[po[None, nd:], act[:, None], pj[None, nd:]] += band[:, nd:]
+            ab[0] += dia.reshape(N)
+            ab[k].reshape(n, k)[:-1] -= a
+            L, info = _dpbtrf(ab, lower=1, overwrite_ab=1)
+            if info != 0:
+                break
+            solve = lambda r: _dpbtrs(L, r.reshape(N), lower=1)[0].reshape(n, k)  # noqa: E731
+        zrp = z * rp
 
-        def newton(rcp, rcq, rca=None):
-            rhs = -rd - _gt((zp * rpp - rcp) / sp, (zq * rpq - rcq) / sq)
-            if rows is not None:
-                rhs -= atmul((za * rpa - rca) / sa)
-            dx = solve(rhs)
-            ddx = dx[1:] - dx[:-1]
-            dsp = -rpp - ddx * _SGN
-            dsq = -rpq - dx * _SGN
-            out = [dx, dsp, dsq, (-rcp - zp * dsp) / sp, (-rcq - zq * dsq) / sq]
-            if rows is not None:
-                dsa = -rpa - amul(dx)
-                out += [dsa, (-rca - za * dsa) / sa]
-            return out
+        def newton(rc):
+            t = zrp - rc
+            t /= s
+            dx = solve(-rd - GT(t))
+            ds = G(dx)
+            ds += rp
+            np.negative(ds, out=ds)
+            dz = z * ds
+            dz += rc
+            dz /= s
+            np.negative(dz, out=dz)
+            return dx, ds, dz
 
         # predictor (affine scaling), then Mehrotra's corrector
-        if rows is None:
-            _, dsp, dsq, dzp, dzq = newton(sp * zp, sq * zq)
-            ap = min(_max_step(sp, dsp), _max_step(sq, dsq))
-            ad = min(_max_step(zp, dzp), _max_step(zq, dzq))
-            mu_aff = (np.vdot(sp + ap * dsp, zp + ad * dzp) + np.vdot(sq + ap * dsq, zq + ad * dzq)) / m
-            sm = (mu_aff / mu) ** 3 * mu
-            dx, dsp, dsq, dzp, dzq = newton(sp * zp + dsp * dzp - sm, sq * zq + dsq * dzq - sm)
-            ap = min(1.0, 0.995 * min(_max_step(sp, dsp), _max_step(sq, dsq)))
-            ad = min(1.0, 0.995 * min(_max_step(zp, dzp), _max_step(zq, dzq)))
-        else:
-            _, dsp, dsq, dzp, dzq, dsa, dza = newton(sp * zp, sq * zq, sa * za)
-            ap = min(_max_step(sp, dsp), _max_step(sq, dsq), _max_step(sa, dsa))
-            ad = min(_max_step(zp, dzp), _max_step(zq, dzq), _max_step(za, dza))
-            mu_aff = (np.vdot(sp + ap * dsp, zp + ad * dzp) + np.vdot(sq + ap * dsq, zq + ad * dzq)
-                      + np.vdot(sa + ap * dsa, za + ad * dza)) / m
-            sm = (mu_aff / mu) ** 3 * mu
-            dx, dsp, dsq, dzp, dzq, dsa, dza = newton(sp * zp + dsp * dzp - sm, sq * zq + dsq * dzq - sm,
-                                                      sa * za + dsa * dza - sm)
-            ap = min(1.0, 0.995 * min(_max_step(sp, dsp), _max_step(sq, dsq), _max_step(sa, dsa)))
-            ad = min(1.0, 0.995 * min(_max_step(zp, dzp), _max_step(zq, dzq), _max_step(za, dza)))
-            if not (np.isfinite(dsa).all() and np.isfinite(dza).all()):
-                break
-            sa = sa + ap * dsa
-            za = za + ad * dza
-        if not (np.isfinite(dx).all() and np.isfinite(ap) and np.isfinite(ad)):
+        sz = s * z
+        _, ds, dz = newton(sz)
+        ap = _max_step(s, ds)
+        ad = _max_step(z, dz)
+        mu_aff = np.dot(s + ap * ds, z + ad * dz) / M
+        sm = (mu_aff / mu) ** 3 * mu
+        ds *= dz
+        ds += sz
+        ds -= sm
+        dx, ds, dz = newton(ds)
+        ap = min(1.0, 0.995 * _max_step(s, ds))
+        ad = min(1.0, 0.995 * _max_step(z, dz))
+        # (one dot product is finite only if ds and dz are; ds includes G dx)
+        if not (np.isfinite(ap) and np.isfinite(ad) and np.isfinite(np.dot(ds, dz))):
             break                                            # numerical breakdown: keep the last iterate
         d = d + ap * dx
-        sp = sp + ap * dsp
-        sq = sq + ap * dsq
-        zp = zp + ad * dzp
-        zq = zq + ad * dzq
+        ds *= ap
+        s += ds
+        dz *= ad
+        z += dz
     return d
-
-
-def _lower_diagonal(M: np.ndarray, o: int) -> np.ndarray:
-    """``(n, k)`` band row ``o`` of blocks ``M`` ``(n, k, k)``: ``out[t, j] = M_t[j + o, j]`` (0 past the end)."""
-    n, k, _ = M.shape
-    out = np.zeros((n, k))
-    out[:, : k - o] = np.diagonal(M, offset=-o, axis1=1, axis2=2)
-    return out
 
 
 def _runs(mask: np.ndarray) -> np.ndarray:

@@ -506,15 +506,80 @@ def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.solve(A, b)
 
 
+#: Fewer problems than this are polished one by one (Pinocchio per call beats the
+#: vectorized kinematics' overhead on a few rows).
+_BATCH = 6
+
+
+def _polish_batch(problem: ArmProblem, q: np.ndarray, wrist: np.ndarray, elbow_pts: np.ndarray,
+                  options: RetargetOptions, iterations: int,
+                  volumes: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_polish` for ``m`` independent problems at once: starts ``q`` ``(m, k)``, targets
+    ``wrist`` and ``elbow_pts`` ``(m, 3)``, keep-out end points ``volumes`` ``(m, V, 3)`` each
+    (None: the standing ones); returns ``(m, k)`` postures and ``(m,)`` costs.
+
+    Each row runs the same Levenberg-Marquardt iteration (accept/reject, its own damping,
+    its own stop) as :func:`_polish`; the residuals and Jacobians are :func:`_linearize`'s
+    (vectorized over the rows, equal to :meth:`ArmProblem.augmented` to round-off)."""
+    q = np.array(q, dtype=float)
+    m, k = q.shape
+    if m < _BATCH:
+        out = [_polish(problem, q[i], wrist[i], elbow_pts[i], options, iterations,
+                       *((None, None) if volumes is None else (volumes[0][i], volumes[1][i]))) for i in range(m)]
+        return (np.array([o[0] for o in out]).reshape(m, k), np.array([o[1] for o in out]))
+    lo, hi = problem.lower, problem.upper
+    w = options.elbow_weight
+    R = problem.n_rows
+    r = np.zeros((m, R))
+    J = np.zeros((m, R, k))
+    rows = np.arange(m)
+    _linearize(problem, q, rows, wrist, elbow_pts, w, volumes, r, J)
+    cost = np.einsum("mr,mr->m", r, r)
+    lam = np.full(m, float(options.damping))
+    live = np.ones(m, dtype=bool)
+    eye = np.eye(k)
+    for _ in range(iterations):
+        idx = np.flatnonzero(live)
+        if not idx.size:
+            break
+        Ji, ri = J[idx], r[idx]
+        Jt = Ji.transpose(0, 2, 1)
+        step = np.linalg.solve(Jt @ Ji + lam[idx, None, None] * eye, (Jt @ ri[:, :, None]))[:, :, 0]
+        cand = (q[idx] + step).clip(lo, hi)
+        r2 = np.zeros((len(idx), R))
+        J2 = np.zeros((len(idx), R, k))
+        vols = None if volumes is None else (volumes[0][idx], volumes[1][idx])
+        _linearize(problem, cand, np.arange(len(idx)), wrist[idx], elbow_pts[idx], w, vols, r2, J2)
+        c2 = np.einsum("mr,mr->m", r2, r2)
+        ok = c2 < cost[idx]
+        acc = idx[ok]
+        done = cost[acc] - c2[ok] < 1e-10
+        q[acc], r[acc], J[acc], cost[acc] = cand[ok], r2[ok], J2[ok], c2[ok]
+        lam[acc] = np.maximum(lam[acc] * 0.3, 1e-7)
+        live[acc[done]] = False
+        rej = idx[~ok]
+        lam[rej] *= 10.0
+        live[rej[lam[rej] > 1e3]] = False
+    return q, cost
+
+
 def _global(problem: ArmProblem, starts: np.ndarray, wrist: np.ndarray, elbow_point: np.ndarray,
             options: RetargetOptions, iterations: int, vol_a: np.ndarray | None = None,
             vol_b: np.ndarray | None = None) -> tuple[np.ndarray, float]:
-    """Best of :func:`_polish` from every start ``(m, k)``."""
+    """Best of :func:`_polish` from every start ``(m, k)`` (all at once: :func:`_polish_batch`)."""
+    starts = np.asarray(starts, dtype=float)
+    m = len(starts)
+    volumes = None
+    if vol_a is not None or vol_b is not None:
+        va = problem.vol_a if vol_a is None else vol_a
+        vb = problem.vol_b if vol_b is None else vol_b
+        volumes = (np.broadcast_to(va, (m,) + va.shape), np.broadcast_to(vb, (m,) + vb.shape))
+    qs, costs = _polish_batch(problem, starts, np.broadcast_to(wrist, (m, 3)),
+                              np.broadcast_to(elbow_point, (m, 3)), options, iterations, volumes)
     best, best_cost = starts[0], np.inf
-    for q0 in starts:
-        q, cost = _polish(problem, np.array(q0), wrist, elbow_point, options, iterations, vol_a, vol_b)
+    for q, cost in zip(qs, costs):
         if cost < best_cost - 1e-12:
-            best, best_cost = q, cost
+            best, best_cost = q, float(cost)
     return best, best_cost
 
 
@@ -568,7 +633,7 @@ class _Chain:
             R[j] = Rp @ rot
             W[j] = Rp @ a
         fj = self.frame_joint
-        pos = P[fj].transpose(1, 0, 2) + np.einsum("fmij,fj->mfi", R[fj], self.frame_pos)
+        pos = (P[fj] + (R[fj] @ self.frame_pos[:, None, :, None])[..., 0]).transpose(1, 0, 2)
         if not jacobians:
             return pos, None
         # column i of frame f: w_i x (p_f - o_i) where joint i supports f
@@ -686,27 +751,32 @@ def _linearize(problem: ArmProblem, q: np.ndarray, frames: np.ndarray, wrist: np
     J[frames, 3:6] = jac[:, 1] * we
     if cps:
         # nearest point of every segment to every control point, (nf, P, V): the same
-        # arithmetic as ArmProblem.augmented, vectorized over frames
+        # arithmetic as ArmProblem.augmented, vectorized over frames, one coordinate at a
+        # time (contiguous (nf, P, V) arrays instead of strided (nf, P, V, 3) ones)
         if volumes is None:
-            va, ab, den = problem._segments
-            va, ab, den = va[None, None], ab[None, None], den[None, None]
+            va, ab, den = problem._segments                          # (V, 3), (V, 3), (V,)
+            vac = [va[:, i] for i in range(3)]
+            abc = [ab[:, i] for i in range(3)]
         else:
-            va = volumes[0][frames][:, None]
-            ab = volumes[1][frames][:, None] - va
-            den = np.maximum(_dot3(ab, ab), 1e-18)
-        ap = pos[:, 3:, None, :] - va
-        sc = (_dot3(ap, ab) / den).clip(0.0, 1.0)
-        diff = ap - sc[..., None] * ab
-        dist = np.sqrt(_dot3(diff, diff))
+            va = volumes[0][frames]                                  # (nf, V, 3)
+            ab = volumes[1][frames] - va
+            den = np.maximum(_dot3(ab, ab), 1e-18)[:, None, :]
+            vac = [va[:, None, :, i] for i in range(3)]
+            abc = [ab[:, None, :, i] for i in range(3)]
+        pc = pos[:, 3:]
+        ap = [pc[:, :, i, None] - vac[i] for i in range(3)]
+        sc = ((ap[0] * abc[0] + ap[1] * abc[1] + ap[2] * abc[2]) / den).clip(0.0, 1.0)
+        diff = [ap[i] - sc * abc[i] for i in range(3)]
+        dist = np.sqrt(diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2])
         c = dist - problem.vol_radius - problem._cp_offset[:, None]
-        j = c.argmin(axis=2)                                         # nearest volume, (nf, P)
-        ci = np.take_along_axis(c, j[:, :, None], axis=2)[:, :, 0]
+        j = c.argmin(axis=2)[:, :, None]                             # nearest volume, (nf, P, 1)
+        ci = np.take_along_axis(c, j, axis=2)[:, :, 0]
         on = ci < within
         if force is not None:
             on |= force[frames]
         wk = KEEPOUT_WEIGHT / length
-        dj = np.take_along_axis(diff, j[:, :, None, None], axis=2)[:, :, 0]        # (nf, P, 3)
-        nj = np.take_along_axis(dist, j[:, :, None], axis=2)[:, :, 0]
+        dj = np.stack([np.take_along_axis(diff[i], j, axis=2)[:, :, 0] for i in range(3)], axis=2)  # (nf, P, 3)
+        nj = np.take_along_axis(dist, j, axis=2)[:, :, 0]
         nrm = dj / np.maximum(nj, 1e-12)[:, :, None]
         rows = np.where(on, -wk * ci, 0.0)
         jrows = wk * np.einsum("fpi,fpik->fpk", nrm, jac[:, 3:]) * on[:, :, None]
@@ -715,7 +785,8 @@ def _linearize(problem: ArmProblem, q: np.ndarray, frames: np.ndarray, wrist: np
 
 
 def _keepout_fix(problem: ArmProblem, ideal: np.ndarray, Js: np.ndarray, rs: np.ndarray, pts: np.ndarray,
-                 wrist: np.ndarray, elbow_pts: np.ndarray, volumes, options: RetargetOptions) -> np.ndarray:
+                 wrist: np.ndarray, elbow_pts: np.ndarray, volumes, options: RetargetOptions,
+                 clear: np.ndarray | None = None) -> np.ndarray:
     """Re-solve, in time order, the ideal path's frames where a control point comes within
     ``margin + KEEPOUT_BUFFER`` of a volume, with the keep-out rows (in place); returns those frames.
 
@@ -723,22 +794,36 @@ def _keepout_fix(problem: ArmProblem, ideal: np.ndarray, Js: np.ndarray, rs: np.
     the arm slides along the volume's surface instead of through it; entering a run, also
     from its own (unconstrained) posture, which wins only below :data:`KEEPOUT_SWITCH`
     times the cost (hysteresis: no flip between two similar solutions)."""
-    near = np.flatnonzero(_min_clearance(problem, pts, volumes) < KEEPOUT_BUFFER)
+    if clear is None:
+        clear = _min_clearance(problem, pts, volumes)
+    close = clear < KEEPOUT_BUFFER
+    near = np.flatnonzero(close)
+    if not near.size:
+        return near
     iters = options.iterations + 1
-    prev = -2
-    for t in near:
-        va, vb = _volumes_of(problem, volumes, t)
-        # inside a run, the previous (re-solved) frame is the start; entering one, also its own posture
-        if t == 0 or prev == t - 1:
-            q, _ = _polish(problem, ideal[max(t - 1, 0)].copy(), wrist[t], elbow_pts[t], options, iters, va, vb)
+    # the runs are independent (the frame before a run is not re-solved): frame j of every
+    # run at once, in time order within each run
+    runs = _runs(close)
+    lens = runs[:, 1] - runs[:, 0]
+    for j in range(int(lens.max())):
+        t = runs[lens > j, 0] + j
+        if j == 0:
+            # entering a run: continue from the previous frame unless the frame's own posture
+            # is much better (the first frame of the clip: its own posture only)
+            two = t[t > 0]
+            frames = np.concatenate((t, two))
+            q0 = np.concatenate((ideal[np.maximum(t - 1, 0)], ideal[two]))
         else:
-            # entering a run: continue from the previous frame unless its own posture is much better
-            q, c = _polish(problem, ideal[t - 1].copy(), wrist[t], elbow_pts[t], options, iters, va, vb)
-            q2, c2 = _polish(problem, ideal[t].copy(), wrist[t], elbow_pts[t], options, iters, va, vb)
-            if c2 < KEEPOUT_SWITCH * c:
-                q = q2
-        prev = t
-        ideal[t] = q
+            frames = t
+            q0 = ideal[t - 1]
+        vols = None if volumes is None else (volumes[0][frames], volumes[1][frames])
+        q, c = _polish_batch(problem, q0, wrist[frames], elbow_pts[frames], options, iters, vols)
+        qt = q[: len(t)]
+        if j == 0 and two.size:
+            pos = np.flatnonzero(t > 0)
+            switch = c[len(t):] < KEEPOUT_SWITCH * c[pos]
+            qt[pos[switch]] = q[len(t):][switch]
+        ideal[t] = qt
     # their linearizations (with the rows of the points near a volume) and points, in one pass
     _linearize(problem, ideal, near, wrist, elbow_pts, options.elbow_weight, volumes, rs, Js,
                within=KEEPOUT_NEAR, pts=pts)
@@ -805,10 +890,13 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
     lower, upper = problem.lower, problem.upper
     pts = _fk_points(problem, ideal)
     if keepout:
-        _keepout_fix(problem, ideal, J, r, pts, wrist, elbow_pts, volumes, options)
+        clear = _min_clearance(problem, pts, volumes)
+        near = _keepout_fix(problem, ideal, J, r, pts, wrist, elbow_pts, volumes, options, clear)
+        if near.size:                                        # only those frames moved
+            clear[near] = _min_clearance(problem, pts, volumes, near)
         # rows (for the first QP's hard keep-out constraints) also where a point is within
         # FIRST_NEAR: where the bounded path must leave the ideal one it may come closer
-        close = np.flatnonzero(_min_clearance(problem, pts, volumes) < FIRST_NEAR)
+        close = np.flatnonzero(clear < FIRST_NEAR)
         if close.size:
             _linearize(problem, ideal, close, wrist, elbow_pts, w, volumes, r, J, within=FIRST_NEAR, known=pts)
     also = np.einsum("tr,tr->t", r[:, :6], r[:, :6]) > _STUCK
@@ -1063,6 +1151,8 @@ def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
     cJJ, uf, gFJ = pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian
     J = np.empty((6, k))
     r = np.empty(6)
+    scale = np.array([inv_len] * 3 + [we] * 3)             # rows: wrist / L, elbow x w / L_u
+    scale_col = scale[:, None]
     dot = np.dot
     dposv = _dposv
 
@@ -1086,12 +1176,10 @@ def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
             cJJ(m, d, qi)
             J[:3] = gFJ(m, d, fw, LWA)[:3]
             J[3:] = gFJ(m, d, fe, LWA)[:3]
-            J[:3] *= inv_len
-            J[3:] *= we
+            J *= scale_col
             r[:3] = pt - uf(m, d, fw).translation
             r[3:] = et - uf(m, d, fe).translation
-            r[:3] *= inv_len
-            r[3:] *= we
+            r *= scale
             cost = dot(r, r)
             Jt = J.T
             # damped toward the prediction, and (rho) toward the previous frame: a joint the
