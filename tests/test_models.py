@@ -577,3 +577,40 @@ def test_generated_dance_keeps_balance_and_validates(shared_demos) -> None:
                                  keyframes=True)], robot)
     report = validate(traj, robot)
     assert report.ok, [(v.kind, v.subject, v.time) for v in report.violations][:5]
+
+
+def test_fail_fast_checks_give_the_full_checks_verdict() -> None:
+    """check_visit stops at the first posture or move found not clear: its verdict must be the full
+    check's (every key posture above the margin, every move clear), on visits that pass and on visits
+    that fail; the batched hull distances are the one-posture ones (to GJK's tolerance: coal warm-starts
+    each pair from its last query, so a value depends on the pair's history by ~1e-6 m)."""
+    from mscript.models.safety import Clearance, _Table
+    from mscript.robots import load_robot
+
+    robot = load_robot("g1")
+    arms = np.array(["shoulder" in n or "elbow" in n or "wrist" in n for n in robot.joint_names])
+    cl = Clearance(robot, arms)
+    rng = np.random.default_rng(5)
+    base = np.asarray(robot.standing_q, float)
+    verdicts = []
+    for i in range(16):
+        q = np.tile(base, (3, 1))
+        q[:, arms] += rng.uniform(-0.4, 0.4, int(arms.sum())) + rng.uniform(-1, 1, (3, int(arms.sum()))) * 0.05 * (i % 4)
+        q = np.clip(q, cl.q_min, cl.q_max)
+        full, fast = _Table(cl, q), _Table(cl, q)
+        keys = np.arange(3)
+        ok = cl._above(full, keys, "key").all()
+        assert cl._above(fast, keys, "key", fail_fast=True).all() == ok
+        if ok:
+            a, b = np.array([0, 1]), np.array([1, 2])
+            ok = cl.check_chords(full, a, b)[0].all()
+            assert cl.check_chords(fast, a, b, fail_fast=True)[0].all() == ok
+        verdicts.append(bool(ok))
+        assert (cl.check_visit(q, None) is not None) == ok
+    assert any(verdicts) and not all(verdicts), verdicts
+    Q = np.clip(base + rng.uniform(-0.5, 0.5, (4, robot.n_joints)), cl.q_min, cl.q_max)
+    rows, cols = np.repeat(np.arange(4), 5), rng.integers(0, cl.n_pairs, 20)
+    got = cl._hull_distances(Q, rows, cols)
+    want = np.concatenate([cl._exact(Q[r], cols[rows == r]) for r in range(4)])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-5)
+    assert np.ptp(got) > 0.01

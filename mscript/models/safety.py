@@ -93,6 +93,14 @@ LEVELS = ("key", "chord", "path")
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
 
 
+def _as_slice(idx: np.ndarray):
+    """``idx`` as a slice where it is a contiguous increasing run (indexing then gives views), else itself."""
+    idx = np.asarray(idx, dtype=np.int64)
+    if len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return idx
+
+
 class Kinematics:
     """Batched forward kinematics (numpy) of a fixed-base robot with revolute joints: the world
     centre of every collision shape's bounding sphere and the centre of mass, for ``(N, nq)``
@@ -163,26 +171,37 @@ class Kinematics:
         self.n_postures = 0
 
     def _plan(self, all_dynamic: bool) -> tuple:
-        """Levels of the joints computed per posture, and the shapes and bodies split by that."""
+        """Levels of the joints computed per posture, and the shapes and bodies split by that.
+
+        Computed joints get slots level by level, each level's joints in the order of their parents'
+        slots, so a level (and, in chains, its parents) is a contiguous block: a slice, not a gather."""
         if all_dynamic not in self._plans:
             dyn = np.ones(self.nj, bool) if all_dynamic else self._dyn.copy()
             dyn[0] = False
-            need = np.flatnonzero(dyn)
             slot = np.full(self.nj, -1, dtype=np.int64)
-            slot[need] = np.arange(len(need))
-            levels = []
+            order: list[int] = []
+            by_level = []
             for d in range(1, int(self._depth.max()) + 1):
                 J = np.flatnonzero(dyn & (self._depth == d))
                 if not len(J):
                     continue
+                J = J[np.argsort(slot[self.parents[J]], kind="stable")]
+                slot[J] = np.arange(len(order), len(order) + len(J))
+                order.extend(J.tolist())
+                by_level.append(J)
+            need = np.array(order, dtype=np.int64)
+            levels = []
+            for J in by_level:
                 P = self.parents[J]
                 sp = slot[P]
                 moving_parent = sp >= 0
                 # per level: slots, the parents' slots (computed ones) or joint ids (fixed ones), the local
-                # translations as (len(J), 1, 3, 1)
-                levels.append((slot[J], np.flatnonzero(moving_parent), sp[moving_parent],
+                # translations as (len(J), 1, 3, 1); contiguous slots as slices
+                levels.append((_as_slice(slot[J]), np.flatnonzero(moving_parent), _as_slice(sp[moving_parent]),
                                np.flatnonzero(~moving_parent), P[~moving_parent], self.t0[J][:, None, :, None]))
-            self._plans[all_dynamic] = (dyn, levels, need, slot)
+            # The centre of mass sums the joints in joint order (as before the slots were reordered).
+            com_order = slot[np.flatnonzero(dyn)]
+            self._plans[all_dynamic] = (dyn, levels, need, slot, com_order)
         return self._plans[all_dynamic]
 
     def _static(self, q: np.ndarray, dyn: np.ndarray) -> tuple:
@@ -206,41 +225,70 @@ class Kinematics:
             self._static_cache[key] = hit
         return hit
 
+    def _prepared(self, all_dynamic: bool) -> tuple:
+        """The plan's arrays laid out for :meth:`__call__` (indexed once, not per call)."""
+        key = ("prepared", all_dynamic)
+        if key not in self._plans:
+            dyn, levels, need, slot, com_order = self._plan(all_dynamic)
+            gd = np.flatnonzero(dyn[self.gjoint])
+            self._plans[key] = (
+                self.A[need][:, None], self.B[need][:, None], self.C[need][:, None], self.qidx[need],
+                gd, slot[self.gjoint[gd]], self.centres[gd][:, None, :, None],
+                self.lever[need][:, None, :, None], self.mass[need][:, None, None],
+                None if np.array_equal(com_order, np.arange(len(need))) else com_order)
+        return self._plans[key]
+
     def __call__(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(centres (N, G, 3) m, com (N, 3) m)`` of ``(N, nq)`` postures (world = root frame)."""
         Q = np.asarray(Q, dtype=float).reshape(-1, self.model.nq)
-        N = len(Q)
-        self.n_postures += N
         if not self.vectorized:
+            self.n_postures += len(Q)
             return self._loop(Q)
+        centres, com = self.columns(Q)
+        return centres.transpose(2, 0, 1), com
+
+    def columns(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(centres (G, 3, N) m, com (N, 3) m)``: :meth:`__call__` with the postures on the last axis of
+        the centres (the layout the pair distances are computed in)."""
+        Q = np.asarray(Q, dtype=float).reshape(-1, self.model.nq)
+        N = len(Q)
+        if not self.vectorized:
+            self.n_postures += N
+            centres, com = self._loop(Q)
+            return np.ascontiguousarray(centres.transpose(1, 2, 0)), com
+        self.n_postures += N
         same = bool(np.all(Q[:, self._static_q] == Q[0, self._static_q])) if len(self._static_q) else True
-        dyn, levels, need, slot = self._plan(not same)
+        dyn, levels, need, slot, _ = self._plan(not same)
+        An, Bn, Cn, qn, gd, sg, cgd, lev, m, com_order = self._prepared(not same)
         Rs, ts, cg_fixed, moment = self._static(Q[0], dyn)
-        q = Q[:, self.qidx[need]].T                                    # (n_need, N)
-        s, c1 = np.sin(q)[:, None, None, :], (1.0 - np.cos(q))[:, None, None, :]
-        local = self.A[need][..., None] + s * self.B[need][..., None] + c1 * self.C[need][..., None]
-        R = np.empty((len(need), 3, 3, N))
-        t = np.empty((len(need), 3, N))
+        q = Q[:, qn].T                                                 # (n_need, N)
+        s, c1 = np.sin(q)[:, :, None, None], (1.0 - np.cos(q))[:, :, None, None]
+        local = An + s * Bn + c1 * Cn                                  # (n_need, N, 3, 3)
+        R = np.empty((len(need), N, 3, 3))
+        t = np.empty((len(need), N, 3, 1))
         for sj, at_moving, sp, at_fixed, pf, t0 in levels:
-            Rp = np.empty((len(sj), 3, 3, N))
-            tp = np.empty((len(sj), 3, N))
-            if len(at_moving):
+            if not len(at_fixed):
+                Rp, tp = R[sp], t[sp]                 # views where the parents' slots are contiguous
+            elif not len(at_moving):
+                # Parents fixed for the whole batch: one placement, broadcast over the postures.
+                Rp, tp = Rs[pf][:, None], ts[pf][:, None, :, None]
+            else:
+                Rp = np.empty((len(t0), N, 3, 3))
+                tp = np.empty((len(t0), N, 3, 1))
                 Rp[at_moving], tp[at_moving] = R[sp], t[sp]
-            if len(at_fixed):
-                Rp[at_fixed] = Rs[pf][..., None]
-                tp[at_fixed] = ts[pf][..., None]
-            B = local[sj]
-            R[sj] = Rp[:, :, 0:1] * B[:, 0:1] + Rp[:, :, 1:2] * B[:, 1:2] + Rp[:, :, 2:3] * B[:, 2:3]
-            t[sj] = (Rp * t0).sum(axis=2) + tp
-        centres = np.broadcast_to(cg_fixed, (N,) + cg_fixed.shape).copy()
-        gd = np.flatnonzero(dyn[self.gjoint])
+                Rp[at_fixed] = Rs[pf][:, None]
+                tp[at_fixed] = ts[pf][:, None, :, None]
+            R[sj] = Rp @ local[sj]
+            t[sj] = Rp @ t0 + tp
+        centres = np.empty(cg_fixed.shape + (N,))                    # (G, 3, N)
+        centres[...] = cg_fixed[..., None]
         if len(gd):
-            sg = slot[self.gjoint[gd]]
-            c = (R[sg] * self.centres[gd][:, None, :, None]).sum(axis=2) + t[sg]   # (g, 3, N)
-            centres[:, gd] = c.transpose(2, 0, 1)
-        m = self.mass[need]
-        com_dyn = ((R * self.lever[need][:, None, :, None]).sum(axis=2) + t) * m[:, None, None]
-        com = (com_dyn.sum(axis=0).T + moment[None, :]) / self.total_mass
+            centres[gd] = (R[sg] @ cgd + t[sg])[..., 0].transpose(0, 2, 1)   # (g, 3, N)
+        com_dyn = (R @ lev + t)[..., 0] * m                            # (n_need, N, 3)
+        if com_order is not None:
+            com_dyn = com_dyn[com_order]
+        com = com_dyn.sum(axis=0) + moment[None, :]
+        com /= self.total_mass
         return centres, com
 
     def _loop(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -337,18 +385,24 @@ class _Table:
         self.n = last
         return np.arange(first, last)
 
-    def refine(self, rows: np.ndarray, want: np.ndarray) -> bool:
-        """Measure on hulls the entries ``want`` ``(len(rows), n_columns)`` of ``rows`` not yet exact;
-        whether any was measured."""
-        todo = want & ~self.E[rows]
+    def refine(self, rows: np.ndarray, want: np.ndarray, cidx: np.ndarray | None = None) -> bool:
+        """Measure on hulls the entries ``want`` ``(len(rows), n_columns)`` of ``rows`` not yet exact
+        (``cidx``: ``want`` holds only these columns); whether any was measured."""
+        todo = want & ~(self.E[rows] if cidx is None else self.E[rows][:, cidx])
         if not todo.any():
             return False
-        r_idx, c_idx = np.nonzero(todo)                     # row-major: grouped by row already
-        cuts = np.flatnonzero(np.diff(r_idx)) + 1
-        for r, cols in zip(r_idx[np.r_[0, cuts]].tolist(), np.split(c_idx, cuts)):
+        exact, V, E, Q = self.cl._exact, self._V, self._E, self._Q
+        if self.cl.md is None:  # hulls only: every entry in one pass (rows in order, each placed once)
+            r_idx, c_idx = np.nonzero(todo)
+            rr, cc = rows[r_idx], (c_idx if cidx is None else cidx[c_idx])
+            V[rr, cc] = self.cl._hull_distances(Q, rr, cc)
+            E[rr, cc] = True
+            return True
+        for r in np.flatnonzero(todo.any(axis=1)).tolist():
+            cols = np.flatnonzero(todo[r]) if cidx is None else cidx[todo[r]]
             row = int(rows[r])
-            self._V[row, cols] = self.cl._exact(self._Q[row], cols)
-            self._E[row, cols] = True
+            V[row, cols] = exact(Q[row], cols)
+            E[row, cols] = True
         return True
 
 
@@ -390,6 +444,7 @@ class Clearance:
         self.kin = Kinematics(self.model, self.gjoint, np.asarray(cm.sphere_centres), joints)
         self.balance = bool(balance)
         self.polygon = support_polygon(robot, cm).vertices if self.balance else None
+        self._edges = None
         # Travel bound per column: lever of every joint on the pair's path; the centre of mass's last.
         lever_pairs = self._pair_levers(robot, cm, sel)
         com_lever = self.kin.com_levers() if self.balance else np.zeros(n)
@@ -397,6 +452,19 @@ class Clearance:
         self.levers = np.vstack([lever_pairs, com_lever[None, :]])          # (n_columns, n)
         self.hd = pin.GeometryData(cm.hull)
         self.md = pin.GeometryData(cm.mesh) if self.direct.any() else None
+        # Only the distance is read: coal need not compute the nearest points (~20% of a hull query on
+        # g1; the distances agree to ~1e-12 m). The flag is deprecated in coal 3 (still honoured there);
+        # where it is gone, nothing changes.
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            for gdata in (self.hd, self.md):
+                for req in (gdata.distanceRequests if gdata is not None else ()):
+                    try:
+                        req.enable_nearest_points = False
+                    except AttributeError:  # pragma: no cover - a coal without the flag
+                        break
         self.key_margin, self.chord_margin, self.path_margin = float(key_margin), float(chord_margin), \
             float(path_margin)
         limits = Limits.from_robot(robot)
@@ -457,24 +525,64 @@ class Clearance:
         ``cols``: ``(n_columns,)`` bool, the pairs wanted (the others: ``-inf``, not exact)."""
         Q = np.asarray(Q, float).reshape(-1, self.robot_nq)
         self.n_queries += len(Q)
-        centres, com = self.kin(Q)
+        centres, com = self.kin.columns(Q)                               # (G, 3, N)
+        N, P = len(Q), self.n_pairs
+        V = np.empty((N, P + 1))
         if cols is None:
-            diff = centres[:, self.ga] - centres[:, self.gb]
-            d = np.sqrt(np.einsum("npk,npk->np", diff, diff)) - self.rsum[None, :]
+            diff = centres[self.ga] - centres[self.gb]                  # (P, 3, N)
+            diff *= diff
+            V[:, :P] = (np.sqrt(diff.sum(axis=1)) - self.rsum[:, None]).T
         else:
             sel = np.flatnonzero(np.asarray(cols, bool)[:-1])
-            diff = centres[:, self.ga[sel]] - centres[:, self.gb[sel]]
-            d = np.full((len(Q), self.n_pairs), -np.inf)
-            d[:, sel] = np.sqrt(np.einsum("npk,npk->np", diff, diff)) - self.rsum[None, sel]
+            diff = centres[self.ga[sel]] - centres[self.gb[sel]]
+            diff *= diff
+            V[:, :P] = -np.inf
+            V[:, sel] = (np.sqrt(diff.sum(axis=1)) - self.rsum[sel, None]).T
         if self.balance:
-            from mscript.validate.balance import signed_distance
-
-            b = signed_distance(com[:, :2], self.polygon)
+            V[:, P] = self._balance(com[:, :2])
         else:
-            b = np.full(len(Q), np.inf)
-        V = np.concatenate([d, b[:, None]], axis=1)
-        E = np.concatenate([d >= EXACT_BELOW, np.ones((len(Q), 1), bool)], axis=1)  # -inf: not exact
+            V[:, P] = np.inf
+        E = V >= EXACT_BELOW                                             # -inf: not exact
+        E[:, P] = True
         return V, E
+
+    def _balance(self, p: np.ndarray) -> np.ndarray:
+        """:func:`mscript.validate.balance.signed_distance` of ``(N, 2)`` points to the support polygon
+        (the same arithmetic; the polygon's edges prepared once)."""
+        if self._edges is None:
+            a = np.asarray(self.polygon, float)
+            e = np.roll(a, -1, axis=0) - a
+            self._edges = (a, e, (np.linalg.norm(e, axis=1) ** 2)[None, :])
+        a, e, L2 = self._edges
+        ap = p[:, None, :] - a[None, :, :]
+        t = np.clip(np.einsum("nmk,mk->nm", ap, e) / L2, 0.0, 1.0)
+        closest = a[None] + t[..., None] * e[None]
+        dist = np.linalg.norm(p[:, None, :] - closest, axis=2).min(axis=1)
+        cross = e[None, :, 0] * ap[..., 1] - e[None, :, 1] * ap[..., 0]
+        inside = np.all(cross >= 0, axis=1)
+        return np.where(inside, dist, -dist)
+
+    def _hull_distances(self, Q: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """``(len(rows),)`` metres: the hull distance of pair column ``cols[i]`` at posture ``Q[rows[i]]``
+        (rows grouped: the hulls are placed once per run of equal rows). As :meth:`_exact` on hulls."""
+        pin = self._pin
+        dist, fk, place = pin.computeDistance, pin.forwardKinematics, pin.updateGeometryPlacements
+        model, data, hull, hd = self.model, self.data, self.cm.hull, self.hd
+        out = []
+        append = out.append
+        cur = -1
+        for r, k in zip(rows.tolist(), self.pairs[cols].tolist()):
+            if r != cur:
+                cur = r
+                q = Q[r]
+                key = q.tobytes()
+                if key != self._placed:
+                    fk(model, data, q)
+                    place(model, data, hull, hd)
+                    self._placed, self._mesh_placed = key, False
+            append(dist(hull, hd, k).min_distance)
+        self.n_exact += len(out)
+        return np.array(out)
 
     def _exact(self, q: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """Hull (mesh, for pairs whose hulls overlap at standing) distances of the pair columns ``cols``
@@ -486,11 +594,15 @@ class Clearance:
             pin.forwardKinematics(self.model, self.data, q)
             pin.updateGeometryPlacements(self.model, self.data, self.cm.hull, self.hd)
             self._placed, self._mesh_placed = key, False
+        dist = pin.computeDistance
+        if self.md is None:  # every pair on hulls
+            hull, hd = self.cm.hull, self.hd
+            self.n_exact += len(cols)
+            return np.array([dist(hull, hd, k).min_distance for k in self.pairs[cols].tolist()])
         direct = self.direct[cols]
-        if self.md is not None and direct.any() and not self._mesh_placed:
+        if direct.any() and not self._mesh_placed:
             pin.updateGeometryPlacements(self.model, self.data, self.cm.mesh, self.md)
             self._mesh_placed = True
-        dist = pin.computeDistance
         hull, mesh, hd, md = self.cm.hull, self.cm.mesh, self.hd, self.md
         out = np.empty(len(cols))
         for i, (k, dr) in enumerate(zip(self.pairs[cols].tolist(), direct.tolist())):
@@ -563,19 +675,32 @@ class Clearance:
 
     # --- checks ------------------------------------------------------------
 
-    def _above(self, t: _Table, rows: np.ndarray, level: str, mask: np.ndarray | None = None) -> np.ndarray:
+    def _above(self, t: _Table, rows: np.ndarray, level: str, mask: np.ndarray | None = None,
+               fail_fast: bool = False) -> np.ndarray:
         """``(len(rows),)`` bool: every (masked) column of each row above its ``level`` margin
-        (entries that fail on their sphere bound are measured on hulls first)."""
+        (entries that fail on their sphere bound are measured on hulls first). ``fail_fast``: only
+        whether all rows are is asked: rows are measured in order and the first that fails ends the
+        check (it is False; rows after it are not measured and reported True)."""
         m = self.margins[level]
         mask = np.ones((len(rows), self.n_columns), bool) if mask is None else mask
         low = mask & (t.V[rows] <= m)
-        if low.any() and t.refine(rows, low):
-            low = mask & (t.V[rows] <= m)
-        return ~low.any(axis=1)
+        if not low.any():
+            return np.ones(len(rows), bool)
+        if not fail_fast:
+            if t.refine(rows, low):
+                low = mask & (t.V[rows] <= m)
+            return ~low.any(axis=1)
+        out = np.ones(len(rows), bool)
+        for r in np.flatnonzero(low.any(axis=1)).tolist():
+            t.refine(rows[r:r + 1], low[r:r + 1])
+            if np.any(low[r] & (t.V[rows[r]] <= m)):
+                out[r] = False
+                break
+        return out
 
     def _segments(self, t: _Table, items: np.ndarray, a: np.ndarray, b: np.ndarray, pa: np.ndarray,
                   pb: np.ndarray, level: str, point, n_items: int, travel_of=None, proof_from: int = 0,
-                  fail_at_end: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                  fail_at_end: bool = False, fail_fast: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Bisect moves level by level: segment ``s`` of item ``items[s]`` runs from table row ``a[s]``
         (position ``pa[s]``) to ``b[s]`` (``pb[s]``, integer positions, ``pb - pa`` a power of 2);
         ``point(items, positions, open_columns) -> (M,)`` table rows of the postures at positions in between
@@ -586,54 +711,80 @@ class Clearance:
         ``|q_b - q_a|``, a straight move). Segments of length ``proof_from`` or less (whose ends keep the
         margin) are also accepted where the travel bound proves them clear of contact (margin 0), and
         with ``fail_at_end`` a segment of length 1 left open fails instead of being accepted. Returns
-        ``(clear (n_items,), proven (n_items,))``: proven, every segment proven at the margin."""
-        m = self.margins[level]
+        ``(clear (n_items,), proven (n_items,))``: proven, every segment proven at the margin.
+        ``fail_fast``: only whether every item is clear is asked: the first item found not clear ends
+        the check (at least one item is then False; the others' answers are unfinished)."""
+        m_all = self.margins[level]
         clear = np.ones(n_items, bool)
         proven = np.ones(n_items, bool)
         mask = np.ones((len(items), self.n_columns), bool)
         # The ends keep the margin (each row is checked once: the ends here, then each new middle for
         # the columns its segment left open).
-        ends_ok = self._above(t, a, level, mask) & self._above(t, b, level, mask)
-        clear[np.unique(items[~ends_ok])] = False
+        ends_ok = self._above(t, a, level, mask, fail_fast)
+        if not fail_fast or ends_ok.all():
+            ends_ok &= self._above(t, b, level, mask, fail_fast)
+        clear[items[~ends_ok]] = False
+        if fail_fast and not clear.all():
+            return clear, proven & clear
+        # Columns still open somewhere: ``cidx``; ``mask`` and every array below hold only those (a column
+        # closed for every segment never opens again: each level's mask is a subset of the last).
+        cidx = np.arange(self.n_columns)
+        m, lev = m_all, self.levers
+        full = True
+        cat = np.concatenate
         while len(items):
             dq = np.abs(t.Q[b] - t.Q[a]) if travel_of is None else travel_of(items, pa, pb)
-            travel = dq @ self.levers.T                                                   # (S, C)
-            open_ = mask & (t.V[a] + t.V[b] - travel <= 2 * m)
+            travel = dq @ lev.T                                                           # (S, c)
+            Va, Vb = (t.V[a], t.V[b]) if full else (t.V[a][:, cidx], t.V[b][:, cidx])
+            open_ = mask & (Va + Vb - travel <= 2 * m)
             if open_.any():
                 # Sphere bounds at the ends leave these open: measure them on hulls, then decide again.
-                changed = t.refine(a, open_ & (t.V[a] < EXACT_BELOW))
-                changed |= t.refine(b, open_ & (t.V[b] < EXACT_BELOW))
+                cc = None if full else cidx
+                changed = t.refine(a, open_ & (Va < EXACT_BELOW), cc)
+                changed |= t.refine(b, open_ & (Vb < EXACT_BELOW), cc)
                 if changed:
-                    open_ = mask & (t.V[a] + t.V[b] - travel <= 2 * m)
+                    Va, Vb = (t.V[a], t.V[b]) if full else (t.V[a][:, cidx], t.V[b][:, cidx])
+                    open_ = mask & (Va + Vb - travel <= 2 * m)
             short = (pb - pa) <= proof_from
             if short.any():
                 # Short segments: the margin holds at their (measured) ends; between them, no contact.
-                at_zero = open_ & (t.V[a] + t.V[b] - travel <= 0.0)
+                at_zero = open_ & (Va + Vb - travel <= 0.0)
                 loose = short & open_.any(axis=1) & ~at_zero.any(axis=1)
-                proven[np.unique(items[loose])] = False
+                proven[items[loose]] = False
                 open_ = np.where(short[:, None], at_zero, open_)
             keep = open_.any(axis=1) & clear[items]
             if not keep.any():
                 break
             last = keep & (pb - pa <= 1)
             if fail_at_end:
-                clear[np.unique(items[last])] = False
-            proven[np.unique(items[last])] = False
+                clear[items[last]] = False
+                if fail_fast and last.any():
+                    return clear, proven & clear
+            proven[items[last]] = False
             keep &= ~last & clear[items]
             if not keep.any():
                 break
             items, a, b, pa, pb, mask = items[keep], a[keep], b[keep], pa[keep], pb[keep], open_[keep]
+            alive = mask.any(axis=0)
+            if not alive.all():
+                cidx, mask = cidx[alive], mask[:, alive]
+                full = False
+                m, lev = m_all[cidx], self.levers[cidx]
             pm = (pa + pb) // 2
-            mid = point(items, pm, mask)
-            clear[np.unique(items[~self._above(t, mid, level, mask)])] = False
-            items = np.r_[items, items]
-            a, b = np.r_[a, mid], np.r_[mid, b]
-            pa, pb = np.r_[pa, pm], np.r_[pm, pb]
-            mask = np.vstack([mask, mask])
+            wide = np.zeros((len(items), self.n_columns), bool)
+            wide[:, cidx] = mask
+            mid = point(items, pm, wide)
+            clear[items[~self._above(t, mid, level, wide, fail_fast)]] = False
+            if fail_fast and not clear.all():
+                return clear, proven & clear
+            items = cat((items, items))
+            a, b = cat((a, mid)), cat((mid, b))
+            pa, pb = cat((pa, pm)), cat((pm, pb))
+            mask = cat((mask, mask))
         return clear, proven & clear
 
     def check_chords(self, t: _Table, a: np.ndarray, b: np.ndarray, level: str = "chord",
-                     depth: int = CHORD_DEPTH) -> tuple[np.ndarray, np.ndarray]:
+                     depth: int = CHORD_DEPTH, fail_fast: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Straight moves between table rows ``a[i]`` and ``b[i]``: ``(clear, proven)`` per move.
 
         ``depth`` levels of bisection at the margin; below them (segments of ``2**-depth`` of the move),
@@ -646,14 +797,18 @@ class Clearance:
         # Moves the travel bound alone does not prove need their samples: all of them, in one batch.
         travel = np.abs(q1 - q0) @ self.levers.T
         m = self.margins[level]
-        needs = np.flatnonzero((t.V[a] + t.V[b] - travel <= 2 * m).any(axis=1))
+        open0 = t.V[a] + t.V[b] - travel <= 2 * m
+        needs = np.flatnonzero(open0.any(axis=1))
         grid = np.full((len(a), full + 1), -1, dtype=np.int64)
         grid[:, 0], grid[:, full] = a, b
         if len(needs) and full > coarse:
             pos = np.arange(coarse, full, coarse)
             u = pos / full
             pts = q0[needs, None, :] + u[None, :, None] * (q1 - q0)[needs, None, :]
-            grid[np.ix_(needs, pos)] = t.add(pts.reshape(-1, q0.shape[1])).reshape(len(needs), len(pos))
+            # Only the columns these moves leave open can be open in their bisection (the ends' values
+            # only grow, a segment's open columns are its parent's): the others are not computed.
+            grid[np.ix_(needs, pos)] = t.add(pts.reshape(-1, q0.shape[1]),
+                                             cols=open0[needs].any(axis=0)).reshape(len(needs), len(pos))
 
         def point(items, pos, mask):
             rows = grid[items, pos]
@@ -667,7 +822,7 @@ class Clearance:
 
         n = len(a)
         return self._segments(t, np.arange(n), a, b, np.zeros(n, np.int64), np.full(n, full, np.int64),
-                              level, point, n, proof_from=coarse, fail_at_end=True)
+                              level, point, n, proof_from=coarse, fail_at_end=True, fail_fast=fail_fast)
 
     def check_visit(self, q: np.ndarray, prev: tuple | None, key_level: str = "key") -> KeyCheck | None:
         """A visit's key postures ``q`` ``(m, n)``: every one above the ``key_level`` margins, every
@@ -676,14 +831,14 @@ class Clearance:
         q = np.asarray(q, float)
         t = _Table(self, q)
         keys = np.arange(len(q))
-        if not self._above(t, keys, key_level).all():
+        if not self._above(t, keys, key_level, fail_fast=True).all():
             return None
         a, b = list(keys[:-1]), list(keys[1:])
         if prev is not None:
             p = t.add(np.asarray(prev[0], float)[None], np.asarray(prev[1])[None], np.asarray(prev[2])[None])
             a, b = [int(p[0])] + a, [0] + b
         if a:
-            clear, proven = self.check_chords(t, np.array(a), np.array(b))
+            clear, proven = self.check_chords(t, np.array(a), np.array(b), fail_fast=True)
             if not clear.all():
                 return None
         else:
@@ -707,7 +862,7 @@ class Clearance:
         """Whether the straight move ``q0 -> q1`` keeps every column above its ``level`` margin
         (``d0``, ``d1``: ignored, the ends are measured)."""
         t = _Table(self, np.array([q0, q1], float))
-        return bool(self.check_chords(t, np.array([0]), np.array([1]), level, depth)[0][0])
+        return bool(self.check_chords(t, np.array([0]), np.array([1]), level, depth, fail_fast=True)[0][0])
 
     # --- the played curve ----------------------------------------------------
 
