@@ -52,11 +52,13 @@ BODY: dict[str, list[tuple[str, str, int]]] = {
            ("l_hip_roll", "left_hip_roll_link", 1), ("r_hip_roll", "right_hip_roll_link", 1),
            ("l_thigh", "left_hip_yaw_link", 1), ("r_thigh", "right_hip_yaw_link", 1),
            ("l_knee", "left_knee_link", 1), ("r_knee", "right_knee_link", 1)],
-    "talos": [("torso", "torso_2_link", 4), ("waist", "torso_1_link", 1), ("pelvis", "base_link", 3),
-              ("head", "head_2_link", 1), ("neck", "head_1_link", 1),
-              ("l_hip_1", "leg_left_1_link", 1), ("r_hip_1", "leg_right_1_link", 1),
+    # talos: finer than the others (35 capsules): its hanging gripper is ~1-2 cm from the thigh
+    # and the torso at standing, so coarse capsules (18) bulge into it by up to 7 cm.
+    "talos": [("torso", "torso_2_link", 10), ("waist", "torso_1_link", 2), ("pelvis", "base_link", 6),
+              ("head", "head_2_link", 2), ("neck", "head_1_link", 1),
+              ("l_hip_1", "leg_left_1_link", 2), ("r_hip_1", "leg_right_1_link", 2),
               ("l_hip_2", "leg_left_2_link", 1), ("r_hip_2", "leg_right_2_link", 1),
-              ("l_thigh", "leg_left_3_link", 2), ("r_thigh", "leg_right_3_link", 2)],
+              ("l_thigh", "leg_left_3_link", 4), ("r_thigh", "leg_right_3_link", 4)],
     "romeo": [("torso", "torso", 4), ("pelvis", "body", 3), ("head", "HeadRollLink", 1),
               ("neck", "NeckPitchLink", 1), ("l_thigh", "LHipPitchLink", 2), ("r_thigh", "RHipPitchLink", 2)],
     "icub": [("chest", "chest", 3), ("waist", "torso_1", 2), ("pelvis", "root_link", 1), ("head", "head", 1),
@@ -65,7 +67,9 @@ BODY: dict[str, list[tuple[str, str, int]]] = {
 }
 
 POINT_NAMES = {3: ("elbow", "wrist", "hand"), 4: ("elbow", "forearm", "wrist", "hand"),
-               5: ("elbow", "forearm", "wrist", "palm", "hand"), 6: ("elbow", "forearm", "forearm2", "wrist", "palm", "hand")}
+               5: ("elbow", "forearm", "wrist", "palm", "hand"), 6: ("elbow", "forearm", "forearm2", "wrist", "palm", "hand"),
+               7: ("elbow", "forearm", "forearm2", "wrist", "palm", "hand", "fingers"),
+               8: ("elbow", "forearm", "forearm2", "forearm3", "wrist", "palm", "hand", "fingers")}
 
 
 def link_points(robot, cm, link: str) -> np.ndarray:
