@@ -52,7 +52,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mscript.robots import load_robot  # noqa: E402
-from mscript.timing import Limits, sample, time_segment, worst_ratios  # noqa: E402
+from mscript.timing import Limits, path_deviation, sample, time_segment, worst_ratios  # noqa: E402
 from mscript.timing.parameterize import (jerk_bound_duration, toppra_optimal_duration,  # noqa: E402
                                          uniform_scaling_duration)
 
@@ -78,29 +78,6 @@ def smooth_walk(g1, limits, T=60.0, hz=30.0, amp=0.5, seed=0):
     mid = 0.5 * (limits.q_min + limits.q_max)
     half = 0.5 * (limits.q_max - limits.q_min) * 0.9
     return np.clip(q, mid - half, mid + half), t
-
-
-def path_deviation(traj, info, path, path_s, n_dense=40) -> float:
-    """Largest max-over-joints distance (rad) from the samples to the path as a
-    curve (each sample projected on the nearest chord of a dense polyline;
-    ``path_s(n, rate)``, the samples' path parameter, only says where to look)."""
-    s_knots = path.waypoints[0]
-    f = np.linspace(0, 1, n_dense, endpoint=False)
-    dense_s = np.concatenate([(s_knots[:-1, None] + np.diff(s_knots)[:, None] * f).ravel(), s_knots[-1:]])
-    dense = path(dense_s)
-    i0 = int(round(info["start"] * traj.rate))
-    n = int(round(info["end"] * traj.rate)) - i0 + 1
-    worst = 0.0
-    for k, sk in enumerate(path_s(n, traj.rate)):
-        x = traj.q[i0 + k]
-        c = int(np.searchsorted(dense_s, sk))
-        lo, hi = max(c - 3, 0), min(c + 3, len(dense_s) - 1)
-        a, b = dense[lo:hi], dense[lo + 1:hi + 1]
-        d = b - a
-        den = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
-        u = np.clip(np.einsum("ij,ij->i", x - a, d) / den, 0, 1)
-        worst = max(worst, float(np.abs(x - (a + u[:, None] * d)).max(axis=1).min()))
-    return worst
 
 
 def timed(q, t, limits, fastest, name, rate):
@@ -132,10 +109,8 @@ def run(name, q, t, limits, rate=100.0):
     uni = uniform_scaling_duration(q, t, limits)
     r = worst_ratios(traj, limits)
     rf = worst_ratios(traj_f, limits)
-    dev = path_deviation(traj, traj.meta["timing"]["segments"][0], seg.evaluate.timer.path,
-                         lambda n, rate: seg.evaluate.s_at(np.arange(n) / rate)[0])
-    dev_f = path_deviation(traj_f, traj_f.meta["timing"]["segments"][0], seg_f.evaluate.timer.path,
-                           lambda n, rate: seg_f.evaluate.s_at(np.arange(n) / rate)[0])
+    dev = path_deviation(traj, seg, traj.meta["timing"]["segments"][0])
+    dev_f = path_deviation(traj_f, seg_f, traj_f.meta["timing"]["segments"][0])
     demo = float(t[-1] - t[0])
     print(f"\n{name}: {len(t)} postures, {demo:.1f} s demonstrated, {limits.n_joints} joints, "
           f"{seg.info['flattened_knots']} knots flattened (spline overshoot {seg.info['spline_overshoot']:.3f} rad)")

@@ -10,7 +10,7 @@ import pytest
 
 from mscript.errors import MscriptError, Span
 from mscript.robots import load_robot
-from mscript.timing import Limits, check_limits, sample, time_segment, transition, worst_ratios
+from mscript.timing import Limits, check_limits, path_deviation, sample, time_segment, transition, worst_ratios
 from mscript.timing.parameterize import (jerk_bound_duration, toppra_optimal_duration,
                                          uniform_scaling_duration)
 
@@ -182,32 +182,6 @@ def test_timing_imports_neither_toppra_nor_scipy_interpolate():
     assert out.stdout.strip() == "[]"
 
 
-def path_deviation(traj, seg_info, path, path_s, n_dense=40):
-    """Largest distance (rad, max over joints) from the output samples to the
-    path as a curve: each sample projected on the nearest chord of a dense
-    polyline of the path; ``path_s(n, rate)``, the path parameter of the
-    samples, only says where to look)."""
-    s_knots = path.waypoints[0]
-    f = np.linspace(0, 1, n_dense, endpoint=False)
-    dense_s = np.concatenate([(s_knots[:-1, None] + np.diff(s_knots)[:, None] * f).ravel(), s_knots[-1:]])
-    dense = path(dense_s)
-    worst = 0.0
-    i0 = int(round(seg_info["start"] * traj.rate))
-    n = int(round(seg_info["end"] * traj.rate)) - i0 + 1
-    s_hint = path_s(n, traj.rate)
-    for k, sk in enumerate(s_hint):
-        x = traj.q[i0 + k]
-        c = int(np.searchsorted(dense_s, sk))
-        lo, hi = max(c - 3, 0), min(c + 3, len(dense_s) - 1)
-        a, b = dense[lo:hi], dense[lo + 1:hi + 1]
-        d = b - a
-        den = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
-        u = np.clip(np.einsum("ij,ij->i", x - a, d) / den, 0, 1)
-        r = np.abs(x - (a + u[:, None] * d)).max(axis=1)
-        worst = max(worst, float(r.min()))
-    return worst
-
-
 @pytest.mark.parametrize("name", ["boxing", "dance_a", "dance_b"])
 def test_demos_stay_on_path(g1, limits, name):
     from scipy.interpolate import CubicSpline
@@ -233,8 +207,7 @@ def test_demos_stay_on_path(g1, limits, name):
         free = ~(path.flattened[:-1] | path.flattened[1:])
         assert np.abs(path(mid) - cs(mid))[free].max() < 1e-9
         # the output stays on that path
-        dev = path_deviation(traj, traj.meta["timing"]["segments"][0], path,
-                             lambda n, rate: seg.evaluate.s_at(np.arange(n) / rate)[0])
+        dev = path_deviation(traj, seg, traj.meta["timing"]["segments"][0])
         assert dev <= 1e-3, dev
         if fastest:
             # measured 0.93-0.95x the optimum on the default grid, 1.02-1.09x

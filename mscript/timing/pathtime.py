@@ -386,8 +386,8 @@ def reachability(grid, d1, d2, v_max, a_lim, sd_cap, u_cap, cache: dict | None =
         inv = cache["inv"]
         slope_b = np.concatenate([cache["slope_b"], np.ones((N, 1))], axis=1)
         icpt_b = np.concatenate([cache["icpt_b"], (Uf / inv)[:, None]], axis=1)
-        X = _backward(slope_b, icpt_b, xs, None, exact=True)
-        x = _forward(K, Wf, X, two_ds, exact=True)
+        X = _backward_exact(slope_b, icpt_b, xs)
+        x = _forward_exact(K, Wf, X, two_ds)
         Xa = X
     cache["X"] = Xa
     return x
@@ -554,64 +554,35 @@ def _envelope(slope: np.ndarray, icpt: np.ndarray, xmax: np.ndarray):
     return np.where(k, s, 0.0), np.where(k, c, np.inf), N
 
 
-def _backward(slope, icpt, xs, x_next_max, exact: bool):
+def _backward_exact(slope, icpt, xs):
+    """The backward pass of controllable sets on every row ``(N, R)`` (no
+    envelope): ``X[i] = max(0, min(xs[i], min_r slope[i, r] X[i + 1] + icpt[i, r]))``
+    from ``X[N] = 0``; the reference the fast row passes are verified against."""
     N = len(xs)
-    if not exact and slope.shape[1] > 16:
-        slope, icpt, _ = _envelope(slope, icpt, x_next_max)
     X = [0.0] * (N + 1)
     Xn = 0.0
     xs_l = xs.tolist()
-    if slope.shape[1] <= 16 and not exact:
-        sl = slope.tolist()
-        ic = icpt.tolist()
-        for i in range(N - 1, -1, -1):
-            m = xs_l[i]
-            for a, b in zip(sl[i], ic[i]):
-                v = a * Xn + b
-                if v < m:
-                    m = v
-            Xn = m if m > 0.0 else 0.0
-            X[i] = Xn
-    else:
-        for i in range(N - 1, -1, -1):
-            m = min(xs_l[i], float(np.min(slope[i] * Xn + icpt[i])))
-            Xn = m if m > 0.0 else 0.0
-            X[i] = Xn
+    for i in range(N - 1, -1, -1):
+        m = min(xs_l[i], float(np.min(slope[i] * Xn + icpt[i])))
+        Xn = m if m > 0.0 else 0.0
+        X[i] = Xn
     return np.array(X)
 
 
-def _forward(K, Wf, X, two_ds, exact: bool):
+def _forward_exact(K, Wf, X, two_ds):
+    """The greedy forward pass on every row ``(N, R)`` (no envelope): the largest
+    ``u = min_r K[i, r] x + Wf[i, r]``, clipped to the controllable ``X``."""
     N = len(two_ds)
-    slope, icpt = K, Wf
-    if not exact and slope.shape[1] > 16:
-        slope, icpt, _ = _envelope(K, Wf, X[:-1])
     Xl = X.tolist()
     tds = two_ds.tolist()
     x = [0.0] * (N + 1)
     xc = 0.0
-    if slope.shape[1] <= 16 and not exact:
-        sl = slope.tolist()
-        ic = icpt.tolist()
-        for i in range(N):
-            u_hi = math.inf
-            for a, b in zip(sl[i], ic[i]):
-                v = a * xc + b
-                if v < u_hi:
-                    u_hi = v
-            xn = xc + tds[i] * u_hi
-            if xn > Xl[i + 1]:
-                xn = Xl[i + 1]
-            if xn < 0.0:
-                xn = 0.0
-            x[i + 1] = xn
-            xc = xn
-    else:
-        for i in range(N):
-            u_hi = float(np.min(slope[i] * xc + icpt[i]))
-            xn = min(xc + tds[i] * u_hi, Xl[i + 1])
-            xn = xn if xn > 0.0 else 0.0
-            x[i + 1] = xn
-            xc = xn
+    for i in range(N):
+        u_hi = float(np.min(K[i] * xc + Wf[i]))
+        xn = min(xc + tds[i] * u_hi, Xl[i + 1])
+        xn = xn if xn > 0.0 else 0.0
+        x[i + 1] = xn
+        xc = xn
     x[N] = 0.0
     return np.array(x)
 

@@ -22,13 +22,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
 from mscript.errors import MscriptError
 from mscript.timing.limits import Limits
 from mscript.timing.trajectory import SourceInterval, Trajectory
+
+if TYPE_CHECKING:  # pragma: no cover - annotations only
+    from mscript.timing.parameterize import Segment
 
 __all__ = ["sample", "check_limits", "worst_ratios", "Violation", "LOOKAHEAD", "JOIN_TOLERANCE",
            "CHECK_RTOL"]
@@ -309,3 +312,33 @@ def worst_ratios(trajectory: Trajectory, limits: Limits) -> dict[str, float]:
         "jerk": max(r(np.diff(q, 3, axis=0) / dt ** 3, limits.j_max),
                     r(np.diff(qdd, axis=0) / dt, limits.j_max)),
     }
+
+
+def path_deviation(trajectory: Trajectory, segment: Segment, info: dict, n_dense: int = 40) -> float:
+    """Largest distance (rad, max over joints) from ``trajectory``'s samples of
+    ``segment`` to the segment's path as a curve: each sample is projected on
+    the nearest of the chords of a dense polyline (``n_dense`` per knot
+    interval) around where the segment's ``s(t)`` says it is; ``info`` is the
+    segment's entry in ``trajectory.meta["timing"]["segments"]`` (its
+    ``start`` and ``end``, s). All samples at once, no loop over samples."""
+    ev = segment.evaluate
+    path = ev.timer.path
+    s_knots = path.waypoints[0]
+    f = np.linspace(0, 1, n_dense, endpoint=False)
+    dense_s = np.concatenate([(s_knots[:-1, None] + np.diff(s_knots)[:, None] * f).ravel(), s_knots[-1:]])
+    dense = path(dense_s)                                                    # (m, n_joints)
+    i0 = int(round(info["start"] * trajectory.rate))
+    n = int(round(info["end"] * trajectory.rate)) - i0 + 1
+    x = np.asarray(trajectory.q[i0:i0 + n], dtype=float)                    # (n, n_joints)
+    s = ev.s_at(np.arange(len(x)) / trajectory.rate)[0]
+    c = np.searchsorted(dense_s, s)
+    # chords lo .. lo + 5 around each sample (the window of -3 .. +3 knots, clipped at the ends)
+    lo = np.arange(-3, 3)[None, :] + c[:, None]                              # (n, 6)
+    valid = (lo >= 0) & (lo < len(dense_s) - 1)
+    lo = np.clip(lo, 0, len(dense_s) - 2)
+    a, d = dense[lo], dense[lo + 1] - dense[lo]                              # (n, 6, n_joints)
+    den = np.maximum(np.einsum("ckj,ckj->ck", d, d), 1e-300)
+    u = np.clip(np.einsum("ckj,ckj->ck", x[:, None] - a, d) / den, 0, 1)
+    r = np.abs(x[:, None] - (a + u[..., None] * d)).max(axis=2)             # (n, 6)
+    r[~valid] = np.inf
+    return float(r.min(axis=1).max()) if len(x) else 0.0
