@@ -614,3 +614,33 @@ def test_fail_fast_checks_give_the_full_checks_verdict() -> None:
     want = np.concatenate([cl._exact(Q[r], cols[rows == r]) for r in range(4)])
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-5)
     assert np.ptp(got) > 0.01
+
+
+def test_slab_bounds_never_exceed_the_hull_distance() -> None:
+    """The slab bound (a shape's sphere against the other's 26-DOP) is a lower bound of the hull (and so
+    mesh) distance in every posture: random postures over a third of the joint ranges on g1 and talos,
+    every pair the spheres put closer than EXACT_BELOW measured on hulls. It must also do something: lift
+    many sphere bounds, some by centimetres."""
+    from mscript.models.safety import EXACT_BELOW, Clearance
+    from mscript.robots import load_robot
+
+    for name in ("g1", "talos"):
+        robot = load_robot(name)
+        cl = Clearance(robot)
+        assert cl.slabs
+        rng = np.random.default_rng(7)
+        span = (robot.upper - robot.lower) * 0.3
+        Q = np.clip(robot.standing_q + rng.uniform(-1, 1, (60, robot.n_joints)) * span, cl.q_min, cl.q_max)
+        V, _ = cl._bounds(Q)
+        centres, _ = cl.kin.columns(Q)
+        diff = centres[cl.ga] - centres[cl.gb]
+        spheres = (np.sqrt((diff ** 2).sum(axis=1)) - cl.rsum[:, None]).T
+        P = cl.n_pairs
+        assert np.all(V[:, :P] >= spheres)
+        lifted = 0
+        for i in range(len(Q)):
+            cols = np.flatnonzero(spheres[i] < EXACT_BELOW)
+            hull = cl._exact(Q[i], cols)
+            assert np.all(V[i, cols] <= hull + 1e-12), (name, i, float(np.max(V[i, cols] - hull)))
+            lifted += int(np.sum(V[i, cols] > spheres[i, cols] + 0.01))
+        assert lifted > 50, (name, lifted)

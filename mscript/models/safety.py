@@ -8,10 +8,16 @@ last one for balance:
 
 * a pair's column is a lower bound, metres, of the distance between its two
   bodies: a bounding sphere per shape (one batched forward kinematics for
-  many postures at once, :class:`Kinematics`), refined to the distance
-  between their convex hulls (meshes for the pairs whose hulls overlap at
-  standing) only where the sphere bound decides nothing: a test it fails
-  and the spheres are closer than :data:`EXACT_BELOW`;
+  many postures at once, :class:`Kinematics`), where the spheres are closer
+  than :data:`EXACT_BELOW` raised by a *slab bound* (the distance from one
+  shape's sphere to the other's 26-DOP, a bounding polytope of its hull with
+  fixed face normals; :meth:`Clearance._slab_bounds`, vectorized, no hull
+  query), refined to the distance between their convex hulls (meshes for the
+  pairs whose hulls overlap at standing) only where that decides nothing: a
+  test it fails and the spheres are closer than :data:`EXACT_BELOW` (on the
+  60 s dance, 2.5 times fewer hull queries than on the spheres alone, the
+  same verdicts; no faster by itself: computing the bound costs about what
+  the saved queries did);
 * the balance column is the validator's balance criterion
   (:mod:`mscript.validate.balance`: the centre of mass projected on the
   ground, its signed distance to the standing feet's support polygon,
@@ -89,6 +95,21 @@ CALIBRATION_POSTURES = 64
 REFERENCE_SHARE = {"key": 0.5, "chord": 0.35, "path": 0.25}
 #: Levels, in the order of the margins.
 LEVELS = ("key", "chord", "path")
+#: metres: shapes with a bounding sphere at least this large get slab bounds (:meth:`Clearance._slab_bounds`).
+SLAB_MIN_RADIUS = 0.05
+
+
+def _slab_directions() -> np.ndarray:
+    """The 26 unit directions of a cube's faces, edges and corners (a 26-DOP)."""
+    d = np.array([(x, y, z) for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1) if (x, y, z) != (0, 0, 0)],
+                 dtype=float)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+#: ``(26, 3)`` unit directions of the slab bounds.
+SLAB_DIRECTIONS = _slab_directions()
+#: metres taken off every slab bound for floating-point rounding (the arithmetic errs by ~1e-16 m).
+SLAB_ROUNDING = 1e-9
 
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
 
@@ -441,7 +462,9 @@ class Clearance:
         self.rsum = cm.sphere_radii[self.ga] + cm.sphere_radii[self.gb]
         self.direct = cm.hull_overlaps_at_standing[sel]
         self.gjoint = np.array([g.parentJoint for g in cm.hull.geometryObjects], dtype=int)
-        self.kin = Kinematics(self.model, self.gjoint, np.asarray(cm.sphere_centres), joints)
+        self._slabs_setup(cm)
+        self.kin = Kinematics(self.model, np.r_[self.gjoint, self._frame_joints],
+                              np.vstack([np.asarray(cm.sphere_centres), self._frame_points]), joints)
         self.balance = bool(balance)
         self.polygon = support_polygon(robot, cm).vertices if self.balance else None
         self._edges = None
@@ -476,6 +499,71 @@ class Clearance:
         self.reference = np.full(self.n_columns, np.inf)
         self.reference = np.maximum(self.values(np.asarray(robot.standing_q, float)), 0.0)
         self.calibrate([])
+
+    def _slabs_setup(self, cm) -> None:
+        """Slab bounds (see :meth:`_slab_bounds`): for every shape whose points are its exact convex hull
+        (meshes, convex hulls, boxes; not the round primitives, whose points lie inside them) and whose
+        bounding sphere is at least :data:`SLAB_MIN_RADIUS`, the supports ``b_i = max_v u_i . v`` of its
+        points, in its parent joint's frame, in the :data:`SLAB_DIRECTIONS` unit directions ``u_i``: the
+        shape lies inside every slab ``u_i . x <= b_i``. Per such joint, four points (its origin and unit
+        offsets along its axes) added to the forward kinematics give its world rotation."""
+        from mscript.validate.geometry import coal, geometry_points
+
+        shapes = cm.hull.geometryObjects
+        G = len(shapes)
+        self._slab_b = np.full((G, len(SLAB_DIRECTIONS)), np.nan)
+        exact_types = tuple(t for t in (getattr(coal, "BVHModelBase", None), getattr(coal, "ConvexBase", None),
+                                        getattr(coal, "Box", None)) if t is not None)
+        radii = np.asarray(cm.sphere_radii)
+        for g, obj in enumerate(shapes):
+            if radii[g] < SLAB_MIN_RADIUS or not isinstance(obj.geometry, exact_types):
+                continue
+            pts = geometry_points(obj.geometry)
+            if not len(pts):
+                continue
+            R, t = np.asarray(obj.placement.rotation), np.asarray(obj.placement.translation)
+            self._slab_b[g] = ((pts @ R.T + t) @ SLAB_DIRECTIONS.T).max(axis=0)
+        self._has_slabs = ~np.isnan(self._slab_b[:, 0])
+        joints = sorted({int(self.gjoint[g]) for g in np.flatnonzero(self._has_slabs)})
+        # frame point index of each shape's joint origin (its axes follow): G + 4 * slot
+        self._frame_of = np.full(G, -1, dtype=np.int64)
+        for slot, j in enumerate(joints):
+            self._frame_of[(self.gjoint == j) & self._has_slabs] = G + 4 * slot
+        self._frame_joints = np.repeat(np.array(joints, dtype=np.int64), 4)
+        self._frame_points = np.tile(np.vstack([np.zeros(3), np.eye(3)]), (len(joints), 1))
+        # Per checked pair: which sides have slabs.
+        self.slabs = bool(self._has_slabs.any())
+        self._slab_a = self._has_slabs[self.ga]
+        self._slab_b_side = self._has_slabs[self.gb]
+        self._slab_pair = self._slab_a | self._slab_b_side
+
+    def _slab_bounds(self, centres: np.ndarray, n_idx: np.ndarray, p_idx: np.ndarray) -> np.ndarray:
+        """``(len(n_idx),)`` metres, a lower bound of pair column ``p_idx[i]``'s distance at posture
+        ``n_idx[i]`` (``centres`` ``(N, G', 3)``: the forward kinematics' points per posture), ``-inf``
+        where neither shape has slabs: for a shape A with slabs and the other's bounding sphere (centre
+        ``c``, radius ``r``), ``max_i (u_i . c_A - b_i) - r`` (less :data:`SLAB_ROUNDING`), ``c_A`` the
+        centre in A's joint frame; the larger of the two where both have slabs. Sound: every point ``x``
+        of A's hull has ``u_i . x <= b_i`` (``b_i`` is the largest ``u_i . v`` over its vertices ``v``), so
+        ``|c - x| >= u_i . (c_A - x) >= u_i . c_A - b_i`` for each unit ``u_i``, and every point of B
+        lies within ``r`` of ``c``; B's mesh lies inside its hull. The bound is the distance from the
+        sphere to A's 26-DOP (the hull's bounding polytope with those face normals) where the nearest
+        point is on a face, less elsewhere: on g1 it lifts the sphere bound of the torso against the
+        arms by centimetres (the torso's sphere has a 0.18 m radius)."""
+        out = np.full(len(n_idx), -np.inf)
+        for side_has, own, other in ((self._slab_a, self.ga, self.gb), (self._slab_b_side, self.gb, self.ga)):
+            use = side_has[p_idx]
+            if not use.any():
+                continue
+            ni, pi = n_idx[use], p_idx[use]
+            ga, gb = own[pi], other[pi]
+            f = self._frame_of[ga]
+            o = centres[ni, f]                                             # (M, 3) joint origin, world
+            axes = centres[ni[:, None], f[:, None] + np.arange(1, 4)[None, :]] - o[:, None, :]  # (M, 3, 3)
+            rel = centres[ni, gb] - o
+            local = np.einsum("mkj,mj->mk", axes, rel)                    # rows of axes: the joint's unit axes
+            gap = (local @ SLAB_DIRECTIONS.T - self._slab_b[ga]).max(axis=1) - self.cm.sphere_radii[gb] - SLAB_ROUNDING
+            out[use] = np.maximum(out[use], gap)
+        return out
 
     @staticmethod
     def _pair_levers(robot, cm, sel: np.ndarray) -> np.ndarray:
@@ -544,6 +632,14 @@ class Clearance:
             V[:, P] = np.inf
         E = V >= EXACT_BELOW                                             # -inf: not exact
         E[:, P] = True
+        if P and self.slabs:
+            # Slab bounds where the spheres are close (what is refined on hulls stays as the spheres say:
+            # E above, so a test refines exactly the entries it did; it needs fewer of them).
+            near = (V[:, :P] < EXACT_BELOW) & (V[:, :P] > -np.inf) & self._slab_pair[None, :]
+            n_idx, p_idx = np.nonzero(near)
+            if len(n_idx):
+                V[n_idx, p_idx] = np.maximum(V[n_idx, p_idx],
+                                             self._slab_bounds(centres.transpose(2, 0, 1), n_idx, p_idx))
         return V, E
 
     def _balance(self, p: np.ndarray) -> np.ndarray:
