@@ -29,7 +29,11 @@ frames (default 60), whether any choice of ``n // 8`` keys keeps both bounds
 with the plain spline (exhaustive search: whether 8x is possible at all).
 It takes two to four minutes (the 4 million key sets of the 59-frame clip).
 
-    python bench/bench_keyframes.py [--robot g1] [--cache DIR] [--bounds] [--exhaustive 60]
+``--natural-ends`` (with ``--bounds``) repeats a failed exhaustive search
+with natural spline ends (zero end curvature, free end slopes), to tell
+whether the clamped ends are what makes 8x impossible.
+
+    python bench/bench_keyframes.py [--robot g1] [--cache DIR] [--bounds] [--exhaustive 60] [--natural-ends]
 """
 
 from __future__ import annotations
@@ -164,9 +168,12 @@ def lower_bound(path, rms: float = TARGET_RMS, mx: float = TARGET_MAX, max_frame
 
 
 def exhaustive_feasible(path, k: int, rms: float = TARGET_RMS, mx: float = TARGET_MAX,
-                        batch: int = 4000) -> tuple[bool, float]:
-    """Whether some choice of ``k`` key frames (ends included) keeps both bounds with the clamped spline,
-    by trying every one; also the best ``max(worst max / mx, worst RMS / rms)`` found (<= 1: feasible)."""
+                        batch: int = 4000, ends: str = "clamped") -> tuple[bool, float]:
+    """Whether some choice of ``k`` key frames (ends included) keeps both bounds with the plain spline,
+    by trying every one; also the best ``max(worst max / mx, worst RMS / rms)`` found (<= 1: feasible).
+
+    ``ends``: ``"clamped"`` (zero end slopes, what the robot plays) or ``"natural"`` (zero end
+    curvature: free end slopes, for a clip that ends mid-motion)."""
     t = np.asarray(path.times, float)
     y = np.degrees(np.asarray(path.q, float))
     y = y[:, np.ptp(y, axis=0) > 0]
@@ -178,21 +185,24 @@ def exhaustive_feasible(path, k: int, rms: float = TARGET_RMS, mx: float = TARGE
         if not len(chunk):
             return bool(best <= 1.0), float(best)
         keys = np.column_stack([np.zeros(len(chunk), np.intp), chunk, np.full(len(chunk), n - 1)])
-        err = _batch_spline_error(t, y, keys)
+        err = _batch_spline_error(t, y, keys, ends)
         score = np.maximum(err.max(axis=(1, 2)) / mx, np.sqrt((err ** 2).mean(axis=1)).max(axis=1) / rms)
         best = min(best, float(score.min()))
         if best <= 1.0:
             return True, best
 
 
-def _batch_spline_error(t, y, keys):
-    """``(B, n, J)`` absolute errors of the clamped splines through ``y[keys[b]]`` (``keys`` ``(B, K)``):
-    the knot slopes by the refinement's Thomas solver, vectorized over the ``B`` key sets and ``J`` joints."""
+def _batch_spline_error(t, y, keys, ends: str = "clamped"):
+    """``(B, n, J)`` absolute errors of the clamped (or natural) splines through ``y[keys[b]]`` (``keys``
+    ``(B, K)``): the knot slopes by a Thomas solver, vectorized over the ``B`` key sets and ``J`` joints."""
     B, K = keys.shape
     x, v = t[keys], y[keys]                                   # (B, K), (B, K, J)
     h = np.diff(x, axis=1)
-    rest = np.zeros((B, v.shape[2]))
-    m = _window_slopes(x, v, rest, rest)                      # zero end slopes: at rest at both ends
+    if ends == "natural":
+        m = _natural_slopes(x, v)
+    else:
+        rest = np.zeros((B, v.shape[2]))
+        m = _window_slopes(x, v, rest, rest)                  # zero end slopes: at rest at both ends
     f = np.arange(len(t))
     idx = np.clip((keys[:, None, :] <= f[None, :, None]).sum(-1) - 1, 0, K - 2)
     bi = np.arange(B)[:, None]
@@ -200,6 +210,32 @@ def _batch_spline_error(t, y, keys):
     u = ((t[None, :] - x0)[..., None]) / hh
     val = _hermite(u, hh, v[bi, idx], v[bi, idx + 1], m[bi, idx], m[bi, idx + 1])
     return np.abs(val - y[None])
+
+
+def _natural_slopes(x: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Knot slopes ``(B, K, J)`` of the natural C2 cubic splines (zero curvature at both ends) through
+    ``v`` ``(B, K, J)`` at ``x`` ``(B, K)``: the full tridiagonal system by Thomas' algorithm, vectorized
+    over the ``B`` key sets and ``J`` joints (a loop over the ``K`` knots only)."""
+    B, K, J = v.shape
+    h = np.diff(x, axis=1)[..., None]                          # (B, K-1, 1)
+    d = np.diff(v, axis=1) / h
+    sub, dia, sup = np.zeros((B, K, 1)), np.zeros((B, K, 1)), np.zeros((B, K, 1))
+    rhs = np.zeros((B, K, J))
+    sub[:, 1:-1], sup[:, 1:-1] = 1 / h[:, :-1], 1 / h[:, 1:]
+    dia[:, 1:-1] = 2 * (1 / h[:, :-1] + 1 / h[:, 1:])
+    rhs[:, 1:-1] = 3 * (d[:, :-1] / h[:, :-1] + d[:, 1:] / h[:, 1:])
+    dia[:, 0], sup[:, 0], rhs[:, 0] = 2 / h[:, 0], 1 / h[:, 0], 3 * d[:, 0] / h[:, 0]
+    sub[:, -1], dia[:, -1], rhs[:, -1] = 1 / h[:, -1], 2 / h[:, -1], 3 * d[:, -1] / h[:, -1]
+    cp, dp = np.zeros_like(sup), np.zeros_like(rhs)
+    cp[:, 0], dp[:, 0] = sup[:, 0] / dia[:, 0], rhs[:, 0] / dia[:, 0]
+    for i in range(1, K):
+        den = dia[:, i] - sub[:, i] * cp[:, i - 1]
+        cp[:, i], dp[:, i] = sup[:, i] / den, (rhs[:, i] - sub[:, i] * dp[:, i - 1]) / den
+    m = np.empty_like(rhs)
+    m[:, -1] = dp[:, -1]
+    for i in range(K - 2, -1, -1):
+        m[:, i] = dp[:, i] - cp[:, i] * m[:, i + 1]
+    return m
 
 
 # ------------------------------------------------------------------ main
@@ -212,6 +248,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bounds", action="store_true", help="add lower bounds (slow: a few minutes)")
     ap.add_argument("--exhaustive", type=int, default=60, metavar="N",
                     help="with --bounds: exhaustive search on clips of at most N frames")
+    ap.add_argument("--natural-ends", action="store_true",
+                    help="with --bounds: where the exhaustive search fails, search again with natural "
+                         "(free-slope) spline ends")
     args = ap.parse_args(argv)
     robot = load_robot(args.robot)
     cache = Cache(Path(args.cache)) if args.cache else Cache.default()
@@ -231,6 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     ours_beat_uni = paper_beat_uni = paper_beat_dp = 0
     keys_total = paper_total = 0
     long_path = None
+    natural_notes: list[str] = []
     t0 = time.time()
     for clip in clips():
         path = retarget(read_demo(clip), robot, cache=cache)
@@ -265,7 +305,12 @@ def main(argv: list[str] | None = None) -> int:
             need = path.n_frames // int(TARGET_COMPRESSION)
             verdict = "no" if lb is not None and lb > need else "?"
             if verdict == "?" and path.n_frames <= args.exhaustive:
-                verdict = "yes" if exhaustive_feasible(path, max(need, 2))[0] else "no"
+                feasible, best = exhaustive_feasible(path, max(need, 2))
+                verdict = "yes" if feasible else "no"
+                if not feasible and args.natural_ends:
+                    nat, nbest = exhaustive_feasible(path, max(need, 2), ends="natural")
+                    natural_notes.append(f"{clip.name}: {need} keys, clamped best {best:.3f}x the bounds, "
+                                         f"natural ends {'feasible' if nat else f'best {nbest:.3f}x'}")
             line += f" | {lb if lb is not None else '-':>5} {verdict:>4s}"
         print(line, flush=True)
     print(f"({rows} clips, {time.time() - t0:.1f} s; * = meets all targets (>= {TARGET_COMPRESSION:g}x, "
@@ -278,6 +323,8 @@ def main(argv: list[str] | None = None) -> int:
         print("  bound: fewest keys any piecewise-cubic playback through key postures needs for 3/8 deg "
               "(a relaxation; see lower_bound). 8x? no = impossible (bound > n/8, or exhaustive search), "
               "yes = possible (exhaustive), ? = not decided")
+        for note in natural_notes:
+            print(f"  exhaustive, {note}")
     if long_path is not None:
         extract_keyframes(long_path, ours, position_limits=limits)          # warm-up
         wall, cpu = [], []
