@@ -24,16 +24,16 @@ Per motion (a synthetic 60 s smooth walk at 30 Hz and as key frames every
 * the largest distance from the output samples to the planned path (rad),
   measured geometrically (projection on a dense polyline of the path).
 
-Measured (docs/timing.md has the table; 2 cores under load, ~20-35 s):
-fastest mode 1.021-1.088x the optimum on its refined grid on the demos
-(boxing 1.069, handshake 1.059, heart 1.078, infinity 1.070, introduce
-1.064, raise_left 1.088), 1.050-1.114x the converged optimum, 0.94-1.08x
-toppra's on the default grid; toppra on its own grid is 0.6-2.1% above the
-converged optimum and fails on raise_left; the jerk bound alone is
-1.007-1.045x the converged optimum; uniform / fastest 2.08-3.33x on the
-demos, 2.75x and 1.34x on the synthetic motions; default / demonstrated
-1.00-1.10x except boxing and the dances (1.41-1.75x, velocity and
-acceleration bound); every worst ratio <= 1; path deviation <= 3.7e-05 rad.
+Measured (docs/timing.md has the table; 2 cores under load, ~20-35 s;
+retargeting of Dec 13): fastest mode 1.021-1.090x the optimum on its refined
+grid on the demos (boxing 1.071, handshake 1.059, heart 1.083, infinity
+1.070, introduce 1.062, raise_left 1.090), 1.051-1.117x the converged
+optimum, 0.94-1.08x toppra's on the default grid; toppra on its own grid is
+0.6-2.1% above the converged optimum and fails on raise_left; the jerk bound
+alone is 1.007-1.049x the converged optimum; uniform / fastest 2.08-3.33x on
+the demos, 2.75x and 1.34x on the synthetic motions; default / demonstrated
+1.00-1.09x except boxing and the dances (1.37-1.62x, velocity and
+acceleration bound); every worst ratio <= 1; path deviation <= 3.6e-05 rad.
 """
 
 from __future__ import annotations

@@ -220,8 +220,8 @@ def test_demos_stay_on_path(g1, limits, name):
 
 def test_gentle_lowering_is_shorter_and_inside(g1, limits):
     # fastest mode lowers a failing window by half the factor each round
-    # (more rounds): on heart 2% shorter than full steps (measured 1.077 vs
-    # 1.098x the refined-grid optimum), every 100 Hz sample still inside
+    # (more rounds): on heart shorter than full steps (2% with the retargeting
+    # of Dec 12, 0.7% with that of Dec 13), every 100 Hz sample still inside
     from pathlib import Path
 
     from mscript.demos import read_demo
@@ -247,7 +247,7 @@ def test_gentle_lowering_is_shorter_and_inside(g1, limits):
         r, _ = timer.ratios_at(0.01, np.arange(timer.n_samples(0.01) + 1))
         assert r.max() <= 1.0
         out[gentle] = timer.timing.duration
-    assert out[True] <= 0.99 * out[False]
+    assert out[True] <= 0.995 * out[False]
     seg = time_segment(jp.q, jp.times, limits, fastest=True)
     assert seg.duration == out[True]
 
@@ -339,6 +339,63 @@ def test_key_path_touching_a_limit_stays_inside(g1, limits):
         assert seg.info["flattened_knots"] > 0
         traj = sample([seg], limits, 100.0)
         assert_inside(traj, limits)
+
+
+def random_key_frames(g1, limits, n=60, seed=3):
+    """Key postures drawn over (and clipped to) the whole range of five joints, at
+    uneven intervals (1/30 to 0.3 s): what a stochastic model's key frames look
+    like at their worst (many at a limit, so many knots flattened)."""
+    rng = np.random.default_rng(seed)
+    cols = [limits.index(n) for n in ("left_shoulder_pitch_joint", "left_elbow_joint",
+                                      "right_shoulder_roll_joint", "right_elbow_joint", "waist_yaw_joint")]
+    t = np.concatenate([[0.0], np.cumsum(rng.choice([1 / 30, 2 / 30, 4 / 30, 0.2, 0.3], n - 1))])
+    q = np.tile(g1.standing_q, (n, 1))
+    lo, hi = limits.q_min[cols], limits.q_max[cols]
+    q[:, cols] = np.clip(lo + (hi - lo) * rng.uniform(-0.1, 1.1, (n, len(cols))), lo, hi)
+    q[0] = q[-1] = g1.standing_q
+    return q, t
+
+
+def test_joint_major_states_match_derivatives(g1, limits):
+    """The checks evaluate the path joint-major by Horner's rule: the same values as
+    ``derivatives`` (power sums), to rounding, flattened knots included."""
+    q, t = random_key_frames(g1, limits)
+    seg = time_segment(q, t, limits)
+    path, cols = seg.evaluate.timer.path, seg.evaluate.timer.cols
+    assert seg.info["flattened_knots"] > 0
+    s = np.sort(np.random.default_rng(0).uniform(0.0, t[-1], 5000))
+    a = path.derivatives(s, (0, 1, 2, 3), cols)
+    b = path.states_t(s, cols)
+    for k, (x, y) in enumerate(zip(a, b)):
+        assert np.allclose(x.T, y, rtol=1e-11, atol=1e-11 * np.abs(x).max()), k
+    assert path.states_t(s, cols, position=False)[0] is None
+
+
+def test_interior_caps_hold_acceleration_between_grid_points(g1, limits):
+    """Default mode lowers the first caps where the acceleration inside a grid
+    interval goes over the limit (the passes hold it at the grid points only):
+    on key frames that turn sharply the first profile's samples go 2x over
+    without, within a few percent with; the timed motion is inside either way."""
+    from mscript.timing.parameterize import (ACCELERATION_SHARE, END_REFINEMENT, MAX_GRID_STEP, VELOCITY_SHARE,
+                                             _grid, _Path, smoothing_window)
+    from mscript.timing.pathtime import PathTimer
+
+    q, t = random_key_frames(g1, limits)
+    s = t - t[0]
+    path = _Path(s, q, limits)
+    grid = _grid(s, MAX_GRID_STEP, END_REFINEMENT)
+    cols = np.flatnonzero(np.ptp(q, axis=0) > 0)
+    worst = {}
+    for interior in (False, True):
+        timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, v_share=VELOCITY_SHARE,
+                          a_share=ACCELERATION_SHARE, sd_cap=1.0, window=smoothing_window(limits), cols=cols,
+                          interior=interior)
+        r, _ = timer.ratios_at(0.01, np.arange(timer.n_samples(0.01) + 1))
+        worst[interior] = float(r[1].max())
+    assert worst[False] > 1.5
+    assert worst[True] < 1.05
+    seg = time_segment(q, t, limits)
+    assert_inside(sample([seg], limits, 100.0), limits)
 
 
 def test_incremental_solve_is_exact(g1, limits):

@@ -526,7 +526,8 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
             grid = refine_grid(path, grid, cols, limits.v_max[cols] * VELOCITY_SHARE,
                                limits.a_max[cols] * ACCELERATION_SHARE, sd_cap)
         timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, v_share=VELOCITY_SHARE,
-                          a_share=ACCELERATION_SHARE, sd_cap=sd_cap, window=w, cols=cols, gentle=fastest)
+                          a_share=ACCELERATION_SHARE, sd_cap=sd_cap, window=w, cols=cols, gentle=fastest,
+                          interior=not fastest)
         timer.refine(1.0 / check_rate)
     except (ValueError, ArithmeticError, FloatingPointError) as exc:
         raise MscriptError(f"cannot time {what}: no jerk-limited timing found ({exc})"
@@ -540,12 +541,11 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
         # held down by a jerk cap (the path's own jerk, the window's reach, or
         # the checks) rather than by the tempo
         jerk_held = timer.lowered | ((timer.sd >= 0.995 * timer.sd_cap) & (timer.sd_cap < 0.999 * sd_cap))
-        n1 = len(grid)
         slowdowns = _slowdowns(path, grid, timer.sd, timer.t + 0.5 * w, timer.u, speed,
-                               np.tile(limits.v_max * VELOCITY_SHARE, (n1, 1)),
-                               np.tile(limits.a_max * ACCELERATION_SHARE, (n1, 1)), limits, jerk_held)
+                               limits.v_max * VELOCITY_SHARE, limits.a_max * ACCELERATION_SHARE, limits,
+                               jerk_held, moving=(cols, timer.d1, timer.d2))
         if slowdowns:
-            hint_speed = _even_speed(path, grid, limits, speed)
+            hint_speed = _even_speed(path, grid, limits, speed, cols)
             warnings = tuple(_slowdown_warning(sl, limits, label, span, hint_speed if k == 0 else -1.0)
                              for k, sl in enumerate(slowdowns))
     if parts:
@@ -588,10 +588,12 @@ def _culprit(path: _Path, grid, data, limits: Limits, i: int | None = None) -> s
 
 
 def _slowdowns(path, grid, sd, t_grid, u, speed, v_lim, a_lim, limits: Limits,
-               lowered=None) -> tuple[SlowDown, ...]:
-    """Stretches slower than demonstrated. ``v_lim``, ``a_lim`` ``(N+1, n)``: the
-    limits the profile was planned with at each grid point; ``lowered``
-    ``(N+1,)``: grid points the jerk checks slowed down."""
+               lowered=None, moving=None) -> tuple[SlowDown, ...]:
+    """Stretches slower than demonstrated. ``v_lim``, ``a_lim`` ``(n,)`` (or ``(N+1,
+    n)``): the limits the profile was planned with; ``lowered`` ``(N+1,)``: grid
+    points the jerk checks slowed down; ``moving``: ``(cols, d1, d2)``, the joints
+    that move and their ``q'``, ``q''`` at the grid points ``(N+1, len(cols))``
+    (the others bind nothing; default: every joint, from ``path``)."""
     ds = np.diff(grid)
     dt = np.diff(t_grid)
     demo = ds / speed
@@ -605,15 +607,27 @@ def _slowdowns(path, grid, sd, t_grid, u, speed, v_lim, a_lim, limits: Limits,
     breaks = np.flatnonzero(grid[idx[1:]] - grid[idx[:-1] + 1] > SLOWDOWN_MERGE_GAP)
     starts = np.concatenate([[idx[0]], idx[breaks + 1]])
     ends = np.concatenate([idx[breaks], [idx[-1]]]) + 1  # exclusive interval index
-    d1 = path(grid, 1)
-    d2 = path(grid, 2)
+    if moving is None:
+        cols = np.arange(limits.n_joints)
+        d1 = path(grid, 1)
+        d2 = path(grid, 2)
+    else:
+        cols, d1, d2 = moving
+        cols = np.asarray(cols)
+    v_lim = np.asarray(v_lim)[..., cols]
+    a_lim = np.asarray(a_lim)[..., cols]
     x = sd * sd
     vel_use = np.abs(d1) * sd[:, None] / v_lim
     u_left = np.concatenate([[0.0], u])
     u_right = np.concatenate([u, [0.0]])
     acc_use = np.maximum(np.abs(d1 * u_left[:, None] + d2 * x[:, None]),
                          np.abs(d1 * u_right[:, None] + d2 * x[:, None])) / a_lim
-    jerk_use = np.abs(d1) / limits.j_max  # who the jerk checks slow down: the fastest-moving joints
+    jerk_use = np.abs(d1) / limits.j_max[cols]  # who the jerk checks slow down: the fastest-moving joints
+
+    def top(values) -> int:  # the joint of the largest value (joint 0 if none moves: all zero)
+        k = int(np.argmax(values))
+        return int(cols[k]) if values[k] > 0 else 0
+
     out = []
     for i0, i1 in zip(starts, ends):
         t_sum = float(t_grid[i1] - t_grid[i0])
@@ -621,22 +635,26 @@ def _slowdowns(path, grid, sd, t_grid, u, speed, v_lim, a_lim, limits: Limits,
         if t_sum - d_sum < SLOWDOWN_MIN_EXTRA or t_sum < SLOWDOWN_RATIO * d_sum:
             continue
         pts = slice(i0, i1 + 1)
-        use = np.maximum(vel_use[pts], acc_use[pts])  # (m, n)
+        use = np.maximum(vel_use[pts], acc_use[pts])  # (m, len(cols))
         binding = use >= 0.995
         counts = binding.sum(axis=0)
-        if counts.max() == 0 and lowered[pts].any():
-            order = [int(np.argmax(jerk_use[pts].max(axis=0)))]
+        if counts.max(initial=0) == 0 and lowered[pts].any():
+            order = [top(jerk_use[pts].max(axis=0))]
             kinds = ["jerk"]
         else:
-            if counts.max() == 0:
-                order = [int(np.argmax(use.max(axis=0)))]
+            if counts.max(initial=0) == 0:
+                order = [top(use.max(axis=0))]
             else:
-                order = [int(j) for j in np.lexsort((np.arange(limits.n_joints), -counts)) if counts[j] > 0]
-                order = [j for j in order if counts[j] >= 0.25 * counts.max()][:3]
+                ks = [int(k) for k in np.lexsort((np.arange(len(cols)), -counts)) if counts[k] > 0]
+                order = [int(cols[k]) for k in ks if counts[k] >= 0.25 * counts.max()][:3]
             kinds = []
             for j in order:
-                vmax = float(vel_use[pts, j].max())
-                amax = float(acc_use[pts, j].max())
+                k = int(np.searchsorted(cols, j))
+                if k < len(cols) and cols[k] == j:
+                    vmax = float(vel_use[pts, k].max())
+                    amax = float(acc_use[pts, k].max())
+                else:  # a joint that does not move
+                    vmax = amax = 0.0
                 kinds.append("velocity" if vmax >= amax else "acceleration")
         out.append(SlowDown(
             demo_start=float(grid[i0]), demo_end=float(grid[i1]), start=float(t_grid[i0]),
@@ -645,17 +663,19 @@ def _slowdowns(path, grid, sd, t_grid, u, speed, v_lim, a_lim, limits: Limits,
     return tuple(out)
 
 
-def _even_speed(path, grid, limits: Limits, speed: float) -> float:
+def _even_speed(path, grid, limits: Limits, speed: float, cols=None) -> float:
     """The ``speed`` at which uniform scaling of this path meets the limits (no
-    slow-down): velocity, acceleration and the path's own jerk (``q3 c^3``)."""
-    d1 = np.abs(path(grid, 1))
-    d2 = np.abs(path(grid, 2))
+    slow-down): velocity, acceleration and the path's own jerk (``q3 c^3``);
+    ``cols``: the joints that move (the others bind nothing; default all)."""
+    cols = np.arange(limits.n_joints) if cols is None else np.asarray(cols)
+    d1, d2 = path.derivatives(grid, (1, 2), cols)
+    d1, d2 = np.abs(d1), np.abs(d2)
     mid = 0.5 * (grid[1:] + grid[:-1])
-    d3 = np.abs(path(mid, 3))
+    d3 = np.abs(path.derivatives(mid, (3,), cols)[0])
     with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-        c = min(float(np.min(limits.v_max * VELOCITY_SHARE / d1)),
-                float(np.sqrt(np.min(limits.a_max * ACCELERATION_SHARE / d2))),
-                float(np.cbrt(np.min(limits.j_max * 0.9 / d3))))
+        c = min(float(np.min(limits.v_max[cols] * VELOCITY_SHARE / d1)),
+                float(np.sqrt(np.min(limits.a_max[cols] * ACCELERATION_SHARE / d2))),
+                float(np.cbrt(np.min(limits.j_max[cols] * 0.9 / d3))))
     return min(c, speed)
 
 

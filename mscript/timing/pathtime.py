@@ -27,7 +27,9 @@ The pieces, in the order :func:`mscript.timing.time_segment` uses them:
   points the failing window averages) and solve again -- only the stretch
   the change reaches, and check only the samples it moved -- until every
   sample passes. Lowering is always towards a slower, feasible profile, so
-  it terminates. Joints that do not move are left out.
+  it terminates. Joints that do not move are left out. In default mode the
+  first caps already hold the acceleration inside the grid intervals
+  (evaluated at interior points), so the first check mostly passes.
 * :func:`refine_grid` -- fastest mode's grid: intervals split where the
   reachability pass would miss acceleration between grid points.
 """
@@ -277,6 +279,61 @@ class QuinticPath:
             out.append(r)
         return out
 
+    def _columns_t(self, cols):
+        """The coefficients of joints ``cols`` as one ``(6 k, N)`` array, power-major
+        (row ``p k + j``: power ``p`` of joint ``cols[j]``; cached)."""
+        key = ("t",) + tuple(int(c) for c in cols)
+        cache = self.__dict__.setdefault("_col_cache", {})
+        if cache.get("_c") is not self._c:
+            cache.clear()
+            cache["_c"] = self._c
+        if key not in cache:
+            c = self._c[:, :, np.asarray(cols, dtype=np.int64)]
+            cache[key] = np.ascontiguousarray(c.reshape(len(c), -1).T)
+        return cache[key]
+
+    def states_t(self, s, cols, position: bool = True):
+        """``(q, q', q'', q''')`` of joints ``cols`` at ``s`` ``(m,)``, each ``(k, m)``
+        (joint-major: reductions over joints run along whole rows), by Horner's
+        rule on each interval's quintic; ``q`` is None unless ``position``."""
+        s = np.atleast_1d(np.asarray(s, dtype=np.float64))
+        i = np.clip(np.searchsorted(self._s, s, side="right") - 1, 0, len(self._h) - 1)
+        x = s - self._s[i]
+        k = len(cols)
+        G = np.take(self._columns_t(cols), i, axis=1).reshape(6, k, len(s))
+        g0, g1, g2, g3, g4, g5 = G
+        q3 = g5 * (60.0 * x)
+        q3 += 24.0 * g4
+        q3 *= x
+        q3 += 6.0 * g3
+        q2 = g5 * (20.0 * x)
+        q2 += 12.0 * g4
+        q2 *= x
+        q2 += 6.0 * g3
+        q2 *= x
+        q2 += 2.0 * g2
+        q1 = g5 * (5.0 * x)
+        q1 += 4.0 * g4
+        q1 *= x
+        q1 += 3.0 * g3
+        q1 *= x
+        q1 += 2.0 * g2
+        q1 *= x
+        q1 += g1
+        if not position:
+            return None, q1, q2, q3
+        q = g5 * x
+        q += g4
+        q *= x
+        q += g3
+        q *= x
+        q += g2
+        q *= x
+        q += g1
+        q *= x
+        q += g0
+        return q, q1, q2, q3
+
     def __call__(self, s, order: int = 0):
         scalar = np.ndim(s) == 0
         r = self.derivatives(s, (order,))[0]
@@ -324,27 +381,31 @@ def reachability(grid, d1, d2, v_max, a_lim, sd_cap, u_cap, cache: dict | None =
     if "K" not in cache:
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             xv = np.min(np.where(np.abs(d1) > 0, (v_max / np.abs(d1)) ** 2, np.inf), axis=1)
+        # rows joint-major, (R, N): N contiguous, reductions over rows are cheap
         K0, W0, xb, xpair = _acceleration_rows(ds, d1, d2, a_lim)
         inv = 1.0 / (2 * ds)
         with np.errstate(divide="ignore", invalid="ignore"):
-            c_pos = -inv[:, None] - K0  # coefficient of x in: -x/(2ds) <= k x + w
-            lim0 = np.where(c_pos > 1e-12, W0 / c_pos, np.inf).min(axis=1)
+            c_pos = -inv - K0  # coefficient of x in: -x/(2ds) <= k x + w
+            lim0 = np.where(c_pos > 1e-12, W0 / c_pos, np.inf).min(axis=0)
             absk = np.abs(K0)
             kpos = absk > 1e-12
-        C = K0 + inv[:, None]
+        C = K0 + inv
         Cpos = C > 1e-12
         Cs = np.where(Cpos, C, 1.0)
-        Wf0 = np.where(np.isfinite(W0), W0, 1e300)
-        slope_b = np.where(Cpos, inv[:, None] / Cs, 0.0)
+        finite = np.isfinite(W0)
+        Wf0 = np.where(finite, W0, 1e300)
+        slope_b = np.where(Cpos, inv / Cs, 0.0)
         icpt_b = np.where(Cpos, Wf0 / Cs, np.inf)
-        cache.update(K=K0, W=W0, Wf=Wf0, xb=xb, xpair=xpair, xv=xv, lim0=lim0, absk=absk, kpos=kpos,
-                     slope_b=slope_b, icpt_b=icpt_b, inv=inv)
+        cache.update(K=K0, W=W0, Wf=Wf0, Wz=np.where(finite, W0, 0.0), xb=xb, xpair=xpair, xv=xv, lim0=lim0,
+                     absk=absk, kpos=kpos, slope_b=slope_b, icpt_b=icpt_b, inv=inv,
+                     two_ds=2 * ds, tds=(2 * ds).tolist())
     K0, W0, Wf0 = cache["K"], cache["W"], cache["Wf"]
     # the u cap as one more row (k = 0): pairs with it bound x by (w + U) / |k|
     U = u_cap[:-1]
-    Uf = np.where(np.isfinite(U), U, 1e300)
+    finite_u = np.isfinite(U)
+    Uf = np.where(finite_u, U, 1e300)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        xu = np.where(cache["kpos"], (W0 + U[:, None]) / cache["absk"], np.inf).min(axis=1)
+        xu = np.where(cache["kpos"], (W0 + U) / cache["absk"], np.inf).min(axis=0)
     xmax = np.minimum(cache["xv"], sd_cap ** 2)
     xs = np.minimum(np.minimum(xmax[:-1], cache["xb"]), np.minimum(cache["xpair"], xu))
     xs = np.maximum(np.minimum(xs, cache["lim0"]), 0.0)
@@ -352,12 +413,10 @@ def reachability(grid, d1, d2, v_max, a_lim, sd_cap, u_cap, cache: dict | None =
         # rows that can bind at all on the first (widest) ranges: the later
         # calls only narrow the ranges (the u cap row is handled apart)
         x_next_max = np.concatenate([xs[1:], [0.0]])
-        sb, cb, _ = _envelope(cache["slope_b"], cache["icpt_b"], x_next_max)
-        sf, cf, _ = _envelope(K0, Wf0, xs)
-        cache["bw"] = _row_lists(sb, cb)
-        cache["fw"] = _row_lists(sf, cf)
-    two_ds = 2 * ds
-    tds = two_ds.tolist()
+        cache["bw"] = _envelope(cache["slope_b"], cache["icpt_b"], x_next_max)
+        cache["fw"] = _envelope(K0, Wf0, xs)
+    two_ds = cache["two_ds"]
+    tds = cache["tds"]
     bu = (two_ds * Uf).tolist()  # backward, the u row: X_i <= X_{i+1} + 2 ds U
     xs_l = xs.tolist()
     Ul = Uf.tolist()
@@ -374,31 +433,31 @@ def reachability(grid, d1, d2, v_max, a_lim, sd_cap, u_cap, cache: dict | None =
         x = _forward_rows(cache["fw"], Ul, X, tds, [0.0] * (N + 1))
     x = np.array(x)
     # the passes above use only the rows that bind somewhere on a sample of
-    # their range; verify every row, redo both passes exactly if one fails
-    K = np.concatenate([K0, np.zeros((N, 1))], axis=1)
-    W = np.concatenate([W0, U[:, None]], axis=1)
-    Wf = np.concatenate([Wf0, Uf[:, None]], axis=1)
+    # their range; verify every row (and the u cap's), redo both passes
+    # exactly if one fails
     u = (x[1:] - x[:-1]) / two_ds
-    xi = x[:-1, None]
-    tol = 1e-9 * (1.0 + np.abs(K * xi) + np.where(np.isfinite(W), W, 0.0))
-    ok = np.all((u[:, None] <= K * xi + Wf + tol) & (u[:, None] >= K * xi - Wf - tol))
+    kx = K0 * x[:-1]
+    tol = np.abs(kx)
+    tol += 1.0
+    tol += cache["Wz"]
+    tol *= 1e-9
+    hi = kx + Wf0
+    hi += tol
+    lo = kx - Wf0
+    lo -= tol
+    tol_u = 1e-9 * (1.0 + np.where(finite_u, U, 0.0))
+    ok = bool(np.all(u <= hi) and np.all(u >= lo) and np.all(u <= Uf + tol_u) and np.all(u >= -Uf - tol_u))
     if not ok:
         inv = cache["inv"]
-        slope_b = np.concatenate([cache["slope_b"], np.ones((N, 1))], axis=1)
-        icpt_b = np.concatenate([cache["icpt_b"], (Uf / inv)[:, None]], axis=1)
+        slope_b = np.concatenate([cache["slope_b"].T, np.ones((N, 1))], axis=1)
+        icpt_b = np.concatenate([cache["icpt_b"].T, (Uf / inv)[:, None]], axis=1)
         X = _backward_exact(slope_b, icpt_b, xs)
+        K = np.concatenate([K0.T, np.zeros((N, 1))], axis=1)
+        Wf = np.concatenate([Wf0.T, Uf[:, None]], axis=1)
         x = _forward_exact(K, Wf, X, two_ds)
         Xa = X
     cache["X"] = Xa
     return x
-
-
-def _row_lists(slope: np.ndarray, icpt: np.ndarray):
-    """Per interval, the rows of an envelope (:func:`_envelope`: the rows that
-    can bind first, then padding with an infinite intercept) as Python lists,
-    the padding left out."""
-    n = np.isfinite(icpt).sum(axis=1).tolist()
-    return ([r[:k] for r, k in zip(slope.tolist(), n)], [r[:k] for r, k in zip(icpt.tolist(), n)])
 
 
 def _backward_rows(rows, bu, xs, X, dirty=None):
@@ -493,65 +552,76 @@ def _forward_rows(rows, U, X, tds, x, dirty=None):
 
 def _acceleration_rows(ds, d1, d2, a_lim):
     """The acceleration constraints of every interval as rows ``u in [k x - w,
-    k x + w]`` ``(N, 2n)`` (at both ends of the interval), the bound on ``x`` of
-    rows without ``u`` and the bound from every pair of rows (``u_lo <= u_hi``)."""
+    k x + w]`` (at both ends of the interval), joint-major: ``K``, ``W``
+    ``(2n, N)``; the bound on ``x`` of rows without ``u`` and the bound from
+    every pair of rows (``u_lo <= u_hi``), ``(N,)`` each."""
     N = len(ds)
     # |alpha u + beta x| <= A  ->  u in [k x - w, k x + w], k = -beta/alpha, w = A/|alpha|
     al1 = d1[1:] + 2 * ds[:, None] * d2[1:]
-    alpha = np.concatenate([d1[:-1], al1], axis=1)
-    beta = np.concatenate([d2[:-1], d2[1:]], axis=1)
-    A = np.concatenate([a_lim[:-1], a_lim[1:]], axis=1)
+    alpha = np.concatenate([d1[:-1].T, al1.T], axis=0)
+    beta = np.concatenate([d2[:-1].T, d2[1:].T], axis=0)
+    A = np.concatenate([a_lim[:-1].T, a_lim[1:].T], axis=0)
     tiny = np.abs(alpha) < 1e-9
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        xb = np.where(tiny & (np.abs(beta) > 0), A / np.abs(beta), np.inf).min(axis=1)
+        xb = np.where(tiny & (np.abs(beta) > 0), A / np.abs(beta), np.inf).min(axis=0)
         K = np.where(tiny, 0.0, -beta / np.where(tiny, 1.0, alpha))
         W = np.where(tiny, np.inf, A / np.abs(np.where(tiny, 1.0, alpha)))
+    # every unordered pair once: the pair bounds x by (w_a + w_b) / |k_a - k_b|
+    R = K.shape[0]
+    ia, ib = np.triu_indices(R, 1)
     xpair = np.full(N, np.inf)
-    chunk = max(1, 200000 // (K.shape[1] ** 2))
+    chunk = max(1, 50000 // max(len(ia), 1))  # blocks that stay in cache
     for c0 in range(0, N, chunk):
-        k = K[c0:c0 + chunk]
-        w = W[c0:c0 + chunk]
-        dk = k[:, :, None] - k[:, None, :]
-        sw = w[:, :, None] + w[:, None, :]
+        kt = K[:, c0:c0 + chunk]
+        wt = W[:, c0:c0 + chunk]
+        dk = kt[ia]
+        dk -= kt[ib]
+        np.abs(dk, out=dk)
+        sw = wt[ia]
+        sw += wt[ib]
         with np.errstate(divide="ignore", invalid="ignore"):
             lim = np.where(dk > 1e-12, sw / dk, np.inf)
-        xpair[c0:c0 + chunk] = lim.reshape(len(k), -1).min(axis=1)
+        if len(lim):
+            xpair[c0:c0 + chunk] = lim.min(axis=0)
     return K, W, xb, xpair
 
 
 #: Sample points per interval's range on which the binding rows are found.
-_ENVELOPE_SAMPLES = 8
+_ENVELOPE_SAMPLES = 4
 
 
 def _envelope(slope: np.ndarray, icpt: np.ndarray, xmax: np.ndarray):
-    """The lines ``slope * X + icpt`` ``(N, R)`` that can be the smallest somewhere
-    in ``[0, xmax]``: ``(N, P)`` each, padded with lines that never bind.
+    """Per interval, the lines ``slope * X + icpt`` (rows of ``(R, N)``) that can
+    be the smallest somewhere in ``[0, xmax]`` ``(N,)``, as Python lists
+    (slopes, intercepts; rows in their order), for the passes.
 
     Exact: a line is dropped only if one of the lines that are smallest at
     :data:`_ENVELOPE_SAMPLES` points is no larger at both ends of the range
-    (then it is no larger anywhere in between)."""
-    N, R = slope.shape
+    (then it is no larger anywhere in between), or if it is infinite at both."""
+    R, N = slope.shape
     xm = np.where(np.isfinite(xmax), xmax, 1e6)
     xm = np.minimum(np.maximum(xm, 0.0), 1e6)
     f = np.linspace(0.0, 1.0, _ENVELOPE_SAMPLES)
-    pts = xm[:, None] * f[None, :]  # (N, K)
-    vals = slope[:, :, None] * pts[:, None, :] + icpt[:, :, None]  # (N, R, K)
-    am = np.argmin(vals, axis=1)  # (N, K)
     v0 = icpt  # values at 0
-    v1 = slope * xm[:, None] + icpt  # values at xmax
-    p0 = np.take_along_axis(v0, am, axis=1)  # (N, K)
-    p1 = np.take_along_axis(v1, am, axis=1)
-    dom = (p0[:, None, :] <= v0[:, :, None]) & (p1[:, None, :] <= v1[:, :, None])  # (N, R, K)
-    dom &= am[:, None, :] != np.arange(R)[None, :, None]
-    keep = ~dom.any(axis=2)
+    v1 = slope * xm + v0  # values at xmax
+    cols = np.arange(N)
+    rows = np.arange(R)[:, None]
+    dom = np.zeros((R, N), dtype=bool)
+    hit = np.zeros((R, N), dtype=bool)
+    for fk in f.tolist():
+        am = np.argmin(slope * (xm * fk) + v0, axis=0)  # (N,) the smallest line there
+        own = rows == am
+        dom |= (v0[am, cols] <= v0) & (v1[am, cols] <= v1) & ~own
+        hit |= own
+    keep = ~dom
     keep &= np.isfinite(v0) | np.isfinite(v1)
-    np.put_along_axis(keep, am, True, axis=1)
-    P = max(int(keep.sum(axis=1).max()), 1)
-    order = np.argsort(~keep, axis=1, kind="stable")[:, :P]
-    s = np.take_along_axis(slope, order, axis=1)
-    c = np.take_along_axis(icpt, order, axis=1)
-    k = np.take_along_axis(keep, order, axis=1)
-    return np.where(k, s, 0.0), np.where(k, c, np.inf), N
+    keep |= hit
+    keep = keep.T  # (N, R): interval-major, rows in order
+    ends = np.cumsum(keep.sum(axis=1)).tolist()
+    fs = slope.T[keep].tolist()
+    fc = icpt.T[keep].tolist()
+    starts = [0] + ends[:-1]
+    return [fs[a:b] for a, b in zip(starts, ends)], [fc[a:b] for a, b in zip(starts, ends)]
 
 
 def _backward_exact(slope, icpt, xs):
@@ -726,6 +796,23 @@ GENTLE_STEP = 0.99
 #: factors, with :data:`MAX_ROUNDS` more rounds (so it ends as before).
 GENTLE_ROUNDS = 30
 
+#: Where in each grid interval (fractions) the first caps look at the path:
+#: velocity and the path's own jerk at all of them, acceleration inside.
+INTERIOR_POINTS = np.concatenate([[1e-9], np.arange(1, 8) / 8.0, [1 - 1e-9]])
+
+#: Default mode, before any check: rounds of lowering the caps at both ends of
+#: the intervals whose acceleration inside (between the grid points, where the
+#: passes do not hold it) goes over the limit, so that it would come down to
+#: this share of the planned one (like :data:`CHECK_TARGET`). On 60 s of
+#: stochastic key frames (dance, g1) the first check then passes on 9 seeds
+#: out of 10 instead of none (17-56 samples over by up to 22% with the
+#: interior velocity caps alone, 1200 by up to 2.2x with the grid points
+#: alone; each failing check costs a full check more) and the motion is
+#: 0.7-2.1% shorter; in fastest mode it made boxing 0.7% longer (the gentle
+#: loop lowers less).
+INTERIOR_ROUNDS = 2
+INTERIOR_TARGET = 0.995
+
 #: Samples either side of a changed stretch that a local re-check includes
 #: (the finite-difference stencils reach three samples).
 _STENCIL = 3
@@ -748,10 +835,14 @@ class PathTimer:
             profile and of the checks (:meth:`full` puts them back).
         gentle: lower in smaller steps (:data:`GENTLE_POWER`): a shorter
             timing for more rounds (fastest mode).
+        interior: before any check, lower the caps where the acceleration
+            inside a grid interval goes over the limit (:data:`INTERIOR_ROUNDS`;
+            default mode: fewer rounds of the loop; in fastest mode, with
+            ``gentle``, it makes the timing longer).
     """
 
     def __init__(self, path: QuinticPath, grid, v_max, a_max, j_max, *, v_share: float, a_share: float,
-                 sd_cap: float, window: float, cols=None, gentle: bool = False):
+                 sd_cap: float, window: float, cols=None, gentle: bool = False, interior: bool = False):
         self.path = path
         self.gentle = bool(gentle)
         self.grid = np.asarray(grid, float)
@@ -767,16 +858,25 @@ class PathTimer:
         self.v_lim = np.tile(self.v_max * v_share, (n1, 1))
         self.a_lim = np.tile(self.a_max * a_share, (n1, 1))
         # speed caps: tempo, velocity limits, the path's own jerk (q3 sd^3 within
-        # JERK_SHARE of the limit, q3 on both sides of a point)
-        with np.errstate(divide="ignore", over="ignore"):
-            sd_v = np.min(np.where(np.abs(d1) > 0, self.v_max * v_share / np.abs(d1), np.inf), axis=1)
+        # JERK_SHARE of the limit), each from the path at INTERIOR_POINTS of the
+        # intervals on both sides of a point (x is linear in s between grid
+        # points, so caps at both ends hold the velocity on the whole interval)
         g0, g1 = self.grid[:-1], self.grid[1:]
-        f = np.array([1e-9, 0.25, 0.5, 0.75, 1 - 1e-9])  # q3 of a quintic varies within an interval
-        sq = (g0[:, None] + f[None, :] * (g1 - g0)[:, None]).ravel()
-        q3 = np.abs(path.derivatives(sq, (3,), cols)[0]) / self.j_max
-        d3 = q3.max(axis=1).reshape(len(g0), len(f)).max(axis=1)
-        d3p = np.maximum(np.concatenate([d3[:1], d3]), np.concatenate([d3, d3[-1:]]))
-        with np.errstate(divide="ignore"):
+        N = len(g0)
+        f = INTERIOR_POINTS
+        sq = (g0[None, :] + f[:, None] * (g1 - g0)[None, :]).ravel()  # (len(f) * N,), point-major
+        _, p1, p2, p3 = path.states_t(sq, cols, position=False)  # (k, len(f) * N)
+        iv, ia, ij = (1.0 / x[:, None] for x in (self.v_max, self.a_max, self.j_max))
+        d1r = (np.abs(p1) * iv).max(axis=0).reshape(len(f), N)
+        d3r = (np.abs(p3) * ij).max(axis=0).reshape(len(f), N).max(axis=0)
+
+        def both_sides(a):
+            return np.maximum(np.concatenate([a[:1], a]), np.concatenate([a, a[-1:]]))
+
+        dv = both_sides(d1r.max(axis=0))
+        with np.errstate(divide="ignore", over="ignore"):
+            sd_v = np.where(dv > 0, v_share / dv, np.inf)
+            d3p = both_sides(d3r)
             sd_j = np.where(d3p > 0, np.cbrt(JERK_SHARE / d3p), np.inf)
         cap0 = np.minimum(np.minimum(sd_v, sd_j), float(sd_cap))
         # |q' sddd| ~ |q'| |delta u| / w: |u| <= U_SHARE j w / (2 |q'|)
@@ -790,14 +890,63 @@ class PathTimer:
         self.sd_cap, self.u_cap = cap0, u0
         self.lowered = np.zeros(n1, dtype=bool)
         self.solve()
+        # the acceleration inside the intervals (the passes hold it at the grid
+        # points only): q'' x + q' u at the interior points, x linear in s; where
+        # it goes over the limit on the first profile, the caps there are lowered
+        # before they are spread (and again, locally, on the spread profile)
+        if interior:
+            inner = slice(1, len(f) - 1)
+            self._inner = (f[inner, None] * 2.0 * (g1 - g0)[None, :], p1.reshape(-1, len(f), N)[:, inner],
+                           p2.reshape(-1, len(f), N)[:, inner], ia[:, :, None], a_share)
+            fa = self._interior_factors()
+            if fa is not None:
+                cap0, u0 = self._lowered_caps(cap0, u0, fa)
         for _ in range(SPREAD_ROUNDS):
             lo_i, hi_i = self._reach()
             lo_u, hi_u = self._reach(U_REACH_FACTOR)
-            self.sd_cap = _range_min(cap0, lo_i, hi_i)
-            self.u_cap = _range_min(u0, lo_u, hi_u)
+            sd_cap, u_cap = _range_min(cap0, lo_i, hi_i), _range_min(u0, lo_u, hi_u)
+            if np.all(sd_cap <= self.sd_cap) and np.all(u_cap <= self.u_cap):  # only lower: incremental
+                self._touched = (sd_cap != self.sd_cap) | (u_cap != self.u_cap)
+            self.sd_cap, self.u_cap = sd_cap, u_cap
+            self.solve()
+        for _ in range(INTERIOR_ROUNDS if interior else 0):
+            fa = self._interior_factors()
+            if fa is None:
+                break
+            sd_cap, u_cap = self._lowered_caps(self.sd_cap, self.u_cap, fa)
+            self._touched = (sd_cap != self.sd_cap) | (u_cap != self.u_cap)
+            self.sd_cap, self.u_cap = sd_cap, u_cap
             self.solve()
         self.lowered = np.zeros(n1, dtype=bool)  # by the checks, for jerk
         self.rounds = 0
+
+    def _interior_factors(self):
+        """``(N+1,)`` acceleration factors for the grid points at either end of an
+        interval whose acceleration inside, on the current profile, goes over the
+        limit (to bring it to :data:`INTERIOR_TARGET` of the planned share; 1
+        elsewhere), or None if none does."""
+        fds, p1, p2, ia, a_share = self._inner
+        u = self.u
+        xm = self.x[:-1] + fds * u  # (n_inner, N)
+        acc = p2 * xm
+        acc += p1 * u
+        np.abs(acc, out=acc)
+        acc *= ia
+        ra = acc.max(axis=0).max(axis=0) / a_share  # (N,)
+        over = ra > 1.0 / a_share
+        if not over.any():
+            return None
+        fa = np.where(over, INTERIOR_TARGET / ra, 1.0)
+        return np.minimum(np.concatenate([fa, [1.0]]), np.concatenate([[1.0], fa]))
+
+    def _lowered_caps(self, sd_cap, u_cap, fa):
+        """The caps lowered to ``fa`` (acceleration factors per grid point) of what
+        the profile uses there, as :meth:`lower` would."""
+        low = fa < 1.0
+        sd_cap = np.where(low, np.minimum(sd_cap, np.sqrt(fa) * self.sd), sd_cap)
+        u_pt = np.maximum(np.abs(np.concatenate([self.u, [0.0]])), np.abs(np.concatenate([[0.0], self.u])))
+        u_cap = np.where(low & (u_pt > 1e-6), np.minimum(u_cap, fa * u_pt), u_cap)
+        return sd_cap, u_cap
 
     def _reach(self, factor: float | None = None):
         """Grid index range within ``factor * w / 2`` of time of each point on the
@@ -837,32 +986,35 @@ class PathTimer:
     # -- evaluation
 
     def analytic(self, times):
-        """``(q, qd, qdd, qddd)`` of the moving joints (``(m, len(cols))`` each) at
-        output times, from the exact derivatives."""
+        """``(q, qd, qdd, qddd)`` of the moving joints (``(len(cols), m)`` each,
+        joint-major) at output times ``(m,)``, from the exact derivatives."""
         s, sd, sdd, sddd = self.timing.state(times)
-        q, q1, q2, q3 = self.path.derivatives(s, (0, 1, 2, 3), self.cols)
-        qd = q1 * sd[:, None]
-        qdd = q2 * (sd * sd)[:, None] + q1 * sdd[:, None]
-        qddd = q3 * (sd ** 3)[:, None] + q2 * (3.0 * sd * sdd)[:, None] + q1 * sddd[:, None]
+        q, q1, q2, q3 = self.path.states_t(s, self.cols)
+        qd = q1 * sd
+        qdd = q2 * (sd * sd)
+        qdd += q1 * sdd
+        qddd = q3 * (sd ** 3)
+        qddd += q2 * (3.0 * sd * sdd)
+        qddd += q1 * sddd
         return q, qd, qdd, qddd
 
     def expand(self, q, qd, qdd):
-        """Reduced ``(m, len(cols))`` states to every joint of the path: the
-        joints left out hold their (constant) posture, at rest."""
+        """Reduced joint-major ``(len(cols), m)`` states to ``(m, n)`` states of
+        every joint of the path: the joints left out hold their (constant)
+        posture, at rest."""
         n = self.path.dof
-        if len(self.cols) == n:
-            return q, qd, qdd
-        m = len(q)
-        Q = np.tile(self.path.waypoints[1][0], (m, 1))
+        m = q.shape[1]
+        Q = np.empty((m, n))
+        Q[:] = self.path.waypoints[1][0]
         Qd = np.zeros((m, n))
         Qdd = np.zeros((m, n))
-        Q[:, self.cols] = q
-        Qd[:, self.cols] = qd
-        Qdd[:, self.cols] = qdd
+        Q[:, self.cols] = q.T
+        Qd[:, self.cols] = qd.T
+        Qdd[:, self.cols] = qdd.T
         return Q, Qd, Qdd
 
     def full(self, times):
-        """``(q, qd, qdd)`` of every joint at output times ``(m,)``."""
+        """``(q, qd, qdd)`` of every joint at output times ``(m,)``, ``(m, n)`` each."""
         q, qd, qdd, _ = self.analytic(times)
         return self.expand(q, qd, qdd)
 
@@ -875,32 +1027,43 @@ class PathTimer:
         velocity, acceleration and jerk and the finite differences among
         consecutive ones, as :func:`mscript.timing.check_limits` sees them,
         each attributed to a sample of its stencil. Returns ``((3, m),
-        (q, qd, qdd))`` (the states of the moving joints)."""
+        (q, qd, qdd))`` (the states of the moving joints, ``(len(cols), m)``)."""
         times = idx * dt
         q, qd, qdd, qddd = self.analytic(times)
-        iv, ia, ij = 1.0 / self.v_max, 1.0 / self.a_max, 1.0 / self.j_max
+        iv, ia, ij = (1.0 / x[:, None] for x in (self.v_max, self.a_max, self.j_max))
+        m = len(times)
 
         def worst(x, scale):  # max over joints of |x| * scale; x is overwritten
             np.abs(x, out=x)
             x *= scale
-            return x.max(axis=1)
+            return x.max(axis=0)
 
-        r = np.zeros((3, len(times)))
+        r = np.empty((3, m))
         r[2] = worst(qddd, ij)
         r[0] = worst(np.abs(qd, out=qddd), iv)  # qddd's buffer reused
         r[1] = worst(np.abs(qdd, out=qddd), ia)
+        if m < 2:
+            return r, (q, qd, qdd)
         gap = np.diff(idx)
-        if len(q) >= 2:
-            ok1 = gap == 1
-            r[0, :-1] = np.maximum(r[0, :-1], np.where(ok1, worst(np.diff(q, axis=0), iv / dt), 0.0))
-            r[1, :-1] = np.maximum(r[1, :-1], np.where(ok1, worst(np.diff(qd, axis=0), ia / dt), 0.0))
-            r[2, :-1] = np.maximum(r[2, :-1], np.where(ok1, worst(np.diff(qdd, axis=0), ij / dt), 0.0))
-        if len(q) >= 3:
-            ok2 = (gap[:-1] == 1) & (gap[1:] == 1)
-            r[1, 1:-1] = np.maximum(r[1, 1:-1], np.where(ok2, worst(np.diff(q, 2, axis=0), ia / dt ** 2), 0.0))
-        if len(q) >= 4:
-            ok3 = (gap[:-2] == 1) & (gap[1:-1] == 1) & (gap[2:] == 1)
-            r[2, 1:-2] = np.maximum(r[2, 1:-2], np.where(ok3, worst(np.diff(q, 3, axis=0), ij / dt ** 3), 0.0))
+        whole = bool(np.all(gap == 1))
+
+        def at_least(row, lo, hi, vals, ok):  # r[row, lo:m-hi] = max(itself, vals where ok)
+            if not whole:
+                vals = np.where(ok, vals, 0.0)
+            np.maximum(r[row, lo:m - hi], vals, out=r[row, lo:m - hi])
+
+        dq = q[:, 1:] - q[:, :-1]
+        ok1 = None if whole else gap == 1
+        d2q = dq[:, 1:] - dq[:, :-1] if m >= 3 else None
+        at_least(0, 0, 1, worst(dq, iv / dt), ok1)  # dq's buffer reused
+        at_least(1, 0, 1, worst(qd[:, 1:] - qd[:, :-1], ia / dt), ok1)
+        at_least(2, 0, 1, worst(qdd[:, 1:] - qdd[:, :-1], ij / dt), ok1)
+        if d2q is not None:
+            ok2 = None if whole else (gap[:-1] == 1) & (gap[1:] == 1)
+            if m >= 4:
+                ok3 = None if whole else (gap[:-2] == 1) & (gap[1:-1] == 1) & (gap[2:] == 1)
+                at_least(2, 1, 2, worst(d2q[:, 1:] - d2q[:, :-1], ij / dt ** 3), ok3)
+            at_least(1, 1, 1, worst(d2q, ia / dt ** 2), ok2)
         return r, (q, qd, qdd)
 
     def sampled(self, dt: float):

@@ -86,9 +86,7 @@ def _on_path(seg, dt: float):
     timer = ref.timer.copy()
     r0 = timer.rounds
     timer.refine(dt)  # the check time_segment made, if at this rate
-    times, (q, qd, qdd) = timer.sampled(dt)
-    if len(timer.cols) == timer.path.dof:  # the check's own arrays: keep them intact
-        q, qd, qdd = q.copy(), qd.copy(), qdd.copy()
+    times, (q, qd, qdd) = timer.sampled(dt)  # new arrays (the check's own stay intact)
     q[-1] = seg.q_end
     qd[-1] = 0.0
     qdd[-1] = 0.0
@@ -196,9 +194,12 @@ def sample(segments: Sequence, limits: Limits, rate: float = 100.0, robot_name: 
         info.append(entry)
         pieces.append((q, qd, qdd))
         prev_end = seg.q_end
-    q = np.concatenate([p[0] for p in pieces])
-    qd = np.concatenate([p[1] for p in pieces])
-    qdd = np.concatenate([p[2] for p in pieces])
+    if len(pieces) == 1:  # the segment's own (new) arrays
+        q, qd, qdd = pieces[0]
+    else:
+        q = np.concatenate([p[0] for p in pieces])
+        qd = np.concatenate([p[1] for p in pieces])
+        qdd = np.concatenate([p[2] for p in pieces])
     times = np.arange(len(q)) / float(rate)
     # Sub-intervals (parts) come after their segment; keep time order.
     order = sorted(range(len(spans)), key=lambda k: (spans[k].start, k))
@@ -251,7 +252,7 @@ def check_limits(trajectory: Trajectory, limits: Limits, *, rtol: float = CHECK_
     if len(q) == 0:
         return []
     dt = 1.0 / trajectory.rate
-    tol = _tolerances(q, dt, rtol)
+    tol = _tolerances(q, dt, rtol) if set(kinds) - {"position"} else {}
     names = limits.joint_names
     out: list[Violation] = []
 
