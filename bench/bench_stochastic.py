@@ -24,7 +24,7 @@ Per clip (retargeted to g1, cached; key frames from ``mscript.keyframes``):
   extraction, and from the key-frame cache ``mscript.compose._source_keyframes``:
   in-process memo / disk), learning, the clearance set-up
   (:meth:`mscript.models.safety.Clearance.for_model`), generating 60 s with
-  and without the clearance checks, and timing: a stochastic piece is key
+  and without the clearance checks (of it, the spline check after the walk), and timing: a stochastic piece is key
   frames already (``Piece.keyframes``), so ``mscript.timing.time_segment`` on
   them plus ``mscript.timing.sample`` at 100 Hz (``time_pieces`` adds only the
   move from standing); the 300 ms budget is learn + generate + timing;
@@ -144,7 +144,8 @@ def piece_of(g, driven) -> Piece:
 def timing(path, robot, vigilance: float, gamma: float, cache) -> dict:
     """Median seconds of each stage on the dance, one core."""
     out: dict[str, list[float]] = {k: [] for k in ("keyframes", "keyframes_cached", "learn", "clearance",
-                                                   "generate_free", "generate", "time_segment", "sample")}
+                                                   "generate_free", "generate", "time_segment", "sample",
+                                                   "path_check")}
     view = _PathView(robot.name, np.asarray(path.times) - path.times[0], np.asarray(path.q),
                      tuple(robot.joint_names), ())
     ctx = BuildContext(robot=robot, cache=cache)
@@ -158,6 +159,17 @@ def timing(path, robot, vigilance: float, gamma: float, cache) -> dict:
         m = learn([keys], vigilance, gamma=gamma, lower=robot.lower, upper=robot.upper)
         t3 = time.perf_counter()
         clearance = Clearance.for_model(robot, m)
+        spent = [0.0]
+        check = clearance.path_clear
+
+        def path_clear(*args, **kwargs):  # the spline check after the walk, timed apart
+            s0 = time.perf_counter()
+            try:
+                return check(*args, **kwargs)
+            finally:
+                spent[0] += time.perf_counter() - s0
+
+        clearance.path_clear = path_clear
         t4 = time.perf_counter()
         generate_motion(m, DURATION, seed)
         t5 = time.perf_counter()
@@ -171,7 +183,7 @@ def timing(path, robot, vigilance: float, gamma: float, cache) -> dict:
             print(f"  (timing seed {seed} failed: {exc})")
             t7 = time.perf_counter()
         t8 = time.perf_counter()
-        for key, dt in zip(out, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t7 - t6, t8 - t7)):
+        for key, dt in zip(out, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t7 - t6, t8 - t7, spent[0])):
             out[key].append(dt)
     return {k: statistics.median(v) for k, v in out.items()}
 
@@ -236,6 +248,8 @@ def main() -> int:
           f"{t['generate_free'] * 1e3:.1f} without; clearance set-up {t['clearance'] * 1e3:.0f} more) "
           f"+ timing: time_segment {t['time_segment'] * 1e3:.0f} + sample {t['sample'] * 1e3:.0f} "
           f"= {budget * 1e3:.0f} ms (budget 300 ms)")
+    print(f"  of generate: the spline check after the walk (Clearance.path_clear) {t['path_check'] * 1e3:.0f} ms "
+          f"({t['path_check'] / t['generate']:.0%})")
 
     if args.seeds_safety:
         for name, (keys, path) in data.items():

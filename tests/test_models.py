@@ -644,3 +644,109 @@ def test_slab_bounds_never_exceed_the_hull_distance() -> None:
             assert np.all(V[i, cols] <= hull + 1e-12), (name, i, float(np.max(V[i, cols] - hull)))
             lifted += int(np.sum(V[i, cols] > spheres[i, cols] + 0.01))
         assert lifted > 50, (name, lifted)
+
+
+def test_spline_deviation_bounds_the_played_curve() -> None:
+    """spline_deviation bounds how far the played curve (the timing stage's QuinticPath through the
+    clipped key postures, kept inside g1's limits: knots near them flattened) leaves each interval's
+    chord, per joint: never below the largest of 2000 samples per interval, and tight (the Bernstein
+    hull on 8 pieces: within 5%)."""
+    from mscript.models.safety import spline_deviation
+    from mscript.robots import load_robot
+    from mscript.timing import Limits
+    from mscript.timing.pathtime import QuinticPath
+
+    robot = load_robot("g1")
+    lim = Limits.from_robot(robot)
+    lo, hi = np.asarray(lim.q_min), np.asarray(lim.q_max)
+    rng = np.random.default_rng(11)
+    n_keys = 40
+    times = np.cumsum(np.r_[0.0, rng.uniform(0.1, 2.0, n_keys - 1)]) + 3.0
+    mid, span = 0.5 * (lo + hi), hi - lo
+    q = np.clip(mid + rng.uniform(-0.6, 0.6, (n_keys, robot.n_joints)) * span, lo, hi)
+    path = QuinticPath(times - times[0], q, lo, hi)
+    assert path.flattened.any()  # the limits shape the curve: the bound must hold for the curve played
+    h = np.diff(times)
+    dev = spline_deviation(path, times[:-1] - times[0], h, q[:-1], q[1:])
+    u = np.linspace(0.0, 1.0, 2001)
+    s = (times[:-1, None] - times[0] + h[:, None] * u[None, :]).ravel()
+    got = np.asarray(path(s, 0)).reshape(len(h), len(u), -1)
+    chord = q[:-1, None, :] + u[None, :, None] * (q[1:] - q[:-1])[:, None, :]
+    sampled = np.abs(got - chord).max(axis=1)
+    assert np.all(sampled <= dev)
+    assert np.all(dev <= 1.05 * sampled + 1e-6), float(np.max(dev - sampled))
+    assert sampled.max() > 0.1  # the curve does leave its chords
+
+
+def test_certified_chord_bounds_are_lower_bounds() -> None:
+    """check_chords' certified lower bound of every column along a clear chord (arms of g1, random
+    moves) is below every column's measured value (hull distances, the balance margin) at 65 points of
+    the chord; and a spline interval path_clear certifies from them (no sampling) keeps the path
+    margins at 200 points along the played curve."""
+    from mscript.models.safety import Clearance, KeyCheck, _Table, spline_deviation
+    from mscript.robots import load_robot
+    from mscript.timing.pathtime import QuinticPath
+
+    robot = load_robot("g1")
+    arms = np.array(["shoulder" in n or "elbow" in n or "wrist" in n for n in robot.joint_names])
+    cl = Clearance(robot, arms)
+    rng = np.random.default_rng(3)
+    base = np.asarray(robot.standing_q, float)
+    q = np.tile(base, (10, 1))
+    q[:, arms] += rng.uniform(-0.2, 0.2, (10, int(arms.sum())))
+    q = np.clip(q, cl.q_min, cl.q_max)
+    t = _Table(cl, q)
+    a, b = np.arange(9), np.arange(1, 10)
+    clear, _, lower = cl.check_chords(t, a, b)
+    assert clear.sum() >= 4 and clear[:2].all(), clear
+    u = np.linspace(0.0, 1.0, 65)
+    for i in np.flatnonzero(clear):
+        assert np.all(np.isfinite(lower[i]))
+        for x in u:
+            v = cl.values(q[a[i]] + x * (q[b[i]] - q[a[i]]))
+            assert np.all(v >= lower[i] - 1e-6), (i, x, float(np.min(v - lower[i])))
+        assert np.all(lower[i] > 0.0)
+    # The path check on small moves: certified intervals are clear along the played curve.
+    k = 6
+    keys_q = np.tile(base, (k + 1, 1))
+    keys_q[:, arms] += np.cumsum(rng.uniform(-0.05, 0.05, (k + 1, int(arms.sum()))), axis=0)
+    keys_q = np.clip(keys_q, cl.q_min, cl.q_max)
+    times = np.arange(k + 1) * 1.5
+    tv = _Table(cl, keys_q)
+    lo_rows = np.full((k + 1, cl.n_columns), -np.inf)
+    ok, _, lo_rows[1:] = cl.check_chords(tv, np.arange(k), np.arange(1, k + 1))
+    assert ok.all()
+    kc = KeyCheck(values=tv.V[:k + 1].copy(), exact=tv.E[:k + 1].copy(), proven=np.zeros(k + 1, bool), lower=lo_rows)
+    assert len(cl.path_clear(times, keys_q, kc)) == 0
+    path = QuinticPath(times, keys_q, cl.q_min, cl.q_max)
+    dev = spline_deviation(path, times[:-1], np.diff(times), keys_q[:-1], keys_q[1:])
+    done = (lo_rows[1:] - dev @ cl.levers.T > cl.margins["path"][None, :]).all(axis=1)
+    assert done.any()
+    for i in np.flatnonzero(done):
+        for x in np.linspace(0.0, 1.0, 200):
+            v = cl.values(np.asarray(path(np.array([times[i] + 1.5 * x]), 0))[0])
+            assert np.all(v > cl.margins["path"]), (i, x)
+
+
+def test_per_posture_columns_give_the_same_values() -> None:
+    """A bisection's new postures are measured for their own open columns only (``cols`` per posture, or
+    per posture of a column subset): the entries asked for are the ones a batch-wide column set gives,
+    bit for bit (the motions stay the same), and the others are -inf (never taken as clear)."""
+    from mscript.models.safety import Clearance
+    from mscript.robots import load_robot
+
+    robot = load_robot("g1")
+    cl = Clearance(robot)
+    rng = np.random.default_rng(2)
+    span = (robot.upper - robot.lower) * 0.2
+    Q = np.clip(robot.standing_q + rng.uniform(-1, 1, (40, robot.n_joints)) * span, cl.q_min, cl.q_max)
+    per = rng.random((40, cl.n_columns)) < 0.1
+    per[:20, -1] = False
+    union, _ = cl._bounds(Q, per.any(axis=0))
+    rows, _ = cl._bounds(Q, per)
+    cidx = np.flatnonzero(per.any(axis=0))
+    sub, _ = cl._bounds(Q, (per[:, cidx], cidx))
+    for got in (rows, sub):
+        assert np.array_equal(got[per], union[per])
+        assert np.all(np.isneginf(got[:, :-1][~per[:, :-1]]))
+    assert np.all(np.isfinite(union[per])) and per.sum() > 500

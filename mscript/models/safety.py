@@ -44,15 +44,35 @@ Each column has a margin per *level*: ``key`` (a key posture), ``chord``
   will play: the clamped C2 spline through the key postures
   (:class:`mscript.timing.pathtime.QuinticPath`, kept inside the limits like
   :func:`mscript.timing.time_segment` keeps it), sampled
-  :data:`PATH_SAMPLES` times per interval. An interval whose chord was
-  *proven* clear at the chord margins (by travel bounds, not only at its
-  last-level samples) is clear wherever the spline stays close to the
-  chord: the spline moves every column by at most ``lever . dev`` from the
-  chord (``dev``: each joint's largest distance of the sampled spline from
-  the chord), so ``chord margin - lever . dev >= path margin`` proves it
-  with no forward kinematics; only the other intervals are sampled and
-  bisected (between adjacent samples as chords, 2 levels). Returns the
-  intervals that are not clear.
+  :data:`PATH_SAMPLES` times per interval. First, with no forward kinematics
+  and no samples, every column an interval provably keeps is *certified*:
+  along the chord between its key
+  postures a column is at least ``L = (v_i + v_i+1 - travel) / 2`` (and at
+  least the walk's certified bound, :attr:`KeyCheck.lower`, when the walk kept
+  it: :data:`CHORD_BOUNDS`); the spline is within ``dev_j`` of the chord per
+  joint at the same parameter (:func:`spline_deviation`: the Bernstein hull of
+  spline minus chord, a true bound, not a sample maximum); and a posture
+  ``dq`` away changes a column by at most ``lever . |dq|``. So ``L - lever .
+  dev > path margin`` proves the column along the whole interval. Intervals
+  with every column proven are clear; on the others only the unproven
+  columns are sampled and bisected (between adjacent samples as chords, 2
+  levels). Returns the intervals that are not clear.
+
+**Proof of the certificate.** For a straight move ``c(u) = q_i + u (q_i+1 - q_i)``
+and a column ``f`` (a pair's distance, or the balance margin), ``|f(x) - f(y)|
+<= sum_j lever_j |x_j - y_j|`` for any two postures (the travel bound: each
+joint's rotation moves a body's points relative to the other's by at most its
+lever times the angle, in every posture; the balance margin is 1-Lipschitz in
+the centre of mass, which moves by at most its lever times the angle). So
+``f(c(u)) >= v_i - u T`` and ``>= v_i+1 - (1 - u) T`` (``T = lever . |q_i+1 -
+q_i|``, ``v``: lower bounds at the keys), hence ``>= (v_i + v_i+1 - T) / 2``;
+a bisection segment closed on ``(v_a + v_b - travel) / 2`` bounds it the same
+way on its part. And ``f(s(u)) >= f(c(u)) - lever . |s(u) - c(u)| >= L - lever
+. dev`` for the played spline ``s``. ``dev`` is exact: on an interval ``s - c``
+is a polynomial of degree at most 5, recovered from 6 values inside the
+interval; on each of :data:`DEVIATION_PIECES` pieces it lies in the range of
+its Bernstein coefficients (convex hull property), so their largest magnitude
+bounds it (plus :data:`DEVIATION_ROUNDING`).
 
 Pairs whose kinematic path holds no joint the model moves keep the distance
 they have in the sources' fixed posture; they are not checked.
@@ -66,7 +86,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Clearance", "Kinematics", "KeyCheck", "KEY_MARGIN", "CHORD_MARGIN", "PATH_MARGIN", "BALANCE_MARGINS"]
+__all__ = ["Clearance", "Kinematics", "KeyCheck", "spline_deviation", "KEY_MARGIN", "CHORD_MARGIN", "PATH_MARGIN",
+           "BALANCE_MARGINS"]
 
 #: metres: every generated key posture keeps at least this between any two bodies.
 KEY_MARGIN = 0.02
@@ -83,6 +104,11 @@ EXACT_BELOW = 0.04
 CHORD_DEPTH = 3
 #: Further bisection levels of a chord below :data:`CHORD_DEPTH`, where it must be proven clear of contact.
 CHORD_CONTACT_DEPTH = 4
+#: Whether the walk's chord checks keep the bisection's certified lower bounds (:attr:`KeyCheck.lower`) for
+#: the path check. Off: the path check certifies from the travel bound between the key postures alone,
+#: which proves 95% of the columns the bisection's bounds do, and the bookkeeping cost the walk more
+#: (~4% of generation on the 60 s dance) than the columns it adds saved the path check.
+CHORD_BOUNDS = False
 #: Samples per key interval along the spline.
 PATH_SAMPLES = 16
 #: Bisection levels between adjacent spline samples (as chords).
@@ -268,9 +294,10 @@ class Kinematics:
         centres, com = self.columns(Q)
         return centres.transpose(2, 0, 1), com
 
-    def columns(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def columns(self, Q: np.ndarray, with_com: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """``(centres (G, 3, N) m, com (N, 3) m)``: :meth:`__call__` with the postures on the last axis of
-        the centres (the layout the pair distances are computed in)."""
+        the centres (the layout the pair distances are computed in); ``with_com=False``: com None
+        (not computed)."""
         Q = np.asarray(Q, dtype=float).reshape(-1, self.model.nq)
         N = len(Q)
         if not self.vectorized:
@@ -305,6 +332,8 @@ class Kinematics:
         centres[...] = cg_fixed[..., None]
         if len(gd):
             centres[gd] = (R[sg] @ cgd + t[sg])[..., 0].transpose(0, 2, 1)   # (g, 3, N)
+        if not with_com:
+            return centres, None
         com_dyn = (R @ lev + t)[..., 0] * m                            # (n_need, N, 3)
         if com_order is not None:
             com_dyn = com_dyn[com_order]
@@ -361,11 +390,15 @@ class KeyCheck:
         proven: ``(m,)`` bool, the chord *into* each key posture (from the previous visit's last,
             or from the previous key posture) proven clear by travel bounds at every level
             (not only accepted at its last-level samples); entry 0 is False when there was none.
+        lower: ``(m, n_columns)`` metres, a certified lower bound of every column along the whole
+            chord into each key posture (:meth:`Clearance._segments`; ``-inf`` where there was
+            none); None: unknown (as all ``-inf``).
     """
 
     values: np.ndarray
     exact: np.ndarray
     proven: np.ndarray
+    lower: np.ndarray | None = None
 
 
 class _Table:
@@ -390,7 +423,8 @@ class _Table:
     def add(self, Q: np.ndarray, V: np.ndarray | None = None, E: np.ndarray | None = None,
             cols: np.ndarray | None = None) -> np.ndarray:
         """Append postures (with known values, or measured: only the columns ``cols``, ``(n_columns,)``
-        bool, when given; the others are measured on hulls if a test ever asks); their row indices."""
+        or per posture ``(N, n_columns)`` bool, when given; the other pairs are measured on hulls if a
+        test ever asks); their row indices."""
         Q = np.asarray(Q, float).reshape(-1, self.cl.robot_nq)
         if V is None:
             V, E = self.cl._bounds(Q, cols)
@@ -607,29 +641,61 @@ class Clearance:
 
     # --- measuring ---------------------------------------------------------
 
-    def _bounds(self, Q: np.ndarray, cols: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def _bounds(self, Q: np.ndarray, cols: np.ndarray | tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``(values (N, n_columns), exact (N, n_columns))`` of ``(N, n)`` postures: sphere bounds of the
         pairs (exact where the spheres are :data:`EXACT_BELOW` apart or more) and the balance margin.
-        ``cols``: ``(n_columns,)`` bool, the pairs wanted (the others: ``-inf``, not exact)."""
+        ``cols``: ``(n_columns,)`` bool, the columns wanted for every posture, or ``(N, n_columns)``,
+        per posture, or ``(mask (N, c), cidx (c,) increasing)``: per posture, of the columns ``cidx``.
+        The others: ``-inf``, pairs not exact (a test that asks for one measures it on hulls); the
+        balance column, when no posture wants it, ``-inf`` (it would fail, never pass). The wanted
+        entries' values are the same, bit for bit, whichever others are computed with them."""
         Q = np.asarray(Q, float).reshape(-1, self.robot_nq)
         self.n_queries += len(Q)
-        centres, com = self.kin.columns(Q)                               # (G, 3, N)
-        N, P = len(Q), self.n_pairs
+        P = self.n_pairs
+        if isinstance(cols, tuple):
+            # (mask (N, c), cidx (c,) increasing, or None: every column): per posture, columns cidx only
+            mask, cidx = cols
+            if cidx is None:
+                cols = np.asarray(mask, bool)
+            else:
+                pair = cidx < P
+                r, k = np.nonzero(mask[:, pair])
+                entries = (r, cidx[pair][k])
+                want_bal = bool(mask[:, ~pair].any())
+                cols = "entries"
+        if cols is None or isinstance(cols, str):
+            want_com = self.balance and (cols is None or want_bal)
+        else:
+            cols = np.asarray(cols, bool)
+            want_com = self.balance and bool(cols[..., -1].any())
+        centres, com = self.kin.columns(Q, with_com=want_com)           # (G, 3, N)
+        N = len(Q)
         V = np.empty((N, P + 1))
-        if cols is None:
+        if isinstance(cols, str) or (cols is not None and cols.ndim == 2):
+            # Per posture: only its entries (the bisection asks each new posture for its own segment's
+            # open columns; a batch's union is ~6 times as many on the path check).
+            r, c = entries if isinstance(cols, str) else np.nonzero(cols[:, :P])
+            V[:, :P] = -np.inf
+            if len(r):
+                diff = centres[self.ga[c], :, r] - centres[self.gb[c], :, r]   # (M, 3)
+                diff *= diff
+                V[r, c] = np.sqrt(diff.sum(axis=1)) - self.rsum[c]
+        elif cols is None:
             diff = centres[self.ga] - centres[self.gb]                  # (P, 3, N)
             diff *= diff
             V[:, :P] = (np.sqrt(diff.sum(axis=1)) - self.rsum[:, None]).T
         else:
-            sel = np.flatnonzero(np.asarray(cols, bool)[:-1])
+            sel = np.flatnonzero(cols[:-1])
             diff = centres[self.ga[sel]] - centres[self.gb[sel]]
             diff *= diff
             V[:, :P] = -np.inf
             V[:, sel] = (np.sqrt(diff.sum(axis=1)) - self.rsum[sel, None]).T
-        if self.balance:
+        if not self.balance:
+            V[:, P] = np.inf
+        elif want_com:
             V[:, P] = self._balance(com[:, :2])
         else:
-            V[:, P] = np.inf
+            V[:, P] = -np.inf
         E = V >= EXACT_BELOW                                             # -inf: not exact
         E[:, P] = True
         if P and self.slabs:
@@ -772,48 +838,74 @@ class Clearance:
     # --- checks ------------------------------------------------------------
 
     def _above(self, t: _Table, rows: np.ndarray, level: str, mask: np.ndarray | None = None,
-               fail_fast: bool = False) -> np.ndarray:
+               fail_fast: bool = False, cidx: np.ndarray | None = None) -> np.ndarray:
         """``(len(rows),)`` bool: every (masked) column of each row above its ``level`` margin
-        (entries that fail on their sphere bound are measured on hulls first). ``fail_fast``: only
-        whether all rows are is asked: rows are measured in order and the first that fails ends the
-        check (it is False; rows after it are not measured and reported True)."""
+        (entries that fail on their sphere bound are measured on hulls first). ``cidx``: ``mask``
+        holds only these columns. ``fail_fast``: only whether all rows are is asked: rows are
+        measured in order and the first that fails ends the check (it is False; rows after it are
+        not measured and reported True)."""
         m = self.margins[level]
-        mask = np.ones((len(rows), self.n_columns), bool) if mask is None else mask
-        low = mask & (t.V[rows] <= m)
+        if cidx is None:
+            mask = np.ones((len(rows), self.n_columns), bool) if mask is None else mask
+            values = lambda: t.V[rows]                                       # noqa: E731
+        else:
+            m = m[cidx]
+            values = lambda: t._V[rows[:, None], cidx[None, :]]              # noqa: E731
+        low = mask & (values() <= m)
         if not low.any():
             return np.ones(len(rows), bool)
         if not fail_fast:
-            if t.refine(rows, low):
-                low = mask & (t.V[rows] <= m)
+            if t.refine(rows, low, cidx):
+                low = mask & (values() <= m)
             return ~low.any(axis=1)
         out = np.ones(len(rows), bool)
         for r in np.flatnonzero(low.any(axis=1)).tolist():
-            t.refine(rows[r:r + 1], low[r:r + 1])
-            if np.any(low[r] & (t.V[rows[r]] <= m)):
+            t.refine(rows[r:r + 1], low[r:r + 1], cidx)
+            v = t.V[rows[r]] if cidx is None else t._V[rows[r], cidx]
+            if np.any(low[r] & (v <= m)):
                 out[r] = False
                 break
         return out
 
     def _segments(self, t: _Table, items: np.ndarray, a: np.ndarray, b: np.ndarray, pa: np.ndarray,
                   pb: np.ndarray, level: str, point, n_items: int, travel_of=None, proof_from: int = 0,
-                  fail_at_end: bool = False, fail_fast: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                  fail_at_end: bool = False, fail_fast: bool = False, mask: np.ndarray | None = None,
+                  bounds: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Bisect moves level by level: segment ``s`` of item ``items[s]`` runs from table row ``a[s]``
         (position ``pa[s]``) to ``b[s]`` (``pb[s]``, integer positions, ``pb - pa`` a power of 2);
-        ``point(items, positions, open_columns) -> (M,)`` table rows of the postures at positions in between
-        (only the open columns need measuring). A segment is clear
+        ``point(items, positions, (open (M, c), cidx (c,) or None: all columns)) -> (M,)`` table rows of
+        the postures at positions in between (only the open columns need measuring). A segment is clear
         where the travel bound proves every column; the others are split at their middle, each half
         checked for the columns left open; a segment of length 1 left open is accepted when its ends
         are clear. ``travel_of(items, pa, pb) -> (S, n)``: each joint's travel along a segment (default:
         ``|q_b - q_a|``, a straight move). Segments of length ``proof_from`` or less (whose ends keep the
         margin) are also accepted where the travel bound proves them clear of contact (margin 0), and
-        with ``fail_at_end`` a segment of length 1 left open fails instead of being accepted. Returns
-        ``(clear (n_items,), proven (n_items,))``: proven, every segment proven at the margin.
-        ``fail_fast``: only whether every item is clear is asked: the first item found not clear ends
-        the check (at least one item is then False; the others' answers are unfinished)."""
+        with ``fail_at_end`` a segment of length 1 left open fails instead of being accepted.
+        ``mask``: ``(len(items), n_columns)`` bool, the columns checked (default: all; the caller has
+        the others proven). ``fail_fast``: only whether every item is clear is asked: the first item
+        found not clear ends the check (at least one item is then False; the others' answers are
+        unfinished).
+
+        Returns ``(clear (n_items,), proven (n_items,), lower (n_items, n_columns))``: proven, every
+        segment proven at the margin; ``lower``, a **certified lower bound** of each checked column
+        along the whole item (metres): the least ``(v_a + v_b - travel) / 2`` over the segments the
+        column was closed on (by the travel bound at the margin, or at 0 on short segments). Sound:
+        at a point of a segment the column is at least ``v_a - T_a`` and at least ``v_b - T_b``
+        (``T_a``, ``T_b``: the travel bounds from either end, ``T_a + T_b <= travel``; ``v``: lower
+        bounds at the ends, hull distances or sphere/slab bounds), so at least their mean; the
+        segments a column was closed on cover the item. ``-inf`` for items not clear, columns not
+        checked, and columns of segments accepted at their ends only (no travel proof). Only with
+        ``bounds`` (else None: the bookkeeping costs ~10% of a bisection)."""
         m_all = self.margins[level]
         clear = np.ones(n_items, bool)
         proven = np.ones(n_items, bool)
-        mask = np.ones((len(items), self.n_columns), bool)
+        lower = np.full((n_items, self.n_columns), np.inf) if bounds else None
+        if mask is None:
+            mask = np.ones((len(items), self.n_columns), bool)
+        else:
+            mask = np.asarray(mask, bool)
+            if bounds:
+                np.minimum.at(lower, items, np.where(mask, np.inf, -np.inf))
         # The ends keep the margin (each row is checked once: the ends here, then each new middle for
         # the columns its segment left open).
         ends_ok = self._above(t, a, level, mask, fail_fast)
@@ -821,17 +913,22 @@ class Clearance:
             ends_ok &= self._above(t, b, level, mask, fail_fast)
         clear[items[~ends_ok]] = False
         if fail_fast and not clear.all():
-            return clear, proven & clear
+            return clear, proven & clear, lower
         # Columns still open somewhere: ``cidx``; ``mask`` and every array below hold only those (a column
         # closed for every segment never opens again: each level's mask is a subset of the last).
         cidx = np.arange(self.n_columns)
         m, lev = m_all, self.levers
         full = True
         cat = np.concatenate
+        alive = mask.any(axis=0)
+        if not alive.all():
+            cidx, mask = cidx[alive], mask[:, alive]
+            full = False
+            m, lev = m_all[cidx], self.levers[cidx]
         while len(items):
             dq = np.abs(t.Q[b] - t.Q[a]) if travel_of is None else travel_of(items, pa, pb)
             travel = dq @ lev.T                                                           # (S, c)
-            Va, Vb = (t.V[a], t.V[b]) if full else (t.V[a][:, cidx], t.V[b][:, cidx])
+            Va, Vb = (t.V[a], t.V[b]) if full else (t._V[a[:, None], cidx], t._V[b[:, None], cidx])
             open_ = mask & (Va + Vb - travel <= 2 * m)
             if open_.any():
                 # Sphere bounds at the ends leave these open: measure them on hulls, then decide again.
@@ -839,7 +936,7 @@ class Clearance:
                 changed = t.refine(a, open_ & (Va < EXACT_BELOW), cc)
                 changed |= t.refine(b, open_ & (Vb < EXACT_BELOW), cc)
                 if changed:
-                    Va, Vb = (t.V[a], t.V[b]) if full else (t.V[a][:, cidx], t.V[b][:, cidx])
+                    Va, Vb = (t.V[a], t.V[b]) if full else (t._V[a[:, None], cidx], t._V[b[:, None], cidx])
                     open_ = mask & (Va + Vb - travel <= 2 * m)
             short = (pb - pa) <= proof_from
             if short.any():
@@ -849,13 +946,22 @@ class Clearance:
                 proven[items[loose]] = False
                 open_ = np.where(short[:, None], at_zero, open_)
             keep = open_.any(axis=1) & clear[items]
+            last = keep & (pb - pa <= 1)
+            if bounds:
+                # The columns closed here: their bound along this segment (open ones of a last segment:
+                # accepted, or failed, at the ends only).
+                closed = mask & ~open_
+                bnd = np.where(closed, 0.5 * (Va + Vb - travel), np.where(last[:, None] & open_, -np.inf, np.inf))
+                part = lower if full else lower[:, cidx]
+                np.minimum.at(part, items, bnd)
+                if not full:
+                    lower[:, cidx] = part
             if not keep.any():
                 break
-            last = keep & (pb - pa <= 1)
             if fail_at_end:
                 clear[items[last]] = False
                 if fail_fast and last.any():
-                    return clear, proven & clear
+                    return clear, proven & clear, lower
             proven[items[last]] = False
             keep &= ~last & clear[items]
             if not keep.any():
@@ -867,21 +973,25 @@ class Clearance:
                 full = False
                 m, lev = m_all[cidx], self.levers[cidx]
             pm = (pa + pb) // 2
-            wide = np.zeros((len(items), self.n_columns), bool)
-            wide[:, cidx] = mask
-            mid = point(items, pm, wide)
-            clear[items[~self._above(t, mid, level, wide, fail_fast)]] = False
+            cc = None if full else cidx
+            mid = point(items, pm, (mask, cc))
+            clear[items[~self._above(t, mid, level, mask, fail_fast, cc)]] = False
             if fail_fast and not clear.all():
-                return clear, proven & clear
+                return clear, proven & clear, lower
             items = cat((items, items))
             a, b = cat((a, mid)), cat((mid, b))
             pa, pb = cat((pa, pm)), cat((pm, pb))
             mask = cat((mask, mask))
-        return clear, proven & clear
+        if bounds:
+            lower[~clear] = -np.inf
+        return clear, proven & clear, lower
 
     def check_chords(self, t: _Table, a: np.ndarray, b: np.ndarray, level: str = "chord",
-                     depth: int = CHORD_DEPTH, fail_fast: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Straight moves between table rows ``a[i]`` and ``b[i]``: ``(clear, proven)`` per move.
+                     depth: int = CHORD_DEPTH, fail_fast: bool = False,
+                     bounds: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Straight moves between table rows ``a[i]`` and ``b[i]``: ``(clear, proven, lower)`` per move
+        (``lower`` ``(len(a), n_columns)``: each column's certified lower bound along the move from
+        the bisection, :meth:`_segments`; None without ``bounds``).
 
         ``depth`` levels of bisection at the margin; below them (segments of ``2**-depth`` of the move),
         a segment whose ends keep the margin must be proven clear of contact by the travel bound,
@@ -904,7 +1014,8 @@ class Clearance:
             # Only the columns these moves leave open can be open in their bisection (the ends' values
             # only grow, a segment's open columns are its parent's): the others are not computed.
             grid[np.ix_(needs, pos)] = t.add(pts.reshape(-1, q0.shape[1]),
-                                             cols=open0[needs].any(axis=0)).reshape(len(needs), len(pos))
+                                             cols=np.repeat(open0[needs], len(pos), axis=0)
+                                             ).reshape(len(needs), len(pos))
 
         def point(items, pos, mask):
             rows = grid[items, pos]
@@ -912,13 +1023,14 @@ class Clearance:
                 miss = rows < 0
                 u = (pos[miss] / full)[:, None]
                 it = items[miss]
-                rows[miss] = t.add(q0[it] + u * (q1[it] - q0[it]), cols=mask[miss].any(axis=0))
+                rows[miss] = t.add(q0[it] + u * (q1[it] - q0[it]), cols=(mask[0][miss], mask[1]))
                 grid[it, pos[miss]] = rows[miss]
             return rows
 
         n = len(a)
         return self._segments(t, np.arange(n), a, b, np.zeros(n, np.int64), np.full(n, full, np.int64),
-                              level, point, n, proof_from=coarse, fail_at_end=True, fail_fast=fail_fast)
+                              level, point, n, proof_from=coarse, fail_at_end=True, fail_fast=fail_fast,
+                              bounds=bounds)
 
     def check_visit(self, q: np.ndarray, prev: tuple | None, key_level: str = "key") -> KeyCheck | None:
         """A visit's key postures ``q`` ``(m, n)``: every one above the ``key_level`` margins, every
@@ -933,18 +1045,21 @@ class Clearance:
         if prev is not None:
             p = t.add(np.asarray(prev[0], float)[None], np.asarray(prev[1])[None], np.asarray(prev[2])[None])
             a, b = [int(p[0])] + a, [0] + b
+        lower = None
         if a:
-            clear, proven = self.check_chords(t, np.array(a), np.array(b), fail_fast=True)
+            clear, proven, lower = self.check_chords(t, np.array(a), np.array(b), fail_fast=True,
+                                                     bounds=CHORD_BOUNDS)
             if not clear.all():
                 return None
         else:
             proven = np.zeros(0, bool)
         into = np.zeros(len(q), bool)
-        if prev is not None:
-            into[:] = proven
-        else:
-            into[1:] = proven
-        return KeyCheck(values=t.V[keys].copy(), exact=t.E[keys].copy(), proven=into)
+        into[len(q) - len(proven):] = proven
+        bound = None
+        if lower is not None:
+            bound = np.full((len(q), self.n_columns), -np.inf)
+            bound[len(q) - len(lower):] = lower
+        return KeyCheck(values=t.V[keys].copy(), exact=t.E[keys].copy(), proven=into, lower=bound)
 
     # --- compatibility: one posture, one chord -------------------------------
 
@@ -967,7 +1082,22 @@ class Clearance:
         """``(m,)`` int, the key intervals ``i`` (from key frame ``i`` to ``i + 1``) along which the spline
         the timing stage plays through ``postures`` at ``times`` comes closer than the path margins
         (a pair's, or the balance margin); ``only``: check just these intervals. ``keys``: the key
-        postures' values and which chords are proven (module docs), for all ``postures``; None: measured."""
+        postures' values and the chords' certified lower bounds (:class:`KeyCheck`), for all
+        ``postures``; None: measured, nothing certified.
+
+        **Certified columns** (no forward kinematics; proof in the module docs): along the chord
+        between key postures ``i`` and ``i + 1`` each column is at least ``L_c = (v_i + v_i+1 -
+        travel_c) / 2`` (``v``: the keys' values in ``keys``; and at least :attr:`KeyCheck.lower`
+        where the walk kept its bisection's bounds). The spline differs from the chord at the same
+        parameter by at most ``dev_j`` per joint (:func:`spline_deviation`, plus how far clipping to
+        the limits moved the interval's end postures), and moving a posture by ``dq`` changes a column
+        by at most ``lever[c] . |dq|``. So the spline keeps column ``c`` above ``L_c - lever[c] . dev``:
+        where that exceeds the path margin the column is proven along the whole interval. Intervals
+        with every column proven are clear; the others are sampled (:data:`PATH_SAMPLES` points) and
+        bisected for their unproven columns only (a proven column cannot fail there: its hull
+        distance at any point of the curve is above the bound). On the 60 s dance this proves ~70% of
+        the columns but rarely a whole interval (~1%): for the near pairs (the torso against the arm
+        links) ``lever . dev`` is ~7 cm, against chord bounds of ~2 cm."""
         from mscript.timing.pathtime import QuinticPath
 
         times = np.asarray(times, float)
@@ -978,34 +1108,42 @@ class Clearance:
         path = QuinticPath(times - times[0], qc, self.q_min, self.q_max)
         h = np.diff(times)
         idx = np.arange(len(h)) if only is None else np.unique(np.clip(np.asarray(only, np.int64), 0, len(h) - 1))
-        u = np.linspace(0.0, 1.0, PATH_SAMPLES + 1)
-        s = times[idx, None] - times[0] + h[idx, None] * u[None, :]                 # (I, S+1)
-        vals = np.asarray(path(s.ravel(), 0)).reshape(len(idx), len(u), -1)        # (I, S+1, n)
         t = _Table(self)
         if keys is None:
             rows = t.add(qc)
-            proven = np.zeros(len(h), bool)
+            lower = None
         else:
             rows = t.add(qc, keys.values, keys.exact)
-            proven = np.asarray(keys.proven[1:], bool)
-        # Where the chord is proven at the chord margins, the spline's distance from it bounds how much
-        # closer it comes: no forward kinematics where that leaves the path margins.
-        chord = qc[idx, None, :] + u[None, :, None] * (qc[idx + 1] - qc[idx])[:, None, :]
-        dev = np.abs(vals - chord).max(axis=1)                                        # (I, n)
-        slack = self.margins["chord"][None, :] - dev @ self.levers.T                  # (I, C)
-        easy = proven[idx] & np.all(slack >= self.margins["path"][None, :], axis=1)
+            lower = None if keys.lower is None else np.asarray(keys.lower, float)[1:]
+        if keys is not None and len(idx):
+            # Along the straight move between the (unclipped) key postures every column is at least
+            # (v_i + v_i+1 - travel) / 2 (the travel bound from either end), and at least what the walk's
+            # bisection certified; the clipped keys' chord is within the larger clip of its ends of it.
+            v = np.asarray(keys.values, float)
+            cert = 0.5 * (v[idx] + v[idx + 1] - np.abs(q[idx + 1] - q[idx]) @ self.levers.T)
+            if lower is not None:
+                cert = np.maximum(cert, lower[idx])
+            moved = np.abs(qc - q)
+            dev = spline_deviation(path, times[idx] - times[0], h[idx], qc[idx], qc[idx + 1])
+            dev += np.maximum(moved[idx], moved[idx + 1])
+            done = cert - dev @ self.levers.T > self.margins["path"][None, :]          # (I, C)
+        else:
+            done = np.zeros((len(idx), self.n_columns), bool)
+        easy = done.all(axis=1)
         hard = idx[~easy]
         if not len(hard):
             return np.zeros(0, dtype=np.int64)
+        u = np.linspace(0.0, 1.0, PATH_SAMPLES + 1)
+        s = times[hard, None] - times[0] + h[hard, None] * u[None, :]               # (H, S+1)
+        hv = np.asarray(path(s.ravel(), 0)).reshape(len(hard), len(u), -1)         # (H, S+1, n)
         sub = 2 ** PATH_SUBDEPTH
         full = PATH_SAMPLES * sub
-        hv = vals[~easy]                                                             # (H, S+1, n)
 
         def point(items, pos, mask):
             k, r = pos // sub, (pos % sub) / sub
             lo = hv[items, k]
             hi = hv[items, np.minimum(k + 1, PATH_SAMPLES)]
-            return t.add(lo + r[:, None] * (hi - lo), cols=mask.any(axis=0))
+            return t.add(lo + r[:, None] * (hi - lo), cols=mask)
 
         # Each joint's travel along the sampled curve (the polyline through the samples), per position.
         step = np.abs(np.diff(hv, axis=1))                                           # (H, S, n)
@@ -1019,6 +1157,61 @@ class Clearance:
             return at(pb) - at(pa)
 
         n = len(hard)
-        clear, _ = self._segments(t, np.arange(n), rows[hard], rows[hard + 1], np.zeros(n, np.int64),
-                                  np.full(n, full, np.int64), "path", point, n, travel_of)
+        clear, _, _ = self._segments(t, np.arange(n), rows[hard], rows[hard + 1], np.zeros(n, np.int64),
+                                     np.full(n, full, np.int64), "path", point, n, travel_of,
+                                     mask=~done[~easy])
         return np.asarray(hard[~clear], dtype=np.int64)
+
+
+#: Pieces per key interval on which :func:`spline_deviation` takes the Bernstein hull.
+DEVIATION_PIECES = 8
+#: rad added to every deviation bound for floating-point rounding (the arithmetic errs by ~1e-13 rad).
+DEVIATION_ROUNDING = 1e-9
+
+
+def _deviation_matrices(pieces: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(nodes (6,), W (pieces, 6, 6), U (pieces, 6))``: a quintic ``f`` on ``[0, 1]`` with values ``y``
+    at ``nodes`` (Chebyshev points, inside the interval) has, on piece ``p`` (``[p/P, (p+1)/P]``),
+    Bernstein coefficients ``W[p] @ y``; a line ``a + u (b - a)`` has ``a + U[p, r] (b - a)``."""
+    from math import comb
+
+    k = np.arange(6)
+    nodes = 0.5 * (1.0 - np.cos((2 * k + 1) * np.pi / 12))
+    Vinv = np.linalg.inv(nodes[:, None] ** k[None, :])                       # values -> power coefficients
+    B = np.array([[comb(r, i) / comb(5, i) if i <= r else 0.0 for i in range(6)] for r in range(6)])
+    W = np.empty((pieces, 6, 6))
+    for p in range(pieces):
+        # g(w) = f((p + w) / P): power coefficients of g from those of f
+        G = np.array([[comb(j, i) * float(p) ** (j - i) / float(pieces) ** j if i <= j else 0.0 for j in range(6)]
+                      for i in range(6)])
+        W[p] = B @ G @ Vinv
+    U = (np.arange(pieces)[:, None] + k[None, :] / 5.0) / pieces
+    return nodes, W, U
+
+
+_DEVIATION = _deviation_matrices(DEVIATION_PIECES)
+
+
+def spline_deviation(path, s0: np.ndarray, h: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(I, n)`` rad: per interval and joint, an upper bound of ``max_u |path(s0 + u h) - (a + u (b - a))|``
+    over ``u`` in ``[0, 1]``: how far the played curve leaves the chord from ``a`` to ``b`` ``(I, n)``
+    (at the same parameter). ``path``: a :class:`mscript.timing.pathtime.QuinticPath` (a polynomial of
+    degree at most 5 on each interval ``[s0, s0 + h]`` of its knots); ``s0``, ``h`` ``(I,)``.
+
+    Exact, not sampled: the difference of the interval's quintic and the line is a quintic; it is
+    recovered from the path's values at 6 points inside the interval (interpolation of a quintic at
+    6 points is exact), written in the Bernstein basis on :data:`DEVIATION_PIECES` equal pieces,
+    and on each piece the curve lies in the range of its Bernstein coefficients (convex hull
+    property), so the largest coefficient magnitude bounds it (the bound's excess over the true
+    maximum falls with the square of the piece width). Plus :data:`DEVIATION_ROUNDING`."""
+    nodes, W, U = _DEVIATION
+    s0, h = np.asarray(s0, float), np.asarray(h, float)
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if not len(s0):
+        return np.zeros((0, a.shape[1] if a.ndim == 2 else 0))
+    s = s0[:, None] + h[:, None] * nodes[None, :]                                 # (I, 6)
+    y = np.asarray(path(s.ravel(), 0)).reshape(len(s0), 6, -1)                   # (I, 6, n)
+    coef = np.matmul(W.reshape(-1, 6), y)                                         # (I, P * 6, n)
+    coef -= a[:, None, :]
+    coef -= U.reshape(-1)[None, :, None] * (b - a)[:, None, :]
+    return np.abs(coef).max(axis=1) + DEVIATION_ROUNDING

@@ -884,7 +884,9 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
         from mscript.models.safety import KeyCheck
 
         parts = [pl[3] if pl[3] is not None else None for pl in placements]
-        vals, exact, proven = [], [], []
+        vals, exact, proven, lower = [], [], [], []
+        none = np.full(clearance.n_columns, -np.inf)
+        certified = False  # some chord kept its bisection's lower bounds (Clearance.check_visit)
         for pl, kc in zip(placements, parts):
             if kc is None:  # accepted unchecked (the search gave up): measured now, nothing proven
                 for x in pl[2]:
@@ -892,11 +894,15 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
                     vals.append(measured_v)
                     exact.append(measured_e)
                     proven.append(False)
+                    lower.append(none)
             else:
                 vals.extend(kc.values)
                 exact.extend(kc.exact)
                 proven.extend(kc.proven.tolist())
-        keys = KeyCheck(values=np.array(vals), exact=np.array(exact), proven=np.array(proven, bool))
+                lower.extend(kc.lower if kc.lower is not None else [none] * len(kc.values))
+                certified |= kc.lower is not None
+        keys = KeyCheck(values=np.array(vals), exact=np.array(exact), proven=np.array(proven, bool),
+                        lower=np.array(lower) if certified else None)
         only = None
         for _ in range(PATH_ROUNDS):
             bad = clearance.path_clear(times, q, keys, only)
@@ -910,10 +916,12 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
             q = np.insert(q, at, mid_q, axis=0)
             ids = np.insert(ids, at, ids[bad])
             measured = [clearance.measure(x) for x in mid_q]
-            # A half of a proven chord is proven: the chord into the new key frame inherits its chord's flag.
+            # A half of a proven chord is proven: the chord into the new key frame inherits its chord's flag,
+            # and both halves its certified lower bounds (they are parts of it).
             keys = KeyCheck(values=np.insert(keys.values, at, [m[0] for m in measured], axis=0),
                             exact=np.insert(keys.exact, at, [m[1] for m in measured], axis=0),
-                            proven=np.insert(keys.proven, at, keys.proven[at]))
+                            proven=np.insert(keys.proven, at, keys.proven[at]),
+                            lower=None if keys.lower is None else np.insert(keys.lower, at, keys.lower[at], axis=0))
             # The spline changes mostly next to the new key frames: check those intervals again.
             new_at = at + np.arange(len(at))
             only = (new_at[:, None] + np.arange(-PATH_RECHECK - 1, PATH_RECHECK + 1)[None, :]).ravel()
