@@ -6,7 +6,8 @@ Per clip and robot: frames, x real time (clip duration / wall time of
 ``retarget.solve``, one core, no cache, warm), mean and 95th percentile wrist
 error (fraction of the robot's arm length), mean elbow direction error
 (degrees), worst joint-limit overshoot (must be 0), largest joint step
-between frames and whether it is within velocity limit x frame time.
+between frames (rad), the largest step as a fraction of its joint's velocity
+limit x frame time ("/vdt", at most 1) and whether every step is within it.
 
 On the Bandai wave, raise and guide clips a reference runs side by side:
 per-frame ``scipy.optimize.least_squares`` with the joint limits as bounds,
@@ -22,6 +23,12 @@ their motion with head and torso) added to its residual: the like-for-like
 comparison on such robots. Ratios are printed against the targets: mean
 wrist <= 1.25x reference, p95 <= 1.5x, elbow <= 10 deg (against both
 references where the robot has a keep-out).
+Column "ref+all": the same reference held to all of ours' hard constraints: each
+frame after the first also within the step bound of the previous frame's solution
+(velocity x velocity_scale x dt, intersected with the limits) and, where the robot has
+one, the keep-out rows. It is greedy (a per-frame solver cannot plan ahead), so it is a
+like-for-like reference, not the best step-bounded path. "ref /vdt" is the bare
+reference's own largest step over that bound (ours is always <= 1).
 Columns "free": our solver with the velocity bound lifted (the reference has
 none), to show how much of any gap the robot's velocity limit explains: where
 "free" meets the targets and the bounded solver does not, the gap is the
@@ -42,6 +49,19 @@ retarget-6 (2026-12-13, same machine, same load): the same outputs to solver tol
 less overhead: CPU time of the G1 dance solve 1.38 s against 1.67-1.76 s for retarget-5
 (interleaved; ~46x real time); this script's xRT column (wall time) is too noisy on the
 shared machine to show it (docs/retargeting.md, "Speed, retarget-6").
+
+retarget-7 (2026-12-13): the refine (docs/retargeting.md, "Fidelity, retarget-7"). "free"
+now matches the reference on every Talos clip (x1.00-1.02; before x1.11-2.25): what is left
+of each Talos miss is the URDF's arm velocity limits. Talos meets mean and p95 on
+guide_proud and wave-both (elbow: the reference's own 10.4 / 13.9 deg), G1 on raise-up-both
+too (x1.25); G1 still within all targets against "ref+ko". Speed: G1 dance ~1.25-1.3 s CPU
+as before, Talos +12-18% (0.44-0.47 s).
+The same run with "ref+all" (load ~2): the bare reference breaks the step bound on 12 of
+the 14 clip-robot pairs (its largest step 1.06-1.93x velocity x dt; within it only on
+guide and guide_proud of G1 and guide_proud of Talos), and against "ref+all" ours meets
+mean and p95 on all 14 (mean x0.68-1.02, p95 x0.54-1.08). The elbow misses on Talos (guide
+10.5, raise-up-both 10.2, wave-both 13.9 deg) are the reference's own (10.5, 9.9, 13.9):
+the profile's narrowed lift limit (0.17 rad, keeps the hands off the thighs).
 """
 
 from __future__ import annotations
@@ -70,11 +90,16 @@ DEMOS = Path(__file__).resolve().parents[2] / "shared" / "demos"
 REFERENCE_CLIPS = ("wave", "raise", "guide")
 
 
-def reference(problem, wrist, elbow, options: RetargetOptions, volumes=None, keepout: bool = False):
+def reference(problem, wrist, elbow, options: RetargetOptions, volumes=None, keepout: bool = False,
+              times=None):
     """Per-frame bounded least squares, multi-start on frame 0, warm-started after.
 
     ``keepout``: the residual also has the one-sided keep-out rows (``volumes``: per-frame
-    end points from ``keepout_volumes``, or None for the standing ones)."""
+    end points from ``keepout_volumes``, or None for the standing ones).
+    ``times``: ``(n,)`` s; given, each frame after the first is also held within the step bound
+    of the previous frame's solution (``velocity x velocity_scale x dt`` per joint, intersected
+    with the limits): the same per-frame solver under ours' hard velocity constraint, greedy
+    (it cannot plan ahead, so it is not the best step-bounded path, only a like-for-like one)."""
     e_pts = problem.elbow_points(elbow)
     w = options.elbow_weight
     lo, hi = np.asarray(problem.lower), np.asarray(problem.upper)
@@ -89,9 +114,15 @@ def reference(problem, wrist, elbow, options: RetargetOptions, volumes=None, kee
             fun = lambda x: problem.residual(x, wrist[t], e_pts[t], w)  # noqa: E731
             jac = lambda x: -problem.residual_and_jacobian(x, wrist[t], e_pts[t], w)[1]  # noqa: E731
         starts = ([np.asarray(problem.standing)] + list(_starts(problem, 8, 1))) if q is None else [q]
+        lo_t, hi_t = lo, hi
+        if times is not None and q is not None:
+            b = problem.velocity * options.velocity_scale * (times[t] - times[t - 1])
+            lo_t, hi_t = np.maximum(lo, q - b), np.minimum(hi, q + b)
+            hi_t = np.maximum(hi_t, lo_t + 1e-12)             # least_squares needs lo < hi
         best = None
         for x0 in starts:
-            res = least_squares(fun, np.clip(x0, lo, hi), jac=jac, bounds=(lo, hi), xtol=1e-10, ftol=1e-10)
+            res = least_squares(fun, np.clip(x0, lo_t, hi_t), jac=jac, bounds=(lo_t, hi_t), xtol=1e-10,
+                                ftol=1e-10)
             if best is None or res.cost < best.cost:
                 best = res
         q = best.x
@@ -118,7 +149,7 @@ def main() -> int:
     options = RetargetOptions()
     ratios = []
     head = (f"{'clip':38s} {'robot':6s} {'frames':>6s} {'xRT':>6s} {'wrist':>6s} {'p95':>6s} {'elbow':>6s} "
-            f"{'over':>5s} {'maxstep':>8s} {'ok':>3s} | {'ref wr':>6s} {'ref95':>6s} {'ref el':>6s} {'r.mean':>6s} {'r.p95':>6s}"
+            f"{'over':>5s} {'maxstep':>8s} {'/vdt':>5s} {'ok':>3s} | {'ref wr':>6s} {'ref95':>6s} {'ref el':>6s} {'r.mean':>6s} {'r.p95':>6s}"
             f" | {'free':>6s} {'free95':>6s}")
     print(head)
     print("-" * len(head))
@@ -139,12 +170,16 @@ def main() -> int:
             steps = np.abs(np.diff(path.q, axis=0))
             allowed = np.outer(np.diff(path.times), robot.velocity * options.velocity_scale)
             ok = bool(np.all(steps <= allowed + 1e-9))
+            # largest step / (v dt) (a joint without a velocity limit, never driven, counts 0)
+            ratio = float(np.max(np.divide(steps, allowed, out=np.zeros_like(steps), where=allowed > 0),
+                                 initial=0.0))
             sides = sorted(path.wrist_error)
             wm, w95, em = stats([path.wrist_error[s] for s in sides], [path.elbow_error[s] for s in sides])
             line = (f"{clip.parent.name + '/' + clip.stem[:30]:38s} {robot_name:6s} {demo.n_frames:6d} {xrt:6.0f} "
-                    f"{wm:6.3f} {w95:6.3f} {em:6.1f} {over:5.0g} {steps.max():8.3f} {'yes' if ok else 'NO':>3s}")
+                    f"{wm:6.3f} {w95:6.3f} {em:6.1f} {over:5.0g} {steps.max():8.3f} {ratio:5.3f} {'yes' if ok else 'NO':>3s}")
             if not args.quick and clip.parent.name.startswith("bandai") and any(k in clip.stem for k in REFERENCE_CLIPS):
-                werr, eerr, kwerr, keerr = [], [], [], []
+                werr, eerr, kwerr, keerr, awerr = [], [], [], [], []
+                ref_ratio = 0.0
                 volumes = keepout_volumes(robot, path.q) if robot.keepout is not None else None
                 for s in sides:
                     problem = arm_problem(robot, s)
@@ -153,6 +188,12 @@ def main() -> int:
                     a, b = _arm_errors(problem, qr, wrist, elbow)
                     werr.append(a)
                     eerr.append(b)
+                    bound = np.outer(np.diff(targets.times), problem.velocity * options.velocity_scale)
+                    ref_ratio = max(ref_ratio, float(np.max(np.abs(np.diff(qr, axis=0)) / bound, initial=0.0)))
+                    # the same reference under all of ours' hard constraints (the step bound, keep-out)
+                    qa = reference(problem, wrist, elbow, options, volumes, keepout=robot.keepout is not None,
+                                   times=np.asarray(targets.times))
+                    awerr.append(_arm_errors(problem, qa, wrist, elbow)[0])
                     if robot.keepout is not None:
                         qk = reference(problem, wrist, elbow, options, volumes, keepout=True)
                         a, b = _arm_errors(problem, qk, wrist, elbow)
@@ -169,20 +210,28 @@ def main() -> int:
                 line += f" | {fm:6.3f} {f95:6.3f}"
                 if km is not None:
                     line += f" | ref+ko {km:6.3f} {k95:6.3f} x{wm / km:5.2f} x{w95 / k95:5.2f}"
+                aw = np.concatenate(awerr)
+                am, a95 = aw.mean(), np.percentile(aw, 95)
+                line += f" | ref steps /vdt {ref_ratio:5.2f} | ref+all {am:6.3f} {a95:6.3f} x{wm / am:5.2f} x{w95 / a95:5.2f}"
                 ratios.append((clip.stem, robot_name, wm / rm, w95 / r95, em, re_, fm / rm, f95 / r95,
-                               None if km is None else (wm / km, w95 / k95)))
+                               None if km is None else (wm / km, w95 / k95), ref_ratio, (wm / am, w95 / a95)))
             print(line, flush=True)
     if ratios:
         print()
         print("targets: mean wrist <= 1.25x reference, p95 <= 1.5x, mean elbow <= 10 deg")
         print("  (free: the same solver without the velocity bound; the reference has none either)")
         print("  (ko: against the reference with the same keep-out, on robots that have one)")
-        for stem, rob, rm, r95, em, rem, fm, f95, ko in ratios:
+        print("  (ref /vdt: the reference's largest step over velocity x frame time, ours is <= 1)")
+        print("  (all: against the reference held to all of ours' hard constraints, step bound and keep-out)")
+        for stem, rob, rm, r95, em, rem, fm, f95, ko, rstep, al in ratios:
             flags = [n for n, bad in (("mean", rm > 1.25), ("p95", r95 > 1.5), ("elbow", em > 10)) if bad]
             extra = ""
             if ko is not None:
                 kflags = [n for n, bad in (("mean", ko[0] > 1.25), ("p95", ko[1] > 1.5)) if bad]
                 extra = f"  ko x{ko[0]:5.2f} x{ko[1]:5.2f} {'MISS: ' + ', '.join(kflags) if kflags else 'ok'}"
+            aflags = [n for n, bad in (("mean", al[0] > 1.25), ("p95", al[1] > 1.5)) if bad]
+            extra += (f"  ref /vdt {rstep:5.2f}  all x{al[0]:5.2f} x{al[1]:5.2f} "
+                      f"{'MISS: ' + ', '.join(aflags) if aflags else 'ok'}")
             print(f"  {stem[:40]:40s} {rob:6s} mean x{rm:5.2f}  p95 x{r95:5.2f}  elbow {em:5.1f} deg "
                   f"(ref {rem:4.1f})  free x{fm:5.2f} x{f95:5.2f}  {'MISS: ' + ', '.join(flags) if flags else 'ok'}"
                   f"{extra}")

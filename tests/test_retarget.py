@@ -480,3 +480,58 @@ def test_batched_polish_matches_the_per_frame_polish():
         inside += bool(np.any(r[6:] != 0.0))
     assert inside >= 2                                  # the keep-out rows took part
     assert np.all(q >= problem.lower) and np.all(q <= problem.upper)
+
+
+def test_frames_the_velocity_bound_leaves_free_reach_their_own_optimum(demos):
+    """Talos on a slow gesture the velocity bound hardly touches (guide proud): the output
+    follows the wrist as closely as a per-frame bounded least-squares solve of the same
+    residual (scipy, tight tolerances, warm-started from our own frames); before the
+    vectorized refine the ideal path stopped ~0.01 rad short of it (damped toward standing,
+    clipped steps stuck at the narrowed lift/twist limits). And the refine alone: every
+    refined frame is a bound-constrained stationary point."""
+    from scipy.optimize import least_squares
+    from mscript.retarget.ik import _arm_errors, _fk_points, _ideal_arm, _refine
+
+    talos = load_robot("talos")
+    demo = next(d for c, d in demos.items() if c.stem == "dataset-1_guide_proud_001")
+    targets = normalize(demo)
+    options = RetargetOptions()
+    path = solve(targets, talos, limbs=("left_arm", "right_arm"))
+    _check_path(path, talos, ("left_arm", "right_arm"))
+    for side in ("left", "right"):
+        problem = arm_problem(talos, side)
+        wrist, elbow = problem.targets(targets)
+        e_pts = problem.elbow_points(elbow)
+        q = np.asarray(path.q)[:, list(problem.joints)]
+        lo, hi = problem.lower, problem.upper
+        best = np.empty_like(q)
+        for t in range(len(q)):
+            res = least_squares(lambda x: problem.residual(x, wrist[t], e_pts[t], options.elbow_weight),
+                                np.clip(q[t], lo, hi), bounds=(lo, hi), xtol=1e-12, ftol=1e-12)
+            best[t] = res.x
+        ours, _ = _arm_errors(problem, q, wrist, elbow)
+        ref, _ = _arm_errors(problem, best, wrist, elbow)
+        assert ours.mean() <= 1.1 * ref.mean() + 1e-4, side
+        # the refine on the unrefined ideal path: projected gradient ~0 where it converged
+        ideal, J, r = _ideal_arm(problem, wrist, elbow, targets.times, options)
+
+        def projected_gradient(x):
+            rr = np.array([problem.residual(x[t], wrist[t], e_pts[t], options.elbow_weight) for t in range(len(x))])
+            jj = np.array([problem.residual_and_jacobian(x[t], wrist[t], e_pts[t], options.elbow_weight)[1]
+                           for t in range(len(x))])
+            g = np.einsum("tri,tr->ti", jj, rr)       # descent direction per joint
+            g = np.where((x <= lo + 1e-9) & (g < 0) | (x >= hi - 1e-9) & (g > 0), 0.0, g)
+            return np.abs(g).max(axis=1)
+
+        def cost(x):
+            return np.array([np.sum(problem.residual(x[t], wrist[t], e_pts[t], options.elbow_weight) ** 2)
+                             for t in range(len(x))])
+
+        g_before, c_before = projected_gradient(ideal), cost(ideal)
+        pts = _fk_points(problem, ideal)
+        _refine(problem, ideal, np.arange(len(ideal)), wrist, e_pts, options, None, r, J, pts)
+        assert np.all(ideal >= lo) and np.all(ideal <= hi)
+        c_after = cost(ideal)
+        assert np.all(c_after <= c_before) and c_after.sum() < c_before.sum(), side
+        assert np.median(projected_gradient(ideal)) < 0.05 * np.median(g_before), side
+        assert np.allclose(pts, _fk_points(problem, ideal))

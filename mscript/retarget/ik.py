@@ -45,7 +45,7 @@ import numpy as np
 import pinocchio as pin
 
 from mscript.errors import MscriptError, RobotError, did_you_mean
-from mscript.retarget.bounded import _runs, best_bounded_path, bounded_windows
+from mscript.retarget.bounded import MARGIN, _runs, best_bounded_path, bounded_windows
 from mscript.retarget.normalize import LimbTargets
 from mscript.robots.model import Robot, clearances
 from mscript.robots.profile import LIMBS
@@ -875,6 +875,10 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
     penalty row is in the QP where the point is inside the margin or the QP's solution
     predicts it there (an active set, re-solved until it settles, at most
     :data:`KEEPOUT_ACTIVE` times).
+
+    The ideal path's frames are converged to their own optima by :func:`_refine`: on an arm
+    without keep-out all of them, before the QPs; on one with keep-out only, at the end, the
+    frames no window touched and clear of every volume (:func:`_refine_fixed`).
     """
     elbow_pts = problem.elbow_points(elbow)
     ideal, J, r = _ideal_arm(problem, wrist, elbow, times, options, progress, volumes)
@@ -899,6 +903,12 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
         close = np.flatnonzero(clear < FIRST_NEAR)
         if close.size:
             _linearize(problem, ideal, close, wrist, elbow_pts, w, volumes, r, J, within=FIRST_NEAR, known=pts)
+    elif REFINE_ITERATIONS:
+        # without keep-out the whole ideal path converges first, so that the QPs linearize
+        # there (with keep-out only the frames outside the windows do, at the end: refining
+        # before changed where the long keep-out windows' rounds stop, e.g. G1's dance wrist
+        # error 4.8 -> 5.9%)
+        _refine(problem, ideal, np.arange(n), wrist, elbow_pts, options, volumes, r, J, pts)
     also = np.einsum("tr,tr->t", r[:, :6], r[:, :6]) > _STUCK
     also |= _rough(ideal, steps)
     if keepout:
@@ -968,7 +978,7 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
     q, mask = qp(ideal, r, J, 0.0)
     frames = np.flatnonzero(mask)
     if not frames.size:
-        return q, pts
+        return _refine_fixed(problem, q, pts, mask, steps, wrist, elbow_pts, options, volumes), pts
     # The windows are independent problems (fixed frames between them): each is accepted or
     # rejected on its own objective, with its own damping.
     runs = _runs(mask)
@@ -1042,7 +1052,79 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
         lam = np.where(better, lam * 0.3, np.maximum(10.0 * lam, LM_DAMPING))
         if not live.any():
             break
-    return q, pts
+    return _refine_fixed(problem, q, pts, mask, steps, wrist, elbow_pts, options, volumes), pts
+
+
+def _refine_fixed(problem: ArmProblem, q: np.ndarray, pts: np.ndarray, mask: np.ndarray, steps: np.ndarray,
+                  wrist: np.ndarray, elbow_pts: np.ndarray, options: RetargetOptions, volumes) -> np.ndarray:
+    """On arms with keep-out: the bounded path ``q`` with its frames that no QP window
+    touched (more than :data:`REFINE_GAP` frames from ``mask``'s, and more than
+    :data:`FIRST_NEAR` clear of every volume: there ``q`` is the ideal path) converged to
+    their own optima by :func:`_refine` (``pts`` updated in place). The correction fades in
+    over :data:`REFINE_TAPER` frames from every frame that keeps its value, and a frame keeps
+    its value where the result would step beyond the bound or raise a second difference by
+    more than :data:`REFINE_ROUGH` (repeated until none does), so the result is as feasible
+    as ``q`` and hardly rougher."""
+    if not REFINE_ITERATIONS or not problem.cp_frames:      # without keep-out: refined before the QPs
+        return q
+    n = len(q)
+    cand = ~_grow(mask, REFINE_GAP) & (_min_clearance(problem, pts, volumes) > FIRST_NEAR)
+    frames = np.flatnonzero(cand)
+    if not frames.size:
+        return q
+    x = q.copy()
+    r = np.zeros((n, problem.n_rows))
+    J = np.zeros((n, problem.n_rows, q.shape[1]))
+    _refine(problem, x, frames, wrist, elbow_pts, options, volumes, r, J, pts.copy())
+    d = x - q
+    changed = np.any(d != 0.0, axis=1)
+    curv0 = np.abs(q[:-2] - 2.0 * q[1:-1] + q[2:])
+    inner = steps * (1.0 - MARGIN)
+    idx = np.arange(n)
+    while True:
+        # the correction fades in over REFINE_TAPER frames from every frame that keeps q
+        last = np.maximum.accumulate(np.where(changed, -n, idx))
+        nxt = np.minimum.accumulate(np.where(changed, 2 * n, idx)[::-1])[::-1]
+        wgt = np.clip(np.minimum(idx - last, nxt - idx) / REFINE_TAPER, 0.0, 1.0)
+        x = q + wgt[:, None] * d
+        bad = np.any(np.abs(np.diff(x, axis=0)) > inner, axis=1)
+        back = np.zeros(n, dtype=bool)
+        back[:-1] |= bad
+        back[1:] |= bad
+        if n > 2:
+            rough = np.any(np.abs(x[:-2] - 2.0 * x[1:-1] + x[2:]) > curv0 + REFINE_ROUGH, axis=1)
+            for o in range(3):
+                back[o:n - 2 + o] |= rough
+        back &= changed
+        if not back.any():
+            break
+        changed &= ~back
+        d[back] = 0.0
+    moved = np.flatnonzero(changed)
+    if moved.size:
+        _fk_points(problem, x, moved, out=pts)
+    return x
+
+
+#: Frames next to a QP window (the window's pinned ends and a margin) that :func:`_refine_fixed`
+#: leaves alone.
+REFINE_GAP = 3
+
+#: :func:`_refine_fixed`'s correction fades in over this many frames from a frame it leaves.
+REFINE_TAPER = 4
+
+#: ... and a frame keeps its value where the correction would raise a second difference of the
+#: path by more than this (rad).
+REFINE_ROUGH = 0.01
+
+
+def _grow(mask: np.ndarray, by: int) -> np.ndarray:
+    """``mask`` ``(n,)`` dilated by ``by`` frames on each side."""
+    out = mask.copy()
+    for s in range(1, min(by, len(mask)) + 1):
+        out[s:] |= mask[:-s]
+        out[:-s] |= mask[s:]
+    return out
 
 
 #: Metres outside the margin within which a control point of the ideal path gets a
@@ -1210,6 +1292,79 @@ def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
         if progress is not None and not t % 64:
             progress(t)
     return out, Js, rs
+
+
+#: Levenberg-Marquardt iterations of :func:`_refine` (all frames at once).
+REFINE_ITERATIONS = 5
+
+#: Its smallest damping (against ``J^T J``): directions the targets determine converge in one or
+#: two iterations, directions they hardly determine (``J^T J`` eigenvalue well below it: the
+#: yaw of a straight arm) stay where the per-frame steps put them.
+REFINE_DAMPING = 1e-4
+
+#: Most a joint moves in one :func:`_refine` iteration (rad).
+REFINE_STEP = 0.1
+
+
+def _refine(problem: ArmProblem, q: np.ndarray, frames: np.ndarray, wrist: np.ndarray, elbow_pts: np.ndarray,
+            options: RetargetOptions, volumes, rs: np.ndarray, Js: np.ndarray, pts: np.ndarray) -> None:
+    """Converge the ideal path ``q`` ``(n, k)`` on ``frames`` to those frames' own least-squares
+    optima of the wrist and elbow residual, all at once (in place; ``rs``/``Js``/``pts`` get
+    their final residuals, Jacobians and :func:`_fk_points`): :data:`REFINE_ITERATIONS`
+    Levenberg-Marquardt steps (damping from :data:`REFINE_DAMPING`, x10 after a rejected
+    step, back down x0.3 to it after an accepted one), each at most
+    :data:`REFINE_STEP` per joint, a joint at a limit that its step would push beyond held
+    there, a frame taking a step only if it lowers that frame's cost and stopping once its
+    step is below :data:`GN_TOLERANCE`.
+
+    The per-frame steps of :func:`_ideal_arm` are damped toward the previous frame and the
+    standing posture (:data:`PREVIOUS_WEIGHT`, :data:`POSTURE_WEIGHT`), clip their steps at
+    the limits and stop at ``options.tolerance``: that chooses the branch and holds the
+    joints the targets leave free, but leaves a frame ~0.01 rad from its optimum (toward
+    standing, or stuck where a clipped step is no descent: Talos's lift and twist rest on
+    their narrowed limits). On Talos, whose reachable clips the reference follows to 2 mm,
+    that was half the wrist error."""
+    frames = np.asarray(frames, dtype=np.intp)
+    if not frames.size:
+        return
+    k = q.shape[1]
+    lo, hi = problem.lower, problem.upper
+    w = options.elbow_weight
+    # keep-out rows off (within -inf): the caller leaves out frames near a volume
+    _linearize(problem, q, frames, wrist, elbow_pts, w, volumes, rs, Js, within=-np.inf, pts=pts)
+    cost = np.einsum("tr,tr->t", rs, rs)
+    lam = np.full(len(q), REFINE_DAMPING)
+    eye = np.eye(k)
+    live = frames
+    r2, J2, p2 = rs.copy(), Js.copy(), pts.copy()
+    for _ in range(REFINE_ITERATIONS):
+        Ji, ri = Js[live], rs[live]
+        Jt = Ji.transpose(0, 2, 1)
+        g = (Jt @ ri[:, :, None])[:, :, 0]
+        # a joint at a limit that the step would push beyond it is held there (a clipped
+        # full step is often no descent)
+        ql = q[live]
+        free = ~(((ql <= lo + 1e-9) & (g < 0.0)) | ((ql >= hi - 1e-9) & (g > 0.0)))
+        fm = free[:, :, None] & free[:, None, :]
+        A = np.where(fm, Jt @ Ji, 0.0) + (lam[live, None, None] + np.where(free, 0.0, 1.0)[:, :, None]) * eye
+        dq = np.linalg.solve(A, np.where(free, g, 0.0)[:, :, None])[:, :, 0]
+        # a short step only: a local correction, never a jump along a direction the targets
+        # hardly determine (a straight arm's yaw)
+        dq *= np.minimum(1.0, REFINE_STEP / np.maximum(np.abs(dq).max(axis=1), 1e-300))[:, None]
+        cand = q.copy()
+        cand[live] = (ql + dq).clip(lo, hi)
+        _linearize(problem, cand, live, wrist, elbow_pts, w, volumes, r2, J2, within=-np.inf, pts=p2)
+        c2 = np.einsum("tr,tr->t", r2[live], r2[live])
+        ok = c2 < cost[live]
+        acc = live[ok]
+        moved = np.abs(cand[acc] - q[acc]).max(axis=1)
+        q[acc], rs[acc], Js[acc], pts[acc], cost[acc] = cand[acc], r2[acc], J2[acc], p2[acc], c2[ok]
+        lam[acc] = np.maximum(lam[acc] * 0.3, REFINE_DAMPING)
+        rej = live[~ok]
+        lam[rej] *= 10.0
+        live = np.concatenate((acc[moved > GN_TOLERANCE], rej[lam[rej] < 1.0]))
+        if not live.size:
+            break
 
 
 def _arm_errors(problem: ArmProblem, q: np.ndarray, wrist: np.ndarray, elbow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
