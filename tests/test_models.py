@@ -549,6 +549,139 @@ def test_pair_levers_bound_how_far_a_move_brings_two_bodies() -> None:
         assert abs(c1 - c0) <= cl.levers[-1] @ np.abs(q1 - q0) + 1e-9
 
 
+def _shape_points(cl):
+    """Per hull shape of ``cl``'s collision model, its points in its parent joint's frame ``(n, 3)``."""
+    from mscript.validate.geometry import geometry_points
+
+    out = []
+    for obj in cl.cm.hull.geometryObjects:
+        R, t = np.asarray(obj.placement.rotation), np.asarray(obj.placement.translation)
+        out.append(geometry_points(obj.geometry) @ R.T + t)
+    return out
+
+
+def _placements(cl, q):
+    """``(R (G, 3, 3), t (G, 3))``: the world placement of every shape's parent joint at ``q``."""
+    import pinocchio as pin
+
+    pin.forwardKinematics(cl.model, cl.data, q)
+    R = np.array([np.asarray(m.rotation) for m in cl.data.oMi])[cl.gjoint]
+    t = np.array([np.asarray(m.translation) for m in cl.data.oMi])[cl.gjoint]
+    return R, t
+
+
+@pytest.mark.parametrize("name", ["g1", "talos", "icub"])
+def test_exact_reach_levers_bound_each_joints_motion(name) -> None:
+    """The per-pair levers (the shapes' exact reach from their joints' origins and axes, the child joint's
+    distance from its parent's axis): turning one joint alone by up to 0.4 rad, densely sampled, moves no
+    point of any shape of a pair on its path by more than that pair's lever times the angle (the other
+    shape does not move); and the levers are tighter than the bounding spheres' somewhere."""
+    from mscript.models import safety
+    from mscript.robots import load_robot
+
+    robot = load_robot(name)
+    cl = safety.Clearance(robot)
+    pts = _shape_points(cl)
+    rng = np.random.default_rng(5)
+    lo, hi = cl.q_min, cl.q_max
+    used = np.flatnonzero((cl.lever_pairs > 0).any(axis=0))
+    worst = 0.0
+    for _ in range(2):
+        q0 = np.clip(np.asarray(robot.standing_q) + rng.uniform(-0.8, 0.8, robot.n_joints), lo, hi)
+        R0, t0 = _placements(cl, q0)
+        x0 = [p @ R0[g].T + t0[g] for g, p in enumerate(pts)]
+        for j in used:
+            step = 0.4 * rng.choice([-1.0, 1.0])
+            for u in np.linspace(0.05, 1.0, 20):
+                q = q0.copy()
+                q[j] += u * step
+                R, t = _placements(cl, q)
+                moved = np.array([np.linalg.norm(p @ R[g].T + t[g] - x0[g], axis=1).max() for g, p in enumerate(pts)])
+                rows = np.flatnonzero(cl.cm.pair_joints[cl.pairs, j])
+                got = np.maximum(moved[cl.ga[rows]], moved[cl.gb[rows]])
+                bound = cl.lever_pairs[rows, j] * abs(u * step)
+                assert np.all(got <= bound + 1e-9), (robot.joint_names[j], float(np.max(got - bound)))
+                worst = max(worst, float(np.max(got / np.maximum(bound, 1e-12))))
+    assert worst > 0.5  # the bound is not vacuous
+    old = safety.EXACT_REACH
+    try:
+        safety.EXACT_REACH = False
+        sphere = safety.Clearance(robot)
+    finally:
+        safety.EXACT_REACH = old
+    assert np.all(cl.lever_pairs <= sphere.lever_pairs + 1e-12)
+    assert np.mean(cl.lever_pairs[cl.lever_pairs > 0] / sphere.lever_pairs[cl.lever_pairs > 0]) < 0.97
+
+
+def test_posture_levers_bound_a_moves_relative_motion(monkeypatch) -> None:
+    """The posture levers (off by default: POSTURE_LEVERS) on random straight moves of g1 (every joint,
+    up to 0.4 rad): densely sampled (61 points), the largest displacements of the two shapes of any
+    pair (their points in the frame of the link where their chains meet) add up to no more than the
+    move's posture-lever travel bound, nor does the hull distance change by more; the bound never exceeds the levers' and is tighter on most pairs. The deviation
+    term bounds the same for postures within ``dev`` of the move's points."""
+    import pinocchio as pin
+
+    from mscript.models import safety
+    from mscript.robots import load_robot
+
+    monkeypatch.setattr(safety, "POSTURE_LEVERS", True)
+    robot = load_robot("g1")
+    cl = safety.Clearance(robot)
+    assert cl._chain_j is not None
+    pts = _shape_points(cl)
+
+    def ancestors(j):
+        out = [j]
+        while j > 0:
+            j = int(cl.model.parents[j])
+            out.append(j)
+        return out
+
+    ga, gb = cl.ga, cl.gb
+    rng = np.random.default_rng(8)
+    lo, hi = cl.q_min, cl.q_max
+    cols = np.arange(cl.n_pairs)
+    ratios = []
+    for _ in range(2):
+        q0 = np.clip(np.asarray(robot.standing_q) + rng.uniform(-0.6, 0.6, robot.n_joints), lo, hi)
+        q1 = np.clip(q0 + rng.uniform(-0.4, 0.4, robot.n_joints), lo, hi)
+        dq = np.abs(q1 - q0)
+        Rr = cl.rho(np.array([q0, q1]))
+        dev = rng.uniform(0.0, 0.05, (1, robot.n_joints))
+        travel, term = cl._posture_travel(Rr[:1], Rr[1:], dq[None], dev=dev)
+        travel, term = travel[0], term[0]
+        lever = cl.levers[:-1] @ dq
+        assert np.all(travel <= lever + 1e-8)  # (plus the rounding allowance)
+        ratios.append(travel / lever)
+        u = np.linspace(0.0, 1.0, 61)
+        Rs, ts = [], []
+        for x in u:
+            pin.forwardKinematics(cl.model, cl.data, q0 + x * (q1 - q0))
+            Rs.append([np.asarray(m.rotation) for m in cl.data.oMi])
+            ts.append([np.asarray(m.translation) for m in cl.data.oMi])
+        Rs, ts = np.array(Rs), np.array(ts)                     # (U, nj, 3, 3), (U, nj, 3)
+        # each shape's points in the frame of the link where the pair's chains meet: there both move,
+        # by at most their sides' sums; the distance changes by at most the two largest displacements
+        moved = np.zeros(cl.n_pairs)
+        for p in range(cl.n_pairs):
+            ja, jb = int(cl.gjoint[ga[p]]), int(cl.gjoint[gb[p]])
+            lca = max(set(ancestors(ja)) & set(ancestors(jb)))
+            for g, j in ((ga[p], ja), (gb[p], jb)):
+                R = np.einsum("uji,ujk->uik", Rs[:, lca], Rs[:, j])
+                t = np.einsum("uji,uj->ui", Rs[:, lca], ts[:, j] - ts[:, lca])
+                y = np.einsum("uij,nj->uni", R, pts[g]) + t[:, None, :]
+                moved[p] += np.linalg.norm(y - y[:1], axis=2).max()
+        assert np.all(moved <= travel + 1e-9), float(np.max(moved - travel))
+        d0, d1 = cl._exact(q0, cols), cl._exact(q1, cols)
+        assert np.all(np.abs(d1 - d0) <= travel + 1e-6)
+        # a posture within dev of the move's midpoint: the pair moves by at most the deviation term
+        mid = 0.5 * (q0 + q1)
+        off = np.clip(mid + dev[0] * rng.choice([-1.0, 1.0], robot.n_joints), lo, hi)
+        assert np.all(np.abs(cl._exact(off, cols) - cl._exact(mid, cols)) <= term + 1e-6)
+    r = np.concatenate(ratios)
+    assert np.median(r) < 0.97, float(np.median(r))
+
+
 def test_generated_dance_keeps_balance_and_validates(shared_demos) -> None:
     """The Bandai dance on g1: every generated key posture keeps the balance key margin (the
     validator's criterion: centre of mass inside the standing feet's support polygon), and the timed
@@ -703,7 +836,11 @@ def test_certified_chord_bounds_are_lower_bounds() -> None:
     for i in np.flatnonzero(clear):
         assert np.all(np.isfinite(lower[i]))
         for x in u:
-            v = cl.values(q[a[i]] + x * (q[b[i]] - q[a[i]]))
+            qx = q[a[i]] + x * (q[b[i]] - q[a[i]])
+            v = cl.values(qx)
+            # values() measures hulls only below EXACT_BELOW; near it, the hull distance itself
+            near = np.flatnonzero(v[:-1] < 0.1)
+            v[near] = cl._exact(qx, near)
             assert np.all(v >= lower[i] - 1e-6), (i, x, float(np.min(v - lower[i])))
         assert np.all(lower[i] > 0.0)
     # The path check on small moves: certified intervals are clear along the played curve.

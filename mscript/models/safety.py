@@ -74,6 +74,19 @@ interval; on each of :data:`DEVIATION_PIECES` pieces it lies in the range of
 its Bernstein coefficients (convex hull property), so their largest magnitude
 bounds it (plus :data:`DEVIATION_ROUNDING`).
 
+**The levers** (:meth:`Clearance._pair_levers`, fixed per robot). A rotation by ``dq`` moves a
+point by ``|dq|`` times its distance from the axis; in the frame of the link where a pair's two
+chains meet, joint ``j`` of one side moves only that side's shape, so ``lever[p, j]`` must bound the
+distance of that shape's points from ``j``'s axis in every posture. For the shape's own joint it is
+that distance itself (constant: :meth:`Clearance._shape_reach`, on the shape's hull vertices, or
+centre(s) plus radius for the round primitives); for a joint ``k`` above it, ``dist(o_c, axis_k) +
+|o_c - o_j0| + reach`` (``c``: the next joint down, its origin fixed in ``k``'s frame; ``|o_c - o_j0|``
+at most the placements' lengths down to the shape's joint ``j0``; ``reach``: the shape's largest
+distance from ``o_j0``), by the triangle inequality (the distance from a line is 1-Lipschitz). Both
+are at most the bounding sphere's bounds used before (:data:`EXACT_REACH`). *Posture levers*
+(:data:`POSTURE_LEVERS`, off: :meth:`Clearance._posture_travel`) take the distance from the axis at
+a move's ends instead; sound, tighter, and slower in numpy than what they save.
+
 Pairs whose kinematic path holds no joint the model moves keep the distance
 they have in the sources' fixed posture; they are not checked.
 
@@ -123,6 +136,18 @@ REFERENCE_SHARE = {"key": 0.5, "chord": 0.35, "path": 0.25}
 LEVELS = ("key", "chord", "path")
 #: metres: shapes with a bounding sphere at least this large get slab bounds (:meth:`Clearance._slab_bounds`).
 SLAB_MIN_RADIUS = 0.05
+#: Whether travel bounds use *posture levers* (:meth:`Clearance._posture_travel`): per move, each joint's
+#: lever from the moving shape's distance to its axis at the move's ends, not the worst case over all
+#: postures.
+POSTURE_LEVERS = False
+#: Whether the levers use the shapes' exact reach (:meth:`Clearance._shape_reach`), not their bounding spheres'.
+EXACT_REACH = True
+#: metres added to every posture lever for floating-point rounding (the arithmetic errs by ~1e-16 m).
+RHO_ROUNDING = 1e-9
+#: Posture levers are computed for a segment only where they could close a column: where the column's
+#: slack is above ``1 - POSTURE_GAIN`` of its lever travel (on the 60 s dance they lower it by 8%
+#: (median; 27% at the 10th percentile)). A speed setting: skipping the bound is always sound.
+POSTURE_GAIN = 0.3
 
 
 def _slab_directions() -> np.ndarray:
@@ -393,12 +418,15 @@ class KeyCheck:
         lower: ``(m, n_columns)`` metres, a certified lower bound of every column along the whole
             chord into each key posture (:meth:`Clearance._segments`; ``-inf`` where there was
             none); None: unknown (as all ``-inf``).
+        rho: ``(m, K)`` metres, the key postures' axis distances for the posture levers
+            (:meth:`Clearance._rho`); None: not kept (measured again where needed).
     """
 
     values: np.ndarray
     exact: np.ndarray
     proven: np.ndarray
     lower: np.ndarray | None = None
+    rho: np.ndarray | None = None
 
 
 class _Table:
@@ -412,6 +440,9 @@ class _Table:
         self._Q = np.zeros((0, cl.robot_nq))
         self._V = np.zeros((0, cl.n_columns))
         self._E = np.zeros((0, cl.n_columns), bool)
+        # Posture levers' axis distances per row (Clearance._rho; inf: unknown, the lever is used).
+        self.rho = cl._chain_j is not None
+        self._R = np.zeros((0, cl.n_combos if self.rho else 0))
         if Q is not None:
             self.add(Q)
 
@@ -419,24 +450,28 @@ class _Table:
     Q = property(lambda self: self._Q[:self.n])
     V = property(lambda self: self._V[:self.n])
     E = property(lambda self: self._E[:self.n])
+    R = property(lambda self: self._R[:self.n])
 
     def add(self, Q: np.ndarray, V: np.ndarray | None = None, E: np.ndarray | None = None,
-            cols: np.ndarray | None = None) -> np.ndarray:
+            cols: np.ndarray | None = None, R: np.ndarray | None = None) -> np.ndarray:
         """Append postures (with known values, or measured: only the columns ``cols``, ``(n_columns,)``
         or per posture ``(N, n_columns)`` bool, when given; the other pairs are measured on hulls if a
-        test ever asks); their row indices."""
+        test ever asks); their row indices. ``R``: their :meth:`Clearance._rho` rows where the values
+        are given (default: unknown, ``inf``; measured postures get theirs)."""
         Q = np.asarray(Q, float).reshape(-1, self.cl.robot_nq)
         if V is None:
-            V, E = self.cl._bounds(Q, cols)
+            V, E, R = self.cl._bounds(Q, cols, with_rho=True)
         first, last = self.n, self.n + len(Q)
         if last > len(self._Q):
             cap = max(2 * len(self._Q), last, 16)
-            for name in ("_Q", "_V", "_E"):
+            for name in ("_Q", "_V", "_E", "_R"):
                 old = getattr(self, name)
                 new = np.zeros((cap,) + old.shape[1:], dtype=old.dtype)
                 new[:first] = old[:first]
                 setattr(self, name, new)
         self._Q[first:last], self._V[first:last], self._E[first:last] = Q, V, E
+        if self.rho:
+            self._R[first:last] = np.inf if R is None else R
         self.n = last
         return np.arange(first, last)
 
@@ -497,13 +532,15 @@ class Clearance:
         self.direct = cm.hull_overlaps_at_standing[sel]
         self.gjoint = np.array([g.parentJoint for g in cm.hull.geometryObjects], dtype=int)
         self._slabs_setup(cm)
-        self.kin = Kinematics(self.model, np.r_[self.gjoint, self._frame_joints],
-                              np.vstack([np.asarray(cm.sphere_centres), self._frame_points]), joints)
+        # Travel bound per column: lever of every joint on the pair's path; the centre of mass's last.
+        lever_pairs = self._pair_levers(robot, cm, sel)
+        self._chains_setup(robot, cm, sel, lever_pairs, len(cm.hull.geometryObjects) + len(self._frame_joints))
+        self.kin = Kinematics(self.model, np.r_[self.gjoint, self._frame_joints, self._axis_joints],
+                              np.vstack([np.asarray(cm.sphere_centres), self._frame_points, self._axis_points]),
+                              joints)
         self.balance = bool(balance)
         self.polygon = support_polygon(robot, cm).vertices if self.balance else None
         self._edges = None
-        # Travel bound per column: lever of every joint on the pair's path; the centre of mass's last.
-        lever_pairs = self._pair_levers(robot, cm, sel)
         com_lever = self.kin.com_levers() if self.balance else np.zeros(n)
         self.lever_pairs = lever_pairs
         self.levers = np.vstack([lever_pairs, com_lever[None, :]])          # (n_columns, n)
@@ -571,6 +608,189 @@ class Clearance:
         self._slab_b_side = self._has_slabs[self.gb]
         self._slab_pair = self._slab_a | self._slab_b_side
 
+    def _chains_setup(self, robot, cm, sel: np.ndarray, lever_pairs: np.ndarray, first_point: int) -> None:
+        """Posture levers (see :meth:`_posture_travel`). *Combos* ``(g, j)``: per shape ``g`` of a checked
+        pair, the robot joints ``j`` of its chain, from its own joint up, one block per shape
+        (``_combo_col`` joint columns, ``_combo_lev`` the lever of ``j`` for ``g``: :meth:`_pair_levers`'s,
+        the same for every pair ``g`` is in, ``_block_start`` each combo's block's first index).
+        ``_top`` ``(P, 2)``: per pair and side, the combo of the side's highest path joint (``K``: none;
+        a side's path joints are the bottom of its shape's chain, the joints the other shape does not
+        hang from). Per revolute joint above a shape's own joint, two forward-kinematics points (its
+        origin and unit axis in its own frame: a revolute joint's axis is the same in its parent's
+        frame and its own), and per shape its own joint's origin. Off (``_chain_j`` None) with
+        :data:`POSTURE_LEVERS` False or joints that are not all revolute."""
+        self._axis_joints = np.zeros(0, dtype=np.int64)
+        self._axis_points = np.zeros((0, 3))
+        self._chain_j = None
+        self.n_combos = 0
+        P = len(sel)
+        if not POSTURE_LEVERS or not P:
+            return
+        model = robot.model
+        jids = [int(model.getJointId(name)) for name in robot.joint_names]
+        col = {j: i for i, j in enumerate(jids)}
+        axis = {}
+        for j in range(1, model.njoints):
+            name = model.joints[j].shortname()
+            if name in _AXES:
+                axis[j] = np.array(_AXES[name])
+            elif name == "JointModelRevoluteUnaligned":
+                axis[j] = np.asarray(model.joints[j].extract().axis, float)
+            else:
+                return
+        shapes = sorted({int(g) for g in np.r_[self.ga, self.gb]})
+        combo_g, combo_jid, combo_col, start = [], [], [], []
+        index: dict[tuple[int, int], int] = {}
+        for g in shapes:
+            first = len(combo_g)
+            j = int(self.gjoint[g])
+            while j > 0:
+                c = col.get(j)
+                if c is not None:
+                    index[(g, j)] = len(combo_g)
+                    combo_g.append(g)
+                    combo_jid.append(j)
+                    combo_col.append(c)
+                    start.append(first)
+                j = int(model.parents[j])
+        K = len(combo_g)
+        lev = np.zeros(K)
+        top = np.full((P, 2), K, dtype=np.int64)
+        for row, k in enumerate(sel.tolist()):
+            for side, g in enumerate(cm.pairs[k]):
+                g = int(g)
+                j = int(self.gjoint[g])
+                while j > 0:
+                    c = col.get(j)
+                    if c is not None and cm.pair_joints[k, c]:
+                        kk = index[(g, j)]
+                        lev[kk] = max(lev[kk], float(lever_pairs[row, c]))
+                        top[row, side] = kk
+                    j = int(model.parents[j])
+        self.n_combos = K
+        self._combo_col = np.array(combo_col, dtype=np.int64)
+        self._combo_lev = lev
+        self._block_start = np.array(start, dtype=np.int64)
+        self._top = top
+        self._chain_j = self._combo_col
+        # Posture-measured combos: the joints above a shape's own joint.
+        own = np.array([combo_jid[kk] == int(self.gjoint[combo_g[kk]]) for kk in range(K)], bool)
+        pk = np.flatnonzero(~own)
+        axis_joints = sorted({combo_jid[kk] for kk in pk})
+        own_joints = sorted({int(self.gjoint[g]) for g in shapes})
+        slot = {j: i for i, j in enumerate(axis_joints)}
+        oslot = {j: i for i, j in enumerate(own_joints)}
+        pts = [np.vstack([np.zeros(3), axis[j] / np.linalg.norm(axis[j])]) for j in axis_joints]
+        pts += [np.zeros((1, 3)) for _ in own_joints]
+        self._axis_joints = np.array([j for j in axis_joints for _ in (0, 1)] + own_joints, dtype=np.int64)
+        self._axis_points = np.vstack(pts) if pts else np.zeros((0, 3))
+        base_own = first_point + 2 * len(axis_joints)
+        self._pk = pk
+        self._pk_g = np.array([combo_g[kk] for kk in pk], dtype=np.int64)
+        self._pk_o = np.array([first_point + 2 * slot[combo_jid[kk]] for kk in pk], dtype=np.int64)
+        self._pk_a = self._pk_o + 1
+        self._pk_own = np.array([base_own + oslot[int(self.gjoint[combo_g[kk]])] for kk in pk], dtype=np.int64)
+        reach, _ = Clearance._shape_reach(cm, model) if EXACT_REACH else (
+            np.linalg.norm(np.asarray(cm.sphere_centres), axis=1) + np.asarray(cm.sphere_radii), None)
+        self._pk_r = np.asarray(cm.sphere_radii, float)[self._pk_g] + RHO_ROUNDING
+        self._pk_reach = np.asarray(reach, float)[self._pk_g] + RHO_ROUNDING
+
+    def _rho(self, centres: np.ndarray) -> np.ndarray:
+        """``(N, K)`` metres from the forward kinematics' points ``centres`` ``(G', 3, N)``: per combo
+        ``(g, j)`` with ``j`` above ``g``'s own joint ``j0``, an upper bound of the largest distance of a
+        point of shape ``g`` from joint ``j``'s axis: the least of ``dist(c_g, axis) + r_g`` (bounding
+        sphere) and ``dist(o_j0, axis) + reach_g`` (the shape's largest distance from ``o_j0``,
+        :meth:`_shape_reach`), plus :data:`RHO_ROUNDING`; ``inf`` for the own joints (their lever is
+        exact already)."""
+        o = centres[self._pk_o]
+        a = centres[self._pk_a] - o
+
+        def off(p):
+            d = p - o                                                        # (k, 3, N)
+            x = d[:, 1] * a[:, 2] - d[:, 2] * a[:, 1]
+            y = d[:, 2] * a[:, 0] - d[:, 0] * a[:, 2]
+            z = d[:, 0] * a[:, 1] - d[:, 1] * a[:, 0]
+            return np.sqrt(x * x + y * y + z * z)
+
+        out = np.full((centres.shape[2], self.n_combos), np.inf)
+        out[:, self._pk] = np.minimum(off(centres[self._pk_g]) + self._pk_r[:, None],
+                                      off(centres[self._pk_own]) + self._pk_reach[:, None]).T
+        return out
+
+    def rho(self, Q: np.ndarray) -> np.ndarray | None:
+        """``(N, K)``: :meth:`_rho` of ``(N, n)`` postures (one forward kinematics, no columns); None
+        when posture levers are off."""
+        if self._chain_j is None:
+            return None
+        centres, _ = self.kin.columns(np.asarray(Q, float).reshape(-1, self.robot_nq), with_com=False)
+        return self._rho(centres)
+
+    def _posture_travel(self, Ra: np.ndarray, Rb: np.ndarray, dq: np.ndarray,
+                        dev: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """Posture-lever travel bounds of ``S`` moves, every pair: ``(travel (S, P), dev_term (S, P) or
+        None)``. ``Ra``, ``Rb`` ``(S, K)``: the :meth:`_rho` rows of the moves' ends; ``dq`` ``(S, n)``: a
+        bound of each joint's travel along the move (rad; ``|q_b - q_a|`` for a straight one).
+
+        **Proof.** Take the frame of the link where the pair's two chains meet. A point ``x`` of shape
+        ``g`` moves, per joint ``j`` of ``g``'s side of the path, at ``|q_j'| dist(x, axis_j) <= |q_j'|
+        rho_j`` (``rho_j``: the largest distance of a point of ``g`` from the axis), so the pair's distance
+        changes by at most ``sum_j (max rho_j) travel_j`` along the move (both sides' sums added; ``max``
+        over the move). In joint ``j``'s frame the shape moves only by the joints below ``j`` on its
+        chain (``j`` turns it about its own axis, the joints above carry both), each ``k`` moving no
+        point by more than ``lever_k`` per rad (:meth:`_pair_levers`, valid in every posture), so
+        ``rho_j`` at a point of the move is within ``S_j = sum_{k below j} lever_k travel_k`` of its
+        value at either end and ``max rho_j <= (rho_j(a) + rho_j(b) + S_j) / 2`` (the least of
+        ``rho(a) + S u`` and ``rho(b) + S (1 - u)``, at their crossing). Each joint's lever is
+        ``min(lever_j, that)`` (the own joint's: ``lever_j``, exact already). ``dev`` ``(S, n)``: also
+        the bound of a column's change between a point of the move and a posture within ``dev`` of it
+        (:meth:`path_clear`): ``rho_j`` there is at most the move's ``max rho_j`` plus ``S_j`` of
+        ``dev``. Plus :data:`RHO_ROUNDING` (the sums' rounding is ~1e-15 m)."""
+        col, lev, start, top = self._combo_col, self._combo_lev, self._block_start, self._top
+        dqK = dq[:, col]                                                     # (S, K)
+
+        def within(x, inclusive):
+            # prefix sums of x inside each shape's block (from its own joint up)
+            cs = np.cumsum(x, axis=1)
+            cz = np.concatenate([np.zeros((len(x), 1)), cs], axis=1)
+            out = cs - cz[:, start]
+            return out if inclusive else out - x
+
+        ld = lev * dqK
+        hi = 0.5 * (Ra + Rb + within(ld, False))
+        part = within(np.minimum(lev, hi) * dqK, True)
+        part = np.concatenate([part, np.zeros((len(part), 1))], axis=1)
+        travel = part[:, top[:, 0]] + part[:, top[:, 1]] + RHO_ROUNDING
+        if dev is None:
+            return travel, None
+        devK = dev[:, col]
+        pd = within(np.minimum(lev, hi + within(lev * devK, False)) * devK, True)
+        pd = np.concatenate([pd, np.zeros((len(pd), 1))], axis=1)
+        return travel, pd[:, top[:, 0]] + pd[:, top[:, 1]] + RHO_ROUNDING
+
+    def _tighten(self, R: np.ndarray, a: np.ndarray, b: np.ndarray, dq: np.ndarray, travel: np.ndarray,
+                 open_: np.ndarray, slack: np.ndarray, cidx: np.ndarray | None) -> bool:
+        """Lower ``travel`` ``(S, c)`` (the lever travel bounds of segments ``s`` from row ``a[s]`` to
+        ``b[s]`` of the :meth:`_rho` table ``R``, joint travels ``dq`` ``(S, n)``; ``cidx``: the columns of
+        ``travel``, None: all) in place to the posture-lever bound (:meth:`_posture_travel`) at the pair
+        entries ``open_`` ``(S, c)`` leaves open, on the segments where one of them could close:
+        ``slack`` ``(S, c)`` (``v_a + v_b - 2 margin``) above ``(1 - POSTURE_GAIN)`` of its travel.
+        Whether any was lowered. A bound is never raised (the least of the two is taken)."""
+        if self._chain_j is None:
+            return False
+        P = self.n_pairs
+        pair = slice(0, P) if cidx is None else cidx < P
+        cand = open_[:, pair] & (slack[:, pair] > (1.0 - POSTURE_GAIN) * travel[:, pair])
+        segs = np.flatnonzero(cand.any(axis=1))
+        if not len(segs):
+            return False
+        tr, _ = self._posture_travel(R[a[segs]], R[b[segs]], dq[segs])
+        if cidx is None:
+            travel[segs, :P] = np.minimum(travel[segs, :P], tr)
+        else:
+            pc = np.flatnonzero(pair)
+            travel[np.ix_(segs, pc)] = np.minimum(travel[np.ix_(segs, pc)], tr[:, cidx[pc]])
+        return True
+
     def _slab_bounds(self, centres: np.ndarray, n_idx: np.ndarray, p_idx: np.ndarray) -> np.ndarray:
         """``(len(n_idx),)`` metres, a lower bound of pair column ``p_idx[i]``'s distance at posture
         ``n_idx[i]`` (``centres`` ``(N, G', 3)``: the forward kinematics' points per posture), ``-inf``
@@ -600,6 +820,52 @@ class Clearance:
         return out
 
     @staticmethod
+    def _shape_reach(cm, model) -> tuple[np.ndarray, np.ndarray]:
+        """``(origin (G,), axis (G,))`` metres, per shape, in every posture: the largest distance of a point
+        of the shape from its parent joint's origin, and from that joint's axis (revolute joints; else
+        the origin's). Exact for meshes, convex hulls and boxes (their vertices, placed in the joint's
+        frame), spheres, capsules (centres of the end caps plus the radius) and cylinders (as the
+        capsule around them, a superset); both at most the bounding sphere's ``|centre| + radius``.
+        A convex function (the distance from a point or a line) takes its largest value on a convex
+        set at a vertex, and on a set thickened by ``r`` at most ``r`` more."""
+        from mscript.validate.geometry import coal, geometry_points
+
+        shapes = cm.hull.geometryObjects
+        sphere = np.linalg.norm(np.asarray(cm.sphere_centres), axis=1) + np.asarray(cm.sphere_radii)
+        origin, axis_r = sphere.copy(), sphere.copy()
+        if coal is None:  # pragma: no cover - the validator needs coal
+            return origin, axis_r
+        exact_types = tuple(t for t in (getattr(coal, "BVHModelBase", None), getattr(coal, "ConvexBase", None),
+                                        getattr(coal, "Box", None)) if t is not None)
+        for g, obj in enumerate(shapes):
+            geom = obj.geometry
+            if exact_types and isinstance(geom, exact_types):
+                pts, r = geometry_points(geom), 0.0
+            elif isinstance(geom, coal.Sphere):
+                pts, r = np.zeros((1, 3)), float(geom.radius)
+            elif isinstance(geom, (coal.Capsule, coal.Cylinder)):
+                h = float(geom.halfLength)
+                pts, r = np.array([[0.0, 0.0, -h], [0.0, 0.0, h]]), float(geom.radius)
+            else:
+                continue
+            if not len(pts):
+                continue
+            R, t = np.asarray(obj.placement.rotation), np.asarray(obj.placement.translation)
+            x = pts @ R.T + t
+            origin[g] = min(origin[g], float(np.linalg.norm(x, axis=1).max()) + r + RHO_ROUNDING)
+            jm = model.joints[int(obj.parentJoint)]
+            name = jm.shortname()
+            ax = _AXES.get(name) if name in _AXES else (np.asarray(jm.extract().axis, float)
+                                                         if name == "JointModelRevoluteUnaligned" else None)
+            if ax is None:
+                axis_r[g] = origin[g]
+                continue
+            ax = np.asarray(ax, float) / np.linalg.norm(ax)
+            off = np.linalg.norm(x - (x @ ax)[:, None] * ax[None, :], axis=1).max()
+            axis_r[g] = min(origin[g], float(off) + r + RHO_ROUNDING)
+        return origin, axis_r
+
+    @staticmethod
     def _pair_levers(robot, cm, sel: np.ndarray) -> np.ndarray:
         """``(len(sel), n_joints)`` metres: moving joint ``j`` by ``dq`` moves one body of pair ``p``
         relative to the other by at most ``lever[p, j] * |dq|`` (0 off the pair's kinematic path).
@@ -607,8 +873,10 @@ class Clearance:
         The validator's lever (:attr:`~mscript.validate.geometry.CollisionModel.lever`) bounds the
         reach of everything the joint carries (a shoulder's: the whole arm); a pair needs only the
         body on the joint's side: the placements' translations along the chain from the joint down to
-        that body's joint, plus its shape's bounding sphere (centre offset and radius). Revolute joints;
-        others keep the validator's lever."""
+        that body's joint, plus the shape's largest distance from that joint's origin
+        (:meth:`_shape_reach`); for the body's own joint, the shape's largest distance from its axis
+        (a rotation by ``dq`` moves a point by at most ``|dq|`` times its distance from the axis).
+        Revolute joints; others keep the validator's lever."""
         model = robot.model
         jids = np.array([int(model.getJointId(n)) for n in robot.joint_names])
         col = {int(j): i for i, j in enumerate(jids)}
@@ -616,18 +884,37 @@ class Clearance:
         revolute = np.array([model.joints[j].shortname() in _AXES or model.joints[j].shortname() == "JointModelRevoluteUnaligned"
                              for j in range(model.njoints)])
         gjoint = [g.parentJoint for g in cm.hull.geometryObjects]
-        reach_g = np.linalg.norm(np.asarray(cm.sphere_centres), axis=1) + np.asarray(cm.sphere_radii)
+        if EXACT_REACH:
+            reach_g, axis_g = Clearance._shape_reach(cm, model)
+        else:
+            reach_g = np.linalg.norm(np.asarray(cm.sphere_centres), axis=1) + np.asarray(cm.sphere_radii)
+            axis_g = reach_g
+        # off[c]: the distance of joint c's origin from its parent's axis (in the parent's frame, constant)
+        off = seg.copy()
+        if EXACT_REACH:
+            for c in range(1, model.njoints):
+                p = int(model.parents[c])
+                name = model.joints[p].shortname() if p > 0 else ""
+                ax = _AXES.get(name) if name in _AXES else (np.asarray(model.joints[p].extract().axis, float)
+                                                             if name == "JointModelRevoluteUnaligned" else None)
+                if ax is not None:
+                    ax = np.asarray(ax, float) / np.linalg.norm(ax)
+                    t0 = np.asarray(model.jointPlacements[c].translation, float)
+                    off[c] = min(seg[c], float(np.linalg.norm(t0 - (t0 @ ax) * ax)) + RHO_ROUNDING)
         base = np.asarray(cm.lever, float)
         out = cm.pair_joints[sel].astype(float) * base[None, :]
         for row, k in enumerate(sel.tolist()):
             for g in cm.pairs[k]:
-                chain, j = 0.0, int(gjoint[g])
+                chain, j, child = 0.0, int(gjoint[g]), -1
                 while j > 0:
                     c = col.get(j)
                     if c is not None and cm.pair_joints[k, c] and revolute[j]:
-                        out[row, c] = min(out[row, c], chain + float(reach_g[g]))
+                        # own joint: the shape's distance from its axis; above: from the child joint's
+                        # origin (the chain below it plus the shape's reach) plus that origin's from the axis
+                        own = float(axis_g[g]) if child < 0 else chain - seg[child] + off[child] + float(reach_g[g])
+                        out[row, c] = min(out[row, c], own)
                     chain += seg[j]
-                    j = int(model.parents[j])
+                    child, j = j, int(model.parents[j])
         return out
 
     @property
@@ -641,14 +928,15 @@ class Clearance:
 
     # --- measuring ---------------------------------------------------------
 
-    def _bounds(self, Q: np.ndarray, cols: np.ndarray | tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def _bounds(self, Q: np.ndarray, cols: np.ndarray | tuple | None = None, with_rho: bool = False) -> tuple:
         """``(values (N, n_columns), exact (N, n_columns))`` of ``(N, n)`` postures: sphere bounds of the
         pairs (exact where the spheres are :data:`EXACT_BELOW` apart or more) and the balance margin.
         ``cols``: ``(n_columns,)`` bool, the columns wanted for every posture, or ``(N, n_columns)``,
         per posture, or ``(mask (N, c), cidx (c,) increasing)``: per posture, of the columns ``cidx``.
         The others: ``-inf``, pairs not exact (a test that asks for one measures it on hulls); the
         balance column, when no posture wants it, ``-inf`` (it would fail, never pass). The wanted
-        entries' values are the same, bit for bit, whichever others are computed with them."""
+        entries' values are the same, bit for bit, whichever others are computed with them. ``with_rho``:
+        also the postures' :meth:`_rho` rows (None with posture levers off), a third element."""
         Q = np.asarray(Q, float).reshape(-1, self.robot_nq)
         self.n_queries += len(Q)
         P = self.n_pairs
@@ -706,6 +994,8 @@ class Clearance:
             if len(n_idx):
                 V[n_idx, p_idx] = np.maximum(V[n_idx, p_idx],
                                              self._slab_bounds(centres.transpose(2, 0, 1), n_idx, p_idx))
+        if with_rho:
+            return V, E, (self._rho(centres) if self._chain_j is not None else None)
         return V, E
 
     def _balance(self, p: np.ndarray) -> np.ndarray:
@@ -930,6 +1220,10 @@ class Clearance:
             travel = dq @ lev.T                                                           # (S, c)
             Va, Vb = (t.V[a], t.V[b]) if full else (t._V[a[:, None], cidx], t._V[b[:, None], cidx])
             open_ = mask & (Va + Vb - travel <= 2 * m)
+            if t.rho and open_.any() and self._tighten(t._R, a, b, dq, travel, open_, Va + Vb - 2 * m,
+                                                       None if full else cidx):
+                # The posture levers' bound where the levers' leaves a column open (never higher).
+                open_ = mask & (Va + Vb - travel <= 2 * m)
             if open_.any():
                 # Sphere bounds at the ends leave these open: measure them on hulls, then decide again.
                 cc = None if full else cidx
@@ -1001,9 +1295,12 @@ class Clearance:
         full = 2 ** (int(depth) + CHORD_CONTACT_DEPTH)
         coarse = 2 ** CHORD_CONTACT_DEPTH                    # grid step of the margin levels
         # Moves the travel bound alone does not prove need their samples: all of them, in one batch.
-        travel = np.abs(q1 - q0) @ self.levers.T
+        dq0 = np.abs(q1 - q0)
+        travel = dq0 @ self.levers.T
         m = self.margins[level]
         open0 = t.V[a] + t.V[b] - travel <= 2 * m
+        if t.rho and open0.any() and self._tighten(t._R, a, b, dq0, travel, open0, t.V[a] + t.V[b] - 2 * m, None):
+            open0 = t.V[a] + t.V[b] - travel <= 2 * m
         needs = np.flatnonzero(open0.any(axis=1))
         grid = np.full((len(a), full + 1), -1, dtype=np.int64)
         grid[:, 0], grid[:, full] = a, b
@@ -1035,7 +1332,7 @@ class Clearance:
     def check_visit(self, q: np.ndarray, prev: tuple | None, key_level: str = "key") -> KeyCheck | None:
         """A visit's key postures ``q`` ``(m, n)``: every one above the ``key_level`` margins, every
         move between consecutive ones and from ``prev`` (``(posture (n,), values, exact)`` of the key
-        posture before, or None) clear at the chord margins. A :class:`KeyCheck`, or None when not."""
+        posture before, optionally its :attr:`KeyCheck.rho` row fourth, or None) clear at the chord margins. A :class:`KeyCheck`, or None when not."""
         q = np.asarray(q, float)
         t = _Table(self, q)
         keys = np.arange(len(q))
@@ -1043,7 +1340,9 @@ class Clearance:
             return None
         a, b = list(keys[:-1]), list(keys[1:])
         if prev is not None:
-            p = t.add(np.asarray(prev[0], float)[None], np.asarray(prev[1])[None], np.asarray(prev[2])[None])
+            rho = prev[3] if len(prev) > 3 and t.rho else None
+            p = t.add(np.asarray(prev[0], float)[None], np.asarray(prev[1])[None], np.asarray(prev[2])[None],
+                      R=None if rho is None else np.asarray(rho)[None])
             a, b = [int(p[0])] + a, [0] + b
         lower = None
         if a:
@@ -1059,7 +1358,8 @@ class Clearance:
         if lower is not None:
             bound = np.full((len(q), self.n_columns), -np.inf)
             bound[len(q) - len(lower):] = lower
-        return KeyCheck(values=t.V[keys].copy(), exact=t.E[keys].copy(), proven=into, lower=bound)
+        return KeyCheck(values=t.V[keys].copy(), exact=t.E[keys].copy(), proven=into, lower=bound,
+                        rho=t.R[keys].copy() if t.rho else None)
 
     # --- compatibility: one posture, one chord -------------------------------
 
@@ -1109,11 +1409,15 @@ class Clearance:
         h = np.diff(times)
         idx = np.arange(len(h)) if only is None else np.unique(np.clip(np.asarray(only, np.int64), 0, len(h) - 1))
         t = _Table(self)
+        Rq = None
         if keys is None:
             rows = t.add(qc)
             lower = None
         else:
-            rows = t.add(qc, keys.values, keys.exact)
+            if t.rho:
+                Rq = np.asarray(keys.rho, float) if keys.rho is not None else self.rho(q)
+            same = Rq is None or np.array_equal(q, qc)
+            rows = t.add(qc, keys.values, keys.exact, R=Rq if same else self.rho(qc))
             lower = None if keys.lower is None else np.asarray(keys.lower, float)[1:]
         if keys is not None and len(idx):
             # Along the straight move between the (unclipped) key postures every column is at least
@@ -1127,6 +1431,17 @@ class Clearance:
             dev = spline_deviation(path, times[idx] - times[0], h[idx], qc[idx], qc[idx + 1])
             dev += np.maximum(moved[idx], moved[idx + 1])
             done = cert - dev @ self.levers.T > self.margins["path"][None, :]          # (I, C)
+            if Rq is not None:
+                # Where the levers leave a pair open: the posture levers' bounds of the chord's travel and of
+                # the deviation term (Clearance._posture_travel), at the unclipped keys' axis distances.
+                segs = np.flatnonzero(~done[:, :self.n_pairs].all(axis=1))
+                if len(segs):
+                    ii = idx[segs]
+                    tr, term = self._posture_travel(Rq[ii], Rq[ii + 1], np.abs(q[ii + 1] - q[ii]), dev=dev[segs])
+                    ce = 0.5 * (v[ii, :-1] + v[ii + 1, :-1] - tr)
+                    if lower is not None:
+                        ce = np.maximum(ce, lower[ii, :-1])
+                    done[segs, :-1] |= ce - term > self.margins["path"][None, :-1]
         else:
             done = np.zeros((len(idx), self.n_columns), bool)
         easy = done.all(axis=1)
