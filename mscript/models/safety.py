@@ -99,6 +99,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+try:  # np.clip's ufunc, without its Python wrapper (the same values)
+    from numpy._core.umath import clip as _clip
+except ImportError:  # pragma: no cover - numpy < 2
+    _clip = np.clip
+
 __all__ = ["Clearance", "Kinematics", "KeyCheck", "spline_deviation", "KEY_MARGIN", "CHORD_MARGIN", "PATH_MARGIN",
            "BALANCE_MARGINS"]
 
@@ -161,6 +166,8 @@ def _slab_directions() -> np.ndarray:
 SLAB_DIRECTIONS = _slab_directions()
 #: metres taken off every slab bound for floating-point rounding (the arithmetic errs by ~1e-16 m).
 SLAB_ROUNDING = 1e-9
+#: ``(1, 3)`` offsets of a slab frame's three axis points from its origin point (:meth:`Clearance._slab_bounds`).
+_AXIS_POINTS = np.arange(1, 4)[None, :]
 
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
 
@@ -351,8 +358,13 @@ class Kinematics:
                 Rp[at_moving], tp[at_moving] = R[sp], t[sp]
                 Rp[at_fixed] = Rs[pf][:, None]
                 tp[at_fixed] = ts[pf][:, None, :, None]
-            R[sj] = Rp @ local[sj]
-            t[sj] = Rp @ t0 + tp
+            if isinstance(sj, slice):  # products written in place (the same values, no temporaries)
+                np.matmul(Rp, local[sj], out=R[sj])
+                ts_ = np.matmul(Rp, t0, out=t[sj])
+                ts_ += tp
+            else:
+                R[sj] = Rp @ local[sj]
+                t[sj] = Rp @ t0 + tp
         centres = np.empty(cg_fixed.shape + (N,))                    # (G, 3, N)
         centres[...] = cg_fixed[..., None]
         if len(gd):
@@ -607,6 +619,12 @@ class Clearance:
         self._slab_a = self._has_slabs[self.ga]
         self._slab_b_side = self._has_slabs[self.gb]
         self._slab_pair = self._slab_a | self._slab_b_side
+        # Per side, per checked pair (indexed once here, not per call): the slab shape's frame point, the
+        # other shape, the slab shape's supports and the other's sphere radius.
+        radii = np.asarray(cm.sphere_radii, float)
+        self._slab_sides = tuple((has, self._frame_of[own], other, self._slab_b[own], radii[other])
+                                 for has, own, other in ((self._slab_a, self.ga, self.gb),
+                                                         (self._slab_b_side, self.gb, self.ga)))
 
     def _chains_setup(self, robot, cm, sel: np.ndarray, lever_pairs: np.ndarray, first_point: int) -> None:
         """Posture levers (see :meth:`_posture_travel`). *Combos* ``(g, j)``: per shape ``g`` of a checked
@@ -793,7 +811,7 @@ class Clearance:
 
     def _slab_bounds(self, centres: np.ndarray, n_idx: np.ndarray, p_idx: np.ndarray) -> np.ndarray:
         """``(len(n_idx),)`` metres, a lower bound of pair column ``p_idx[i]``'s distance at posture
-        ``n_idx[i]`` (``centres`` ``(N, G', 3)``: the forward kinematics' points per posture), ``-inf``
+        ``n_idx[i]`` (``centres`` ``(G', 3, N)``: the forward kinematics' points, :meth:`Kinematics.columns`), ``-inf``
         where neither shape has slabs: for a shape A with slabs and the other's bounding sphere (centre
         ``c``, radius ``r``), ``max_i (u_i . c_A - b_i) - r`` (less :data:`SLAB_ROUNDING`), ``c_A`` the
         centre in A's joint frame; the larger of the two where both have slabs. Sound: every point ``x``
@@ -804,18 +822,17 @@ class Clearance:
         point is on a face, less elsewhere: on g1 it lifts the sphere bound of the torso against the
         arms by centimetres (the torso's sphere has a 0.18 m radius)."""
         out = np.full(len(n_idx), -np.inf)
-        for side_has, own, other in ((self._slab_a, self.ga, self.gb), (self._slab_b_side, self.gb, self.ga)):
+        for side_has, frame, other, supports, radius in self._slab_sides:
             use = side_has[p_idx]
             if not use.any():
                 continue
             ni, pi = n_idx[use], p_idx[use]
-            ga, gb = own[pi], other[pi]
-            f = self._frame_of[ga]
-            o = centres[ni, f]                                             # (M, 3) joint origin, world
-            axes = centres[ni[:, None], f[:, None] + np.arange(1, 4)[None, :]] - o[:, None, :]  # (M, 3, 3)
-            rel = centres[ni, gb] - o
+            f = frame[pi]
+            o = centres[f, :, ni]                                          # (M, 3) joint origin, world
+            axes = centres[f[:, None] + _AXIS_POINTS, :, ni[:, None]] - o[:, None, :]  # (M, 3, 3)
+            rel = centres[other[pi], :, ni] - o
             local = np.einsum("mkj,mj->mk", axes, rel)                    # rows of axes: the joint's unit axes
-            gap = (local @ SLAB_DIRECTIONS.T - self._slab_b[ga]).max(axis=1) - self.cm.sphere_radii[gb] - SLAB_ROUNDING
+            gap = (local @ SLAB_DIRECTIONS.T - supports[pi]).max(axis=1) - radius[pi] - SLAB_ROUNDING
             out[use] = np.maximum(out[use], gap)
         return out
 
@@ -946,18 +963,23 @@ class Clearance:
             if cidx is None:
                 cols = np.asarray(mask, bool)
             else:
-                pair = cidx < P
-                r, k = np.nonzero(mask[:, pair])
-                entries = (r, cidx[pair][k])
-                want_bal = bool(mask[:, ~pair].any())
+                mask = np.asarray(mask, bool)
+                if len(cidx) and cidx[-1] >= P:  # cidx increasing: the balance column, if asked, is last
+                    r, k = np.nonzero(mask[:, :-1])
+                    entries = (r, cidx[k])
+                    want_bal = bool(mask[:, -1].any())
+                else:
+                    r, k = np.nonzero(mask)
+                    entries = (r, cidx[k])
+                    want_bal = False
                 cols = "entries"
         if cols is None or isinstance(cols, str):
             want_com = self.balance and (cols is None or want_bal)
         else:
             cols = np.asarray(cols, bool)
             want_com = self.balance and bool(cols[..., -1].any())
-        centres, com = self.kin.columns(Q, with_com=want_com)           # (G, 3, N)
         N = len(Q)
+        centres, com = self.kin.columns(Q, with_com=want_com)           # (G, 3, N)
         V = np.empty((N, P + 1))
         if isinstance(cols, str) or (cols is not None and cols.ndim == 2):
             # Per posture: only its entries (the bisection asks each new posture for its own segment's
@@ -993,7 +1015,7 @@ class Clearance:
             n_idx, p_idx = np.nonzero(near)
             if len(n_idx):
                 V[n_idx, p_idx] = np.maximum(V[n_idx, p_idx],
-                                             self._slab_bounds(centres.transpose(2, 0, 1), n_idx, p_idx))
+                                             self._slab_bounds(centres, n_idx, p_idx))
         if with_rho:
             return V, E, (self._rho(centres) if self._chain_j is not None else None)
         return V, E
@@ -1004,14 +1026,20 @@ class Clearance:
         if self._edges is None:
             a = np.asarray(self.polygon, float)
             e = np.roll(a, -1, axis=0) - a
-            self._edges = (a, e, (np.linalg.norm(e, axis=1) ** 2)[None, :])
-        a, e, L2 = self._edges
-        ap = p[:, None, :] - a[None, :, :]
-        t = np.clip(np.einsum("nmk,mk->nm", ap, e) / L2, 0.0, 1.0)
-        closest = a[None] + t[..., None] * e[None]
-        dist = np.linalg.norm(p[:, None, :] - closest, axis=2).min(axis=1)
-        cross = e[None, :, 0] * ap[..., 1] - e[None, :, 1] * ap[..., 0]
-        inside = np.all(cross >= 0, axis=1)
+            self._edges = (a, e, (np.linalg.norm(e, axis=1) ** 2)[None, :], a[None], e[None],
+                           np.ascontiguousarray(e[None, :, 0]), np.ascontiguousarray(e[None, :, 1]))
+        a, e, L2, a1, e1, ex, ey = self._edges
+        p1 = p[:, None, :]
+        ap = p1 - a1
+        t = _clip(np.einsum("nmk,mk->nm", ap, e) / L2, 0.0, 1.0)
+        closest = a1 + t[..., None] * e1
+        d = p1 - closest
+        d *= d
+        # |d| as np.linalg.norm computes it (sqrt of the sum of squares); the least of the square roots
+        # is the square root of the least (sqrt is monotone and correctly rounded)
+        dist = np.sqrt(d.sum(axis=2).min(axis=1))
+        cross = ex * ap[..., 1] - ey * ap[..., 0]
+        inside = (cross >= 0).all(axis=1)
         return np.where(inside, dist, -dist)
 
     def _hull_distances(self, Q: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -1208,6 +1236,7 @@ class Clearance:
         # closed for every segment never opens again: each level's mask is a subset of the last).
         cidx = np.arange(self.n_columns)
         m, lev = m_all, self.levers
+        m2 = 2 * m
         full = True
         cat = np.concatenate
         alive = mask.any(axis=0)
@@ -1215,23 +1244,25 @@ class Clearance:
             cidx, mask = cidx[alive], mask[:, alive]
             full = False
             m, lev = m_all[cidx], self.levers[cidx]
+            m2 = 2 * m
         while len(items):
-            dq = np.abs(t.Q[b] - t.Q[a]) if travel_of is None else travel_of(items, pa, pb)
+            TQ, TV = t._Q, t._V                              # the table's arrays (rows a, b < t.n)
+            dq = np.abs(TQ[b] - TQ[a]) if travel_of is None else travel_of(items, pa, pb)
             travel = dq @ lev.T                                                           # (S, c)
-            Va, Vb = (t.V[a], t.V[b]) if full else (t._V[a[:, None], cidx], t._V[b[:, None], cidx])
-            open_ = mask & (Va + Vb - travel <= 2 * m)
-            if t.rho and open_.any() and self._tighten(t._R, a, b, dq, travel, open_, Va + Vb - 2 * m,
+            Va, Vb = (TV[a], TV[b]) if full else (TV[a[:, None], cidx], TV[b[:, None], cidx])
+            open_ = mask & (Va + Vb - travel <= m2)
+            if t.rho and open_.any() and self._tighten(t._R, a, b, dq, travel, open_, Va + Vb - m2,
                                                        None if full else cidx):
                 # The posture levers' bound where the levers' leaves a column open (never higher).
-                open_ = mask & (Va + Vb - travel <= 2 * m)
+                open_ = mask & (Va + Vb - travel <= m2)
             if open_.any():
                 # Sphere bounds at the ends leave these open: measure them on hulls, then decide again.
                 cc = None if full else cidx
                 changed = t.refine(a, open_ & (Va < EXACT_BELOW), cc)
                 changed |= t.refine(b, open_ & (Vb < EXACT_BELOW), cc)
                 if changed:
-                    Va, Vb = (t.V[a], t.V[b]) if full else (t._V[a[:, None], cidx], t._V[b[:, None], cidx])
-                    open_ = mask & (Va + Vb - travel <= 2 * m)
+                    Va, Vb = (TV[a], TV[b]) if full else (TV[a[:, None], cidx], TV[b[:, None], cidx])
+                    open_ = mask & (Va + Vb - travel <= m2)
             short = (pb - pa) <= proof_from
             if short.any():
                 # Short segments: the margin holds at their (measured) ends; between them, no contact.
@@ -1266,6 +1297,7 @@ class Clearance:
                 cidx, mask = cidx[alive], mask[:, alive]
                 full = False
                 m, lev = m_all[cidx], self.levers[cidx]
+                m2 = 2 * m
             pm = (pa + pb) // 2
             cc = None if full else cidx
             mid = point(items, pm, (mask, cc))
