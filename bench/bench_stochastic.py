@@ -27,7 +27,7 @@ Per clip (retargeted to g1, cached; key frames from ``mscript.keyframes``):
   and without the clearance checks (of it, the spline check after the walk), and timing: a stochastic piece is key
   frames already (``Piece.keyframes``), so ``mscript.timing.time_segment`` on
   them plus ``mscript.timing.sample`` at 100 Hz (``time_pieces`` adds only the
-  move from standing); the 300 ms budget is learn + generate + timing;
+  move from standing); the 300 ms budget is learn + clearance set-up + generate + timing;
 - safety: ``--seeds-safety`` (default 100) seeds per clip, each generated
   with the clearance checks (self-collision and balance, with margins), timed and validated
   (``mscript.validate.validate``: limits, self-collision, balance), counting
@@ -240,12 +240,12 @@ def main() -> int:
         evaluate(name, keys, robot, vigilance[name], args.gamma)
 
     t = timing(data["dance"][1], robot, vigilance["dance"], args.gamma, cache)
-    budget = t["learn"] + t["generate"] + t["time_segment"] + t["sample"]
+    budget = t["learn"] + t["clearance"] + t["generate"] + t["time_segment"] + t["sample"]
     print(f"\ndance, 60 s, one core, median of 5 (ms):")
     print(f"  key frames of the 63 s source: first extraction {t['keyframes'] * 1e3:.0f}, "
           f"from the key-frame cache {t['keyframes_cached'] * 1e3:.2f}")
-    print(f"  learn {t['learn'] * 1e3:.1f} + generate {t['generate'] * 1e3:.0f} (with the clearance checks; "
-          f"{t['generate_free'] * 1e3:.1f} without; clearance set-up {t['clearance'] * 1e3:.0f} more) "
+    print(f"  learn {t['learn'] * 1e3:.1f} + clearance set-up {t['clearance'] * 1e3:.0f} + generate "
+          f"{t['generate'] * 1e3:.0f} (with the clearance checks; {t['generate_free'] * 1e3:.1f} without) "
           f"+ timing: time_segment {t['time_segment'] * 1e3:.0f} + sample {t['sample'] * 1e3:.0f} "
           f"= {budget * 1e3:.0f} ms (budget 300 ms)")
     print(f"  of generate: the spline check after the walk (Clearance.path_clear) {t['path_check'] * 1e3:.0f} ms "
