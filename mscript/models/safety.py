@@ -919,19 +919,26 @@ class Clearance:
                     t0 = np.asarray(model.jointPlacements[c].translation, float)
                     off[c] = min(seg[c], float(np.linalg.norm(t0 - (t0 @ ax) * ax)) + RHO_ROUNDING)
         base = np.asarray(cm.lever, float)
-        out = cm.pair_joints[sel].astype(float) * base[None, :]
-        for row, k in enumerate(sel.tolist()):
-            for g in cm.pairs[k]:
-                chain, j, child = 0.0, int(gjoint[g]), -1
-                while j > 0:
-                    c = col.get(j)
-                    if c is not None and cm.pair_joints[k, c] and revolute[j]:
-                        # own joint: the shape's distance from its axis; above: from the child joint's
-                        # origin (the chain below it plus the shape's reach) plus that origin's from the axis
-                        own = float(axis_g[g]) if child < 0 else chain - seg[child] + off[child] + float(reach_g[g])
-                        out[row, c] = min(out[row, c], own)
-                    chain += seg[j]
-                    child, j = j, int(model.parents[j])
+        # per shape and joint column: the lever through that shape's own chain (inf off it); a pair takes,
+        # per joint on its path, the smaller of its two shapes' values (the one off the chain is inf)
+        used = sorted({int(g) for k in sel.tolist() for g in cm.pairs[k]})
+        shape_lever = np.full((len(gjoint), len(jids)), np.inf)
+        for g in used:
+            chain, j, child = 0.0, int(gjoint[g]), -1
+            while j > 0:
+                c = col.get(j)
+                if c is not None and revolute[j]:
+                    # own joint: the shape's distance from its axis; above: from the child joint's
+                    # origin (the chain below it plus the shape's reach) plus that origin's from the axis
+                    shape_lever[g, c] = float(axis_g[g]) if child < 0 else chain - seg[child] + off[child] + float(reach_g[g])
+                chain += seg[j]
+                child, j = j, int(model.parents[j])
+        pj = cm.pair_joints[sel]
+        out = pj.astype(float) * base[None, :]
+        if len(sel):
+            ga, gb = np.asarray([cm.pairs[k] for k in sel.tolist()], dtype=np.intp).T
+            both = np.minimum(out, np.minimum(shape_lever[ga], shape_lever[gb]))
+            out = np.where(pj, both, out)
         return out
 
     @property
