@@ -83,9 +83,7 @@ centre(s) plus radius for the round primitives); for a joint ``k`` above it, ``d
 |o_c - o_j0| + reach`` (``c``: the next joint down, its origin fixed in ``k``'s frame; ``|o_c - o_j0|``
 at most the placements' lengths down to the shape's joint ``j0``; ``reach``: the shape's largest
 distance from ``o_j0``), by the triangle inequality (the distance from a line is 1-Lipschitz). Both
-are at most the bounding sphere's bounds used before (:data:`EXACT_REACH`). *Posture levers*
-(:data:`POSTURE_LEVERS`, off: :meth:`Clearance._posture_travel`) take the distance from the axis at
-a move's ends instead; sound, tighter, and slower in numpy than what they save.
+are at most the bounding sphere's bounds used before (:data:`EXACT_REACH`).
 
 Pairs whose kinematic path holds no joint the model moves keep the distance
 they have in the sources' fixed posture; they are not checked.
@@ -141,18 +139,11 @@ REFERENCE_SHARE = {"key": 0.5, "chord": 0.35, "path": 0.25}
 LEVELS = ("key", "chord", "path")
 #: metres: shapes with a bounding sphere at least this large get slab bounds (:meth:`Clearance._slab_bounds`).
 SLAB_MIN_RADIUS = 0.05
-#: Whether travel bounds use *posture levers* (:meth:`Clearance._posture_travel`): per move, each joint's
-#: lever from the moving shape's distance to its axis at the move's ends, not the worst case over all
-#: postures.
-POSTURE_LEVERS = False
 #: Whether the levers use the shapes' exact reach (:meth:`Clearance._shape_reach`), not their bounding spheres'.
 EXACT_REACH = True
-#: metres added to every posture lever for floating-point rounding (the arithmetic errs by ~1e-16 m).
+#: metres added to every exact reach and axis offset for floating-point rounding (the arithmetic errs by
+#: ~1e-16 m).
 RHO_ROUNDING = 1e-9
-#: Posture levers are computed for a segment only where they could close a column: where the column's
-#: slack is above ``1 - POSTURE_GAIN`` of its lever travel (on the 60 s dance they lower it by 8%
-#: (median; 27% at the 10th percentile)). A speed setting: skipping the bound is always sound.
-POSTURE_GAIN = 0.3
 
 
 def _slab_directions() -> np.ndarray:
@@ -430,15 +421,12 @@ class KeyCheck:
         lower: ``(m, n_columns)`` metres, a certified lower bound of every column along the whole
             chord into each key posture (:meth:`Clearance._segments`; ``-inf`` where there was
             none); None: unknown (as all ``-inf``).
-        rho: ``(m, K)`` metres, the key postures' axis distances for the posture levers
-            (:meth:`Clearance._rho`); None: not kept (measured again where needed).
     """
 
     values: np.ndarray
     exact: np.ndarray
     proven: np.ndarray
     lower: np.ndarray | None = None
-    rho: np.ndarray | None = None
 
 
 class _Table:
@@ -452,9 +440,6 @@ class _Table:
         self._Q = np.zeros((0, cl.robot_nq))
         self._V = np.zeros((0, cl.n_columns))
         self._E = np.zeros((0, cl.n_columns), bool)
-        # Posture levers' axis distances per row (Clearance._rho; inf: unknown, the lever is used).
-        self.rho = cl._chain_j is not None
-        self._R = np.zeros((0, cl.n_combos if self.rho else 0))
         if Q is not None:
             self.add(Q)
 
@@ -462,28 +447,24 @@ class _Table:
     Q = property(lambda self: self._Q[:self.n])
     V = property(lambda self: self._V[:self.n])
     E = property(lambda self: self._E[:self.n])
-    R = property(lambda self: self._R[:self.n])
 
     def add(self, Q: np.ndarray, V: np.ndarray | None = None, E: np.ndarray | None = None,
-            cols: np.ndarray | None = None, R: np.ndarray | None = None) -> np.ndarray:
+            cols: np.ndarray | None = None) -> np.ndarray:
         """Append postures (with known values, or measured: only the columns ``cols``, ``(n_columns,)``
         or per posture ``(N, n_columns)`` bool, when given; the other pairs are measured on hulls if a
-        test ever asks); their row indices. ``R``: their :meth:`Clearance._rho` rows where the values
-        are given (default: unknown, ``inf``; measured postures get theirs)."""
+        test ever asks); their row indices."""
         Q = np.asarray(Q, float).reshape(-1, self.cl.robot_nq)
         if V is None:
-            V, E, R = self.cl._bounds(Q, cols, with_rho=True)
+            V, E = self.cl._bounds(Q, cols)
         first, last = self.n, self.n + len(Q)
         if last > len(self._Q):
             cap = max(2 * len(self._Q), last, 16)
-            for name in ("_Q", "_V", "_E", "_R"):
+            for name in ("_Q", "_V", "_E"):
                 old = getattr(self, name)
                 new = np.zeros((cap,) + old.shape[1:], dtype=old.dtype)
                 new[:first] = old[:first]
                 setattr(self, name, new)
         self._Q[first:last], self._V[first:last], self._E[first:last] = Q, V, E
-        if self.rho:
-            self._R[first:last] = np.inf if R is None else R
         self.n = last
         return np.arange(first, last)
 
@@ -546,9 +527,8 @@ class Clearance:
         self._slabs_setup(cm)
         # Travel bound per column: lever of every joint on the pair's path; the centre of mass's last.
         lever_pairs = self._pair_levers(robot, cm, sel)
-        self._chains_setup(robot, cm, sel, lever_pairs, len(cm.hull.geometryObjects) + len(self._frame_joints))
-        self.kin = Kinematics(self.model, np.r_[self.gjoint, self._frame_joints, self._axis_joints],
-                              np.vstack([np.asarray(cm.sphere_centres), self._frame_points, self._axis_points]),
+        self.kin = Kinematics(self.model, np.r_[self.gjoint, self._frame_joints],
+                              np.vstack([np.asarray(cm.sphere_centres), self._frame_points]),
                               joints)
         self.balance = bool(balance)
         self.polygon = support_polygon(robot, cm).vertices if self.balance else None
@@ -625,189 +605,6 @@ class Clearance:
         self._slab_sides = tuple((has, self._frame_of[own], other, self._slab_b[own], radii[other])
                                  for has, own, other in ((self._slab_a, self.ga, self.gb),
                                                          (self._slab_b_side, self.gb, self.ga)))
-
-    def _chains_setup(self, robot, cm, sel: np.ndarray, lever_pairs: np.ndarray, first_point: int) -> None:
-        """Posture levers (see :meth:`_posture_travel`). *Combos* ``(g, j)``: per shape ``g`` of a checked
-        pair, the robot joints ``j`` of its chain, from its own joint up, one block per shape
-        (``_combo_col`` joint columns, ``_combo_lev`` the lever of ``j`` for ``g``: :meth:`_pair_levers`'s,
-        the same for every pair ``g`` is in, ``_block_start`` each combo's block's first index).
-        ``_top`` ``(P, 2)``: per pair and side, the combo of the side's highest path joint (``K``: none;
-        a side's path joints are the bottom of its shape's chain, the joints the other shape does not
-        hang from). Per revolute joint above a shape's own joint, two forward-kinematics points (its
-        origin and unit axis in its own frame: a revolute joint's axis is the same in its parent's
-        frame and its own), and per shape its own joint's origin. Off (``_chain_j`` None) with
-        :data:`POSTURE_LEVERS` False or joints that are not all revolute."""
-        self._axis_joints = np.zeros(0, dtype=np.int64)
-        self._axis_points = np.zeros((0, 3))
-        self._chain_j = None
-        self.n_combos = 0
-        P = len(sel)
-        if not POSTURE_LEVERS or not P:
-            return
-        model = robot.model
-        jids = [int(model.getJointId(name)) for name in robot.joint_names]
-        col = {j: i for i, j in enumerate(jids)}
-        axis = {}
-        for j in range(1, model.njoints):
-            name = model.joints[j].shortname()
-            if name in _AXES:
-                axis[j] = np.array(_AXES[name])
-            elif name == "JointModelRevoluteUnaligned":
-                axis[j] = np.asarray(model.joints[j].extract().axis, float)
-            else:
-                return
-        shapes = sorted({int(g) for g in np.r_[self.ga, self.gb]})
-        combo_g, combo_jid, combo_col, start = [], [], [], []
-        index: dict[tuple[int, int], int] = {}
-        for g in shapes:
-            first = len(combo_g)
-            j = int(self.gjoint[g])
-            while j > 0:
-                c = col.get(j)
-                if c is not None:
-                    index[(g, j)] = len(combo_g)
-                    combo_g.append(g)
-                    combo_jid.append(j)
-                    combo_col.append(c)
-                    start.append(first)
-                j = int(model.parents[j])
-        K = len(combo_g)
-        lev = np.zeros(K)
-        top = np.full((P, 2), K, dtype=np.int64)
-        for row, k in enumerate(sel.tolist()):
-            for side, g in enumerate(cm.pairs[k]):
-                g = int(g)
-                j = int(self.gjoint[g])
-                while j > 0:
-                    c = col.get(j)
-                    if c is not None and cm.pair_joints[k, c]:
-                        kk = index[(g, j)]
-                        lev[kk] = max(lev[kk], float(lever_pairs[row, c]))
-                        top[row, side] = kk
-                    j = int(model.parents[j])
-        self.n_combos = K
-        self._combo_col = np.array(combo_col, dtype=np.int64)
-        self._combo_lev = lev
-        self._block_start = np.array(start, dtype=np.int64)
-        self._top = top
-        self._chain_j = self._combo_col
-        # Posture-measured combos: the joints above a shape's own joint.
-        own = np.array([combo_jid[kk] == int(self.gjoint[combo_g[kk]]) for kk in range(K)], bool)
-        pk = np.flatnonzero(~own)
-        axis_joints = sorted({combo_jid[kk] for kk in pk})
-        own_joints = sorted({int(self.gjoint[g]) for g in shapes})
-        slot = {j: i for i, j in enumerate(axis_joints)}
-        oslot = {j: i for i, j in enumerate(own_joints)}
-        pts = [np.vstack([np.zeros(3), axis[j] / np.linalg.norm(axis[j])]) for j in axis_joints]
-        pts += [np.zeros((1, 3)) for _ in own_joints]
-        self._axis_joints = np.array([j for j in axis_joints for _ in (0, 1)] + own_joints, dtype=np.int64)
-        self._axis_points = np.vstack(pts) if pts else np.zeros((0, 3))
-        base_own = first_point + 2 * len(axis_joints)
-        self._pk = pk
-        self._pk_g = np.array([combo_g[kk] for kk in pk], dtype=np.int64)
-        self._pk_o = np.array([first_point + 2 * slot[combo_jid[kk]] for kk in pk], dtype=np.int64)
-        self._pk_a = self._pk_o + 1
-        self._pk_own = np.array([base_own + oslot[int(self.gjoint[combo_g[kk]])] for kk in pk], dtype=np.int64)
-        reach, _ = Clearance._shape_reach(cm, model) if EXACT_REACH else (
-            np.linalg.norm(np.asarray(cm.sphere_centres), axis=1) + np.asarray(cm.sphere_radii), None)
-        self._pk_r = np.asarray(cm.sphere_radii, float)[self._pk_g] + RHO_ROUNDING
-        self._pk_reach = np.asarray(reach, float)[self._pk_g] + RHO_ROUNDING
-
-    def _rho(self, centres: np.ndarray) -> np.ndarray:
-        """``(N, K)`` metres from the forward kinematics' points ``centres`` ``(G', 3, N)``: per combo
-        ``(g, j)`` with ``j`` above ``g``'s own joint ``j0``, an upper bound of the largest distance of a
-        point of shape ``g`` from joint ``j``'s axis: the least of ``dist(c_g, axis) + r_g`` (bounding
-        sphere) and ``dist(o_j0, axis) + reach_g`` (the shape's largest distance from ``o_j0``,
-        :meth:`_shape_reach`), plus :data:`RHO_ROUNDING`; ``inf`` for the own joints (their lever is
-        exact already)."""
-        o = centres[self._pk_o]
-        a = centres[self._pk_a] - o
-
-        def off(p):
-            d = p - o                                                        # (k, 3, N)
-            x = d[:, 1] * a[:, 2] - d[:, 2] * a[:, 1]
-            y = d[:, 2] * a[:, 0] - d[:, 0] * a[:, 2]
-            z = d[:, 0] * a[:, 1] - d[:, 1] * a[:, 0]
-            return np.sqrt(x * x + y * y + z * z)
-
-        out = np.full((centres.shape[2], self.n_combos), np.inf)
-        out[:, self._pk] = np.minimum(off(centres[self._pk_g]) + self._pk_r[:, None],
-                                      off(centres[self._pk_own]) + self._pk_reach[:, None]).T
-        return out
-
-    def rho(self, Q: np.ndarray) -> np.ndarray | None:
-        """``(N, K)``: :meth:`_rho` of ``(N, n)`` postures (one forward kinematics, no columns); None
-        when posture levers are off."""
-        if self._chain_j is None:
-            return None
-        centres, _ = self.kin.columns(np.asarray(Q, float).reshape(-1, self.robot_nq), with_com=False)
-        return self._rho(centres)
-
-    def _posture_travel(self, Ra: np.ndarray, Rb: np.ndarray, dq: np.ndarray,
-                        dev: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
-        """Posture-lever travel bounds of ``S`` moves, every pair: ``(travel (S, P), dev_term (S, P) or
-        None)``. ``Ra``, ``Rb`` ``(S, K)``: the :meth:`_rho` rows of the moves' ends; ``dq`` ``(S, n)``: a
-        bound of each joint's travel along the move (rad; ``|q_b - q_a|`` for a straight one).
-
-        **Proof.** Take the frame of the link where the pair's two chains meet. A point ``x`` of shape
-        ``g`` moves, per joint ``j`` of ``g``'s side of the path, at ``|q_j'| dist(x, axis_j) <= |q_j'|
-        rho_j`` (``rho_j``: the largest distance of a point of ``g`` from the axis), so the pair's distance
-        changes by at most ``sum_j (max rho_j) travel_j`` along the move (both sides' sums added; ``max``
-        over the move). In joint ``j``'s frame the shape moves only by the joints below ``j`` on its
-        chain (``j`` turns it about its own axis, the joints above carry both), each ``k`` moving no
-        point by more than ``lever_k`` per rad (:meth:`_pair_levers`, valid in every posture), so
-        ``rho_j`` at a point of the move is within ``S_j = sum_{k below j} lever_k travel_k`` of its
-        value at either end and ``max rho_j <= (rho_j(a) + rho_j(b) + S_j) / 2`` (the least of
-        ``rho(a) + S u`` and ``rho(b) + S (1 - u)``, at their crossing). Each joint's lever is
-        ``min(lever_j, that)`` (the own joint's: ``lever_j``, exact already). ``dev`` ``(S, n)``: also
-        the bound of a column's change between a point of the move and a posture within ``dev`` of it
-        (:meth:`path_clear`): ``rho_j`` there is at most the move's ``max rho_j`` plus ``S_j`` of
-        ``dev``. Plus :data:`RHO_ROUNDING` (the sums' rounding is ~1e-15 m)."""
-        col, lev, start, top = self._combo_col, self._combo_lev, self._block_start, self._top
-        dqK = dq[:, col]                                                     # (S, K)
-
-        def within(x, inclusive):
-            # prefix sums of x inside each shape's block (from its own joint up)
-            cs = np.cumsum(x, axis=1)
-            cz = np.concatenate([np.zeros((len(x), 1)), cs], axis=1)
-            out = cs - cz[:, start]
-            return out if inclusive else out - x
-
-        ld = lev * dqK
-        hi = 0.5 * (Ra + Rb + within(ld, False))
-        part = within(np.minimum(lev, hi) * dqK, True)
-        part = np.concatenate([part, np.zeros((len(part), 1))], axis=1)
-        travel = part[:, top[:, 0]] + part[:, top[:, 1]] + RHO_ROUNDING
-        if dev is None:
-            return travel, None
-        devK = dev[:, col]
-        pd = within(np.minimum(lev, hi + within(lev * devK, False)) * devK, True)
-        pd = np.concatenate([pd, np.zeros((len(pd), 1))], axis=1)
-        return travel, pd[:, top[:, 0]] + pd[:, top[:, 1]] + RHO_ROUNDING
-
-    def _tighten(self, R: np.ndarray, a: np.ndarray, b: np.ndarray, dq: np.ndarray, travel: np.ndarray,
-                 open_: np.ndarray, slack: np.ndarray, cidx: np.ndarray | None) -> bool:
-        """Lower ``travel`` ``(S, c)`` (the lever travel bounds of segments ``s`` from row ``a[s]`` to
-        ``b[s]`` of the :meth:`_rho` table ``R``, joint travels ``dq`` ``(S, n)``; ``cidx``: the columns of
-        ``travel``, None: all) in place to the posture-lever bound (:meth:`_posture_travel`) at the pair
-        entries ``open_`` ``(S, c)`` leaves open, on the segments where one of them could close:
-        ``slack`` ``(S, c)`` (``v_a + v_b - 2 margin``) above ``(1 - POSTURE_GAIN)`` of its travel.
-        Whether any was lowered. A bound is never raised (the least of the two is taken)."""
-        if self._chain_j is None:
-            return False
-        P = self.n_pairs
-        pair = slice(0, P) if cidx is None else cidx < P
-        cand = open_[:, pair] & (slack[:, pair] > (1.0 - POSTURE_GAIN) * travel[:, pair])
-        segs = np.flatnonzero(cand.any(axis=1))
-        if not len(segs):
-            return False
-        tr, _ = self._posture_travel(R[a[segs]], R[b[segs]], dq[segs])
-        if cidx is None:
-            travel[segs, :P] = np.minimum(travel[segs, :P], tr)
-        else:
-            pc = np.flatnonzero(pair)
-            travel[np.ix_(segs, pc)] = np.minimum(travel[np.ix_(segs, pc)], tr[:, cidx[pc]])
-        return True
 
     def _slab_bounds(self, centres: np.ndarray, n_idx: np.ndarray, p_idx: np.ndarray) -> np.ndarray:
         """``(len(n_idx),)`` metres, a lower bound of pair column ``p_idx[i]``'s distance at posture
@@ -952,15 +749,14 @@ class Clearance:
 
     # --- measuring ---------------------------------------------------------
 
-    def _bounds(self, Q: np.ndarray, cols: np.ndarray | tuple | None = None, with_rho: bool = False) -> tuple:
+    def _bounds(self, Q: np.ndarray, cols: np.ndarray | tuple | None = None) -> tuple:
         """``(values (N, n_columns), exact (N, n_columns))`` of ``(N, n)`` postures: sphere bounds of the
         pairs (exact where the spheres are :data:`EXACT_BELOW` apart or more) and the balance margin.
         ``cols``: ``(n_columns,)`` bool, the columns wanted for every posture, or ``(N, n_columns)``,
         per posture, or ``(mask (N, c), cidx (c,) increasing)``: per posture, of the columns ``cidx``.
         The others: ``-inf``, pairs not exact (a test that asks for one measures it on hulls); the
         balance column, when no posture wants it, ``-inf`` (it would fail, never pass). The wanted
-        entries' values are the same, bit for bit, whichever others are computed with them. ``with_rho``:
-        also the postures' :meth:`_rho` rows (None with posture levers off), a third element."""
+        entries' values are the same, bit for bit, whichever others are computed with them."""
         Q = np.asarray(Q, float).reshape(-1, self.robot_nq)
         self.n_queries += len(Q)
         P = self.n_pairs
@@ -1023,8 +819,6 @@ class Clearance:
             if len(n_idx):
                 V[n_idx, p_idx] = np.maximum(V[n_idx, p_idx],
                                              self._slab_bounds(centres, n_idx, p_idx))
-        if with_rho:
-            return V, E, (self._rho(centres) if self._chain_j is not None else None)
         return V, E
 
     def _balance(self, p: np.ndarray) -> np.ndarray:
@@ -1258,10 +1052,6 @@ class Clearance:
             travel = dq @ lev.T                                                           # (S, c)
             Va, Vb = (TV[a], TV[b]) if full else (TV[a[:, None], cidx], TV[b[:, None], cidx])
             open_ = mask & (Va + Vb - travel <= m2)
-            if t.rho and open_.any() and self._tighten(t._R, a, b, dq, travel, open_, Va + Vb - m2,
-                                                       None if full else cidx):
-                # The posture levers' bound where the levers' leaves a column open (never higher).
-                open_ = mask & (Va + Vb - travel <= m2)
             if open_.any():
                 # Sphere bounds at the ends leave these open: measure them on hulls, then decide again.
                 cc = None if full else cidx
@@ -1338,8 +1128,6 @@ class Clearance:
         travel = dq0 @ self.levers.T
         m = self.margins[level]
         open0 = t.V[a] + t.V[b] - travel <= 2 * m
-        if t.rho and open0.any() and self._tighten(t._R, a, b, dq0, travel, open0, t.V[a] + t.V[b] - 2 * m, None):
-            open0 = t.V[a] + t.V[b] - travel <= 2 * m
         needs = np.flatnonzero(open0.any(axis=1))
         grid = np.full((len(a), full + 1), -1, dtype=np.int64)
         grid[:, 0], grid[:, full] = a, b
@@ -1371,7 +1159,7 @@ class Clearance:
     def check_visit(self, q: np.ndarray, prev: tuple | None, key_level: str = "key") -> KeyCheck | None:
         """A visit's key postures ``q`` ``(m, n)``: every one above the ``key_level`` margins, every
         move between consecutive ones and from ``prev`` (``(posture (n,), values, exact)`` of the key
-        posture before, optionally its :attr:`KeyCheck.rho` row fourth, or None) clear at the chord margins. A :class:`KeyCheck`, or None when not."""
+        posture before, or None) clear at the chord margins. A :class:`KeyCheck`, or None when not."""
         q = np.asarray(q, float)
         t = _Table(self, q)
         keys = np.arange(len(q))
@@ -1379,9 +1167,7 @@ class Clearance:
             return None
         a, b = list(keys[:-1]), list(keys[1:])
         if prev is not None:
-            rho = prev[3] if len(prev) > 3 and t.rho else None
-            p = t.add(np.asarray(prev[0], float)[None], np.asarray(prev[1])[None], np.asarray(prev[2])[None],
-                      R=None if rho is None else np.asarray(rho)[None])
+            p = t.add(np.asarray(prev[0], float)[None], np.asarray(prev[1])[None], np.asarray(prev[2])[None])
             a, b = [int(p[0])] + a, [0] + b
         lower = None
         if a:
@@ -1397,8 +1183,7 @@ class Clearance:
         if lower is not None:
             bound = np.full((len(q), self.n_columns), -np.inf)
             bound[len(q) - len(lower):] = lower
-        return KeyCheck(values=t.V[keys].copy(), exact=t.E[keys].copy(), proven=into, lower=bound,
-                        rho=t.R[keys].copy() if t.rho else None)
+        return KeyCheck(values=t.V[keys].copy(), exact=t.E[keys].copy(), proven=into, lower=bound)
 
     # --- compatibility: one posture, one chord -------------------------------
 
@@ -1448,15 +1233,11 @@ class Clearance:
         h = np.diff(times)
         idx = np.arange(len(h)) if only is None else np.unique(np.clip(np.asarray(only, np.int64), 0, len(h) - 1))
         t = _Table(self)
-        Rq = None
         if keys is None:
             rows = t.add(qc)
             lower = None
         else:
-            if t.rho:
-                Rq = np.asarray(keys.rho, float) if keys.rho is not None else self.rho(q)
-            same = Rq is None or np.array_equal(q, qc)
-            rows = t.add(qc, keys.values, keys.exact, R=Rq if same else self.rho(qc))
+            rows = t.add(qc, keys.values, keys.exact)
             lower = None if keys.lower is None else np.asarray(keys.lower, float)[1:]
         if keys is not None and len(idx):
             # Along the straight move between the (unclipped) key postures every column is at least
@@ -1470,17 +1251,6 @@ class Clearance:
             dev = spline_deviation(path, times[idx] - times[0], h[idx], qc[idx], qc[idx + 1])
             dev += np.maximum(moved[idx], moved[idx + 1])
             done = cert - dev @ self.levers.T > self.margins["path"][None, :]          # (I, C)
-            if Rq is not None:
-                # Where the levers leave a pair open: the posture levers' bounds of the chord's travel and of
-                # the deviation term (Clearance._posture_travel), at the unclipped keys' axis distances.
-                segs = np.flatnonzero(~done[:, :self.n_pairs].all(axis=1))
-                if len(segs):
-                    ii = idx[segs]
-                    tr, term = self._posture_travel(Rq[ii], Rq[ii + 1], np.abs(q[ii + 1] - q[ii]), dev=dev[segs])
-                    ce = 0.5 * (v[ii, :-1] + v[ii + 1, :-1] - tr)
-                    if lower is not None:
-                        ce = np.maximum(ce, lower[ii, :-1])
-                    done[segs, :-1] |= ce - term > self.margins["path"][None, :-1]
         else:
             done = np.zeros((len(idx), self.n_columns), bool)
         easy = done.all(axis=1)

@@ -854,8 +854,7 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
         run = min(int(u[1] * n_runs[nxt]), n_runs[nxt] - 1)
         prev = placements[-1]
         placed = place(nxt, run, None if prev[3] is None else
-                       (prev[2][-1], prev[3].values[-1], prev[3].exact[-1],
-                        None if getattr(prev[3], "rho", None) is None else prev[3].rho[-1]))
+                       (prev[2][-1], prev[3].values[-1], prev[3].exact[-1]))
         if placed is None:  # no clear posture of nxt from here: exclude it at this step
             stats["bans"] += 1
             bans[-1] = bans[-1].copy()
@@ -885,7 +884,7 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
         from mscript.models.safety import KeyCheck
 
         parts = [pl[3] if pl[3] is not None else None for pl in placements]
-        vals, exact, proven, lower, rhos = [], [], [], [], []
+        vals, exact, proven, lower = [], [], [], []
         none = np.full(clearance.n_columns, -np.inf)
         certified = False  # some chord kept its bisection's lower bounds (Clearance.check_visit)
         for pl, kc in zip(placements, parts):
@@ -896,18 +895,14 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
                     exact.append(measured_e)
                     proven.append(False)
                     lower.append(none)
-                    rhos.append(None)
             else:
                 vals.extend(kc.values)
                 exact.extend(kc.exact)
                 proven.extend(kc.proven.tolist())
                 lower.extend(kc.lower if kc.lower is not None else [none] * len(kc.values))
-                kr = getattr(kc, "rho", None)  # (a clearance without posture levers keeps none)
-                rhos.extend(kr if kr is not None else [None] * len(kc.values))
                 certified |= kc.lower is not None
         keys = KeyCheck(values=np.array(vals), exact=np.array(exact), proven=np.array(proven, bool),
-                        lower=np.array(lower) if certified else None,
-                        rho=np.array(rhos) if rhos and all(r is not None for r in rhos) else None)
+                        lower=np.array(lower) if certified else None)
         only = None
         for _ in range(PATH_ROUNDS):
             bad = clearance.path_clear(times, q, keys, only)
@@ -926,8 +921,7 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
             keys = KeyCheck(values=np.insert(keys.values, at, [m[0] for m in measured], axis=0),
                             exact=np.insert(keys.exact, at, [m[1] for m in measured], axis=0),
                             proven=np.insert(keys.proven, at, keys.proven[at]),
-                            lower=None if keys.lower is None else np.insert(keys.lower, at, keys.lower[at], axis=0),
-                            rho=None if keys.rho is None else np.insert(keys.rho, at, clearance.rho(mid_q), axis=0))
+                            lower=None if keys.lower is None else np.insert(keys.lower, at, keys.lower[at], axis=0))
             # The spline changes mostly next to the new key frames: check those intervals again.
             new_at = at + np.arange(len(at))
             only = (new_at[:, None] + np.arange(-PATH_RECHECK - 1, PATH_RECHECK + 1)[None, :]).ravel()
