@@ -818,3 +818,46 @@ def test_per_posture_columns_give_the_same_values() -> None:
         assert np.array_equal(got[per], union[per])
         assert np.all(np.isneginf(got[:, :-1][~per[:, :-1]]))
     assert np.all(np.isfinite(union[per])) and per.sum() > 500
+
+
+def test_a_cluster_no_repair_makes_clear_is_excluded_and_the_walk_goes_on(shared_demos) -> None:
+    """The walk is drawn unchecked, then checked at once: where no redraw (nor a demonstrated run) makes a
+    visit clear, its cluster is excluded at that step and the walk goes on from the visit before it
+    (cut back, drawn again, checked again). A clearance that rejects every posture nearest one cluster's
+    mean forces that path: no key posture of the motion is one of those, it still reaches its duration, its spline
+    keeps the path margins on a full check, and the same seed gives the same motion."""
+    from mscript.demos import read_demo
+    from mscript.keyframes.motion import extract_keyframes
+    from mscript.models.safety import Clearance
+    from mscript.retarget import Cache, retarget
+    from mscript.robots import load_robot
+
+    robot = load_robot("g1")
+    path = retarget(read_demo(shared_demos / "bandai1" / "dataset-1_dance-short_normal_001.bvh"), robot,
+                    cache=Cache.default())
+    m = learn([extract_keyframes(path)], lower=robot.lower, upper=robot.upper)
+    means = np.asarray(m.means, float)
+    act = np.asarray(m.active, bool)
+    standing = int(np.argmin(((np.asarray(robot.standing_q)[act] - means[:, act]) ** 2).sum(axis=1)))
+    # a well-visited cluster (not the largest), not the one nearest standing (where the motion starts from)
+    forbidden = next(int(c) for c in np.argsort(m.populations)[::-1][1:] if c != standing)
+    real = Clearance.for_model(robot, m)
+
+    class Picky(Clearance):
+        def _above(self, t, rows, level, mask=None, fail_fast=False, cidx=None):
+            out = super()._above(t, rows, level, mask, fail_fast, cidx)
+            q = t.Q[rows][:, act]
+            near = np.argmin(((q[:, None, :] - means[None][..., act]) ** 2).sum(axis=2), axis=1)
+            return out & (near != forbidden)
+
+    picky = Picky.for_model(robot, m)
+    runs = [generate_motion(m, 20.0, seed, clearance=picky, initial=robot.standing_q) for seed in (0, 1, 2)]
+    assert sum(g.stats["bans"] for g in runs) > 0
+    for g in runs:
+        q = np.asarray(g.postures)[:, act]
+        near = np.argmin(((q[:, None, :] - means[None][..., act]) ** 2).sum(axis=2), axis=1)
+        assert not np.any(near == forbidden)
+        assert g.stats["unsafe"] == 0 and g.times[-1] >= 20.0
+        assert len(real.path_clear(g.times, g.postures)) == 0
+    again = generate_motion(m, 20.0, 1, clearance=picky, initial=robot.standing_q)
+    assert again.postures.tobytes() == runs[1].postures.tobytes() and again.times.tobytes() == runs[1].times.tobytes()

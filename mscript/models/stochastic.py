@@ -58,16 +58,24 @@ backtracks, and a backtracked departure's card is dealt again.
 
 **Safety** (``clearance=``, a :class:`mscript.models.safety.Clearance`):
 each visit's key postures must keep the key margin between every pair of
-bodies and the straight moves between consecutive ones the chord margin,
-and the centre of mass (the validator's balance criterion,
-:mod:`mscript.validate.balance`) the balance margins inside the support polygon;
-a visit that does not is redrawn (:data:`POSTURE_REDRAWS` entry draws),
-then the cluster's demonstrated runs are tried noise-free, then the cluster
-is excluded at that step and the next cluster redrawn (backtracking as for
-the verbatim limit). Last, the spline the timing stage will play through the
-key postures is checked (pairs and balance); where it comes closer than
-the path margins, the chord's midpoint is inserted as a key frame
-(:data:`PATH_ROUNDS` rounds).
+bodies, and the centre of mass (the validator's balance criterion,
+:mod:`mscript.validate.balance`) the balance margins inside the support
+polygon; the spline the timing stage will play through the key postures the
+path margins; and the move from ``initial`` to the first key posture the
+chord margins. The walk is drawn unchecked first (the checks rarely change
+it, and one batched check of every visit costs a fraction of one check per
+visit), then :func:`_repair_walk` checks it: every key posture at once; a
+visit that fails is drawn again (all such visits together, up to
+:data:`POSTURE_REDRAWS` draws), then the cluster's demonstrated runs are
+tried noise-free. Then the spline: where an interval comes closer than the
+path margins and the straight move (the chord) between its key postures
+keeps the chord margins, the chord's midpoint becomes a key frame, which
+pulls the spline onto the chord (:data:`PATH_ROUNDS` rounds); where the chord
+does not, the visit after it is drawn again with its moves checked (else
+the visit before it), up to :data:`PATH_REDRAW_ROUNDS` rounds. Where no
+redraw makes a visit clear, its cluster is excluded at that step and the
+walk goes on from the visit before it, drawn unchecked and checked again
+(backtracking as for the verbatim limit where every way on is excluded).
 Every draw still comes from the one seeded generator.
 
 **Posture features and scale.** Gaussian ART sees the joints that *shape*
@@ -182,6 +190,8 @@ POSTURE_REDRAWS = 6
 PATH_ROUNDS = 6
 #: Key intervals on either side of an inserted key frame checked again in the next round.
 PATH_RECHECK = 3
+#: With a clearance check: rounds of redraws where the spline through an unchecked walk comes too close.
+PATH_REDRAW_ROUNDS = 4
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -657,10 +667,10 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
         clearance: a :class:`mscript.models.safety.Clearance` for the robot
             (postures are its ``(n_joints,)`` vectors), or None: no collision
             or balance checks. With it, every key posture keeps the key margins
-            (pairs of bodies, and the centre of mass inside the support polygon),
-            every move between consecutive key postures the chord margins, and
-            the spline the timing stage plays through them the path margins (see the
-            module docs: redraws, demonstrated fallbacks, bans, inserted key frames).
+            (pairs of bodies, and the centre of mass inside the support polygon)
+            and the spline the timing stage plays through them the path margins
+            (see the module docs: the walk drawn first and checked at once, redraws,
+            demonstrated fallbacks, inserted key frames, bans).
         initial: ``(d,)`` rad, where the robot is before the motion (the move
             from it to the first key posture is checked too); None: not checked.
 
@@ -671,8 +681,10 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
     card, one more uniform only for a jump when every card is excluded) and
     the next visit's entry noise: a ``(d,)`` standard-normal vector,
     then for up to :data:`RESAMPLE_ROUNDS` rounds a redraw of every value
-    outside its bounds (the rest clipped); a posture redrawn for clearance
-    draws again in the same way.
+    outside its bounds (the rest clipped). With a clearance, the redraws
+    follow the whole walk (:func:`_repair_walk`: in rounds, the visits of a
+    round in order), each drawing entry noise in the same way; where a visit is
+    excluded, the walk goes on from the visit before it with the next uniforms.
     """
     duration_s = float(duration_s)
     if not (duration_s > 0 and np.isfinite(duration_s)):
@@ -746,164 +758,164 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
         q[0] = entry
         return np.asarray(offsets, float), q
 
-    def check(q: np.ndarray, prev, key_level: str):
-        """The :class:`~mscript.models.safety.KeyCheck` of a visit's key postures ``q`` if they (and the
-        moves between them and from ``prev``) are clear, else None."""
-        return clearance.check_visit(q, prev, key_level)
-
-    def place(c: int, r: int, prev):
-        """``(run, offsets, key postures, distances or None)`` of a visit of ``c`` from the drawn run ``r``,
-        or None when no clear placement was found."""
-        if clearance is None or forced[0]:
-            off, q = keys_of(c, r, draw_entry(c, r))
-            return r, off, q, None
-        for attempt in range(POSTURE_REDRAWS):
-            off, q = keys_of(c, r, draw_entry(c, r))
-            dist = check(q, prev, "key")
-            if dist is not None:
-                stats["redraws"] += attempt
-                return r, off, q, dist
-        stats["redraws"] += POSTURE_REDRAWS
-        # The demonstrated runs of the cluster, noise-free (they came from a validated retargeting).
-        for j in range(n_runs[c]):
-            rr = (r + j) % n_runs[c]
-            off, q = keys_of(c, rr, np.clip(model.entries[c][rr], lo, hi))
-            dist = check(q, prev, "chord")
-            if dist is not None:
-                stats["fallbacks"] += 1
-                return rr, off, q, dist
-        return None
+    def place(c: int, r: int) -> tuple:
+        """``(run, offsets, key postures, None)``: a visit of ``c`` from the run ``r``, drawn unchecked (the
+        clearance checks come after the walk, :func:`_repair_walk`)."""
+        off, q = keys_of(c, r, draw_entry(c, r))
+        return r, off, q, None
 
     init = None
     if clearance is not None and initial is not None:
         init = (np.asarray(initial, float),) + clearance.measure(initial)
 
-    # The first visit: from the start distribution, another start where no clear posture was found.
-    start_bans = np.zeros(k, dtype=bool)
-    while True:
+    visits: list[int] = []
+    placements: list = []            # per visit: (run, offsets, key postures, KeyCheck or None)
+    begins: list[float] = []         # time of each visit's first key frame
+    ends_at: list[float] = []        # time of each visit's last key frame
+    matches: list = []               # per visit: length of the copied run ending at each source position
+    bans: list = []                  # per visit: successors excluded by backtracking or clearance
+    drawn: list[float] = []          # per visit: the interval drawn before it (before the speed bound)
+    walk = {"backtracks": 0, "budget": MAX_BACKTRACKS, "skip_limit": False}
+
+    def begin(start_bans: np.ndarray) -> None:
+        """The first visit: from the start distribution, without the clusters ``start_bans`` (``(k,)`` bool)
+        excludes (no clear first visit was found there)."""
         if start is not None:
             c = int(start)
         else:
             p0 = model.start * ~start_bans
             if p0.sum() == 0:
                 p0 = np.where(~start_bans, 1.0, 0.0)
-            if p0.sum() == 0:
+            if p0.sum() == 0:  # every cluster excluded: anything allowed, unchecked
                 forced[0] = True
-                start_bans[:] = False
                 p0 = model.start
             c = _pick(np.cumsum(p0 / p0.sum()), rng.random())
-        r0 = min(int(rng.random() * n_runs[c]), n_runs[c] - 1)
-        placed = place(c, r0, init)
-        if placed is not None:
-            break
-        stats["bans"] += 1
-        if start is not None:
-            forced[0] = True
-        start_bans[c] = True
+        placed = place(c, min(int(rng.random() * n_runs[c]), n_runs[c] - 1))
+        visits[:], placements[:], begins[:], ends_at[:] = [c], [placed], [0.0], [float(placed[1][-1])]
+        matches[:], bans[:], drawn[:] = [(src == c).astype(np.int64)], [np.zeros(k, dtype=bool)], [0.0]
 
-    visits = [c]
-    placements = [placed]            # per visit: (run, offsets, key postures, distances)
-    begins = [0.0]                   # time of each visit's first key frame
-    ends_at = [float(placed[1][-1])]  # time of each visit's last key frame
-    matches = [(src == c).astype(np.int64)]  # per visit: length of the copied run ending at each source position
-    bans = [np.zeros(k, dtype=bool)]  # per visit: successors excluded by backtracking or clearance
-    backtracks = 0
-    budget = MAX_BACKTRACKS
-    skip_limit = False  # this step ignores the verbatim limit (the search for a way on that keeps it failed)
-    while ends_at[-1] < duration_s:
-        u = rng.random(2)
-        c = visits[-1]
-        banned = bans[-1].copy()
-        if limit is not None and not skip_limit:
-            cand = np.r_[0, matches[-1][:-1]] + 1
-            ext = np.zeros(k, dtype=np.int64)  # the copied run's length if the next visit were j
-            np.maximum.at(ext, src[src >= 0], cand[src >= 0])
-            banned |= ext > limit
-        nxt = deal(c, banned if banned.any() else None)
-        if nxt is None:  # every card of the row is excluded: jump instead
-            p = model.jumps[c] * ~banned
-            if p.sum() > 0:
-                nxt = _pick(np.cumsum(p / p.sum()), rng.random())
-            elif len(visits) > 1 and backtracks < budget:
-                # A corner: every way on copies the source or collides. Undo the last visit,
-                # exclude it, redraw.
-                backtracks += 1
-                bad = visits.pop()
-                departures[visits[-1]] -= 1  # the undone departure's card is dealt again (or its stand-in)
-                for stack in (placements, begins, ends_at, matches, bans):
-                    stack.pop()
+    def pop() -> int:
+        """Undo the last visit (its departure's card is dealt again, or its stand-in); its cluster."""
+        bad = visits.pop()
+        departures[visits[-1]] -= 1
+        for stack in (placements, begins, ends_at, matches, bans, drawn):
+            stack.pop()
+        return bad
+
+    def extend() -> None:
+        """Walk on from the last visit until the duration is reached."""
+        while ends_at[-1] < duration_s:
+            u = rng.random(2)
+            c = visits[-1]
+            banned = bans[-1].copy()
+            if limit is not None and not walk["skip_limit"]:
+                cand = np.r_[0, matches[-1][:-1]] + 1
+                ext = np.zeros(k, dtype=np.int64)  # the copied run's length if the next visit were j
+                np.maximum.at(ext, src[src >= 0], cand[src >= 0])
+                banned |= ext > limit
+            nxt = deal(c, banned if banned.any() else None)
+            if nxt is None:  # every card of the row is excluded: jump instead
+                p = model.jumps[c] * ~banned
+                if p.sum() > 0:
+                    nxt = _pick(np.cumsum(p / p.sum()), rng.random())
+                elif len(visits) > 1 and walk["backtracks"] < walk["budget"]:
+                    # A corner: every way on copies the source or collides. Undo the last visit,
+                    # exclude it, redraw.
+                    walk["backtracks"] += 1
+                    bad = pop()
+                    bans[-1] = bans[-1].copy()
+                    bans[-1][bad] = True
+                    continue
+                elif limit is not None and not walk["skip_limit"]:
+                    # Out of backtracks under the verbatim limit: the graph does not allow it here. This
+                    # one step may copy past it (the clearance checks stay); this step's exclusions are
+                    # forgotten.
+                    walk["skip_limit"] = True
+                    if not stats["verbatim_skips"]:  # the graph is that tight: search less from now on
+                        walk["budget"] = walk["backtracks"] + MAX_BACKTRACKS // 10
+                    stats["verbatim_skips"] += 1
+                    bans[-1] = np.zeros(k, dtype=bool)
+                    continue
+                else:  # out of backtracks with every way on colliding: anything allowed, unchecked
+                    nxt = deal(c, None)
+                    if clearance is not None:
+                        forced[0] = True
+            edge = model.intervals.get((c, nxt))
+            ivals = edge if edge is not None else pooled
+            gap = float(ivals[min(int(u[0] * len(ivals)), len(ivals) - 1)])
+            run = min(int(u[1] * n_runs[nxt]), n_runs[nxt] - 1)
+            prev = placements[-1]
+            placed = place(nxt, run)
+            departures[c] += 1
+            walk["skip_limit"] = False
+            visits.append(nxt)
+            placements.append(placed)
+            drawn.append(gap)
+            # An interval is at least what the move between the two postures takes at the demonstrated speed.
+            gap = max(gap, float(np.max(np.abs(placed[2][0] - prev[2][-1]) / model.speed)))
+            begins.append(ends_at[-1] + gap)
+            ends_at.append(begins[-1] + float(placed[1][-1]))
+            matches.append(np.where(src == nxt, np.r_[0, matches[-1][:-1]] + 1, 0) if limit is not None
+                           else matches[-1])
+            bans.append(np.zeros(k, dtype=bool))
+
+    start_bans = np.zeros(k, dtype=bool)
+    begin(start_bans)
+    extend()
+    only = None
+    if clearance is not None and not forced[0]:
+        settled, path_from, pending = 0, 0, []
+        while True:
+            v, todo, path_from = _repair_walk(model, clearance, init, visits, placements, begins, ends_at, drawn,
+                                              keys_of, draw_entry, lo, hi, n_runs, stats, settled, path_from)
+            pending.append(todo)
+            if v == 0 and start is not None:  # the given start has no clear first visit: accepted unchecked
+                forced[0] = True
+            elif v == 0:  # no clear first visit of that cluster: another start
+                stats["bans"] += 1
+                start_bans[visits[0]] = True
+                begin(start_bans)
+                settled, path_from, pending = 0, 0, []
+            elif v is not None:  # no repair made visit v clear: exclude its cluster there, walk on from before it
+                stats["bans"] += 1
+                while len(visits) > v + 1:
+                    pop()
+                bad = pop()
                 bans[-1] = bans[-1].copy()
                 bans[-1][bad] = True
-                continue
-            elif limit is not None and not skip_limit:
-                # Out of backtracks under the verbatim limit: the graph does not allow it here. This one
-                # step may copy past it (the clearance checks stay); this step's exclusions are forgotten.
-                skip_limit = True
-                if not stats["verbatim_skips"]:  # the graph is that tight: search less from now on
-                    budget = backtracks + MAX_BACKTRACKS // 10
-                stats["verbatim_skips"] += 1
-                bans[-1] = np.zeros(k, dtype=bool)
-                continue
-            else:  # out of backtracks with every way on colliding: anything allowed, unchecked
-                nxt = deal(c, None)
-                if clearance is not None:
-                    forced[0] = True
-        edge = model.intervals.get((c, nxt))
-        ivals = edge if edge is not None else pooled
-        gap = float(ivals[min(int(u[0] * len(ivals)), len(ivals) - 1)])
-        run = min(int(u[1] * n_runs[nxt]), n_runs[nxt] - 1)
-        prev = placements[-1]
-        placed = place(nxt, run, None if prev[3] is None else
-                       (prev[2][-1], prev[3].values[-1], prev[3].exact[-1]))
-        if placed is None:  # no clear posture of nxt from here: exclude it at this step
-            stats["bans"] += 1
-            bans[-1] = bans[-1].copy()
-            bans[-1][nxt] = True
-            continue
-        # An interval is at least what the move between the two postures takes at the demonstrated speed.
-        gap = max(gap, float(np.max(np.abs(placed[2][0] - prev[2][-1]) / model.speed)))
-        departures[c] += 1
-        skip_limit = False
-        visits.append(nxt)
-        placements.append(placed)
-        begins.append(ends_at[-1] + gap)
-        ends_at.append(begins[-1] + float(placed[1][-1]))
-        matches.append(np.where(src == nxt, np.r_[0, matches[-1][:-1]] + 1, 0) if limit is not None else matches[-1])
-        bans.append(np.zeros(k, dtype=bool))
-    stats["backtracks"] = backtracks
+                settled = len(visits)
+            elif ends_at[-1] < duration_s:  # the repairs shortened the motion: walk on
+                settled = path_from = len(visits)
+            else:
+                break
+            if forced[0]:
+                break
+            extend()
+            if forced[0]:
+                break
+        if ends_at[-1] < duration_s:  # the search gave up before the duration: the rest unchecked
+            extend()
+        n_keys = sum(len(pl[1]) for pl in placements)
+        while len(visits) > 1 and ends_at[-2] >= duration_s:  # the repairs lengthened it: the last is not needed
+            pop()
+        if sum(len(pl[1]) for pl in placements) < n_keys:  # the spline's end moved: its last intervals again
+            n_keys = sum(len(pl[1]) for pl in placements)
+            pending.append(np.arange(max(n_keys - PATH_RECHECK - 2, 0), n_keys - 1))
+        only = None if forced[0] else np.concatenate(pending)
+    stats["backtracks"] = walk["backtracks"]
     stats["unsafe"] = int(forced[0])
     v = np.asarray(visits, dtype=np.int64)
 
     times = np.concatenate([b + pl[1] for b, pl in zip(begins, placements)])
     q = np.concatenate([pl[2] for pl in placements])
     ids = np.concatenate([np.full(len(pl[1]), c, dtype=np.int64) for c, pl in zip(v, placements)])
-    if clearance is not None:
+    if clearance is not None and (only is None or len(only)):
         # The curve the timing stage plays (the spline through the key postures) must keep the path
         # margins too: where it does not, the chord's midpoint (clear) becomes a key frame, which pulls
         # the spline onto the chord.
         from mscript.models.safety import KeyCheck
 
-        parts = [pl[3] if pl[3] is not None else None for pl in placements]
-        vals, exact, proven, lower = [], [], [], []
-        none = np.full(clearance.n_columns, -np.inf)
-        certified = False  # some chord kept its bisection's lower bounds (Clearance.check_visit)
-        for pl, kc in zip(placements, parts):
-            if kc is None:  # accepted unchecked (the search gave up): measured now, nothing proven
-                for x in pl[2]:
-                    measured_v, measured_e = clearance.measure(x)
-                    vals.append(measured_v)
-                    exact.append(measured_e)
-                    proven.append(False)
-                    lower.append(none)
-            else:
-                vals.extend(kc.values)
-                exact.extend(kc.exact)
-                proven.extend(kc.proven.tolist())
-                lower.extend(kc.lower if kc.lower is not None else [none] * len(kc.values))
-                certified |= kc.lower is not None
-        keys = KeyCheck(values=np.array(vals), exact=np.array(exact), proven=np.array(proven, bool),
-                        lower=np.array(lower) if certified else None)
-        only = None
+        keys = _key_checks(clearance, placements)
         for _ in range(PATH_ROUNDS):
             bad = clearance.path_clear(times, q, keys, only)
             if not len(bad):
@@ -931,6 +943,7 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
                      visits=_readonly(v), seed=seed, stats=MappingProxyType(stats))
 
 
+
 def generate(model: StochasticModel, duration_s: float, seed: int | None = None,
              lower: np.ndarray | None = None, upper: np.ndarray | None = None, *,
              start: int | None = None,
@@ -941,3 +954,237 @@ def generate(model: StochasticModel, duration_s: float, seed: int | None = None,
     """
     g = generate_motion(model, duration_s, seed, lower, upper, start=start, max_verbatim=max_verbatim)
     return g.times, g.postures, g.cluster_ids
+
+def _key_checks(clearance: Any, placements: Sequence) -> Any:
+    """One :class:`~mscript.models.safety.KeyCheck` for the key postures of all ``placements`` (a visit
+    accepted unchecked, its KeyCheck None, is measured now, nothing proven)."""
+    from mscript.models.safety import KeyCheck
+
+    vals, exact, proven, lower = [], [], [], []
+    none = np.full(clearance.n_columns, -np.inf)
+    certified = False  # some chord kept its bisection's lower bounds (Clearance.check_visit)
+    for pl in placements:
+        kc = pl[3]
+        if kc is None:
+            for x in pl[2]:
+                measured_v, measured_e = clearance.measure(x)
+                vals.append(measured_v)
+                exact.append(measured_e)
+                proven.append(False)
+                lower.append(none)
+        else:
+            vals.extend(kc.values)
+            exact.extend(kc.exact)
+            proven.extend(kc.proven.tolist())
+            lower.extend(kc.lower if kc.lower is not None else [none] * len(kc.values))
+            certified |= kc.lower is not None
+    return KeyCheck(values=np.array(vals), exact=np.array(exact), proven=np.array(proven, bool),
+                    lower=np.array(lower) if certified else None)
+
+
+def _repair_walk(model: StochasticModel, clearance: Any, init: tuple | None, visits: list, placements: list,
+                 begins: list, ends_at: list, drawn: list, keys_of, draw_entry, lo: np.ndarray, hi: np.ndarray,
+                 n_runs: np.ndarray, stats: dict, start: int = 0,
+                 path_start: int | None = None) -> tuple[int | None, np.ndarray, int]:
+    """Check the visits ``start`` on of a walk drawn unchecked, all at once, and repair them in place
+    (module docs: safety); the visits before ``start`` are settled, and the spline before visit
+    ``path_start`` (default ``start``) is.
+
+    1. Every key posture at the key margins (one table, one batched forward kinematics), and the move
+       from ``init`` (``(posture, values, exact)`` or None) to the first at the chord margins; a visit
+       that fails is drawn again, all such visits together, up to :data:`POSTURE_REDRAWS` draws in all,
+       then its cluster's demonstrated runs are tried noise-free (at the chord margins).
+    2. The spline through the key postures (:meth:`~mscript.models.safety.Clearance.path_clear`, the
+       intervals from ``start``'s on). An interval that comes too close is left to the insertion
+       rounds of :func:`generate_motion` (which pull the spline onto its chord) where its chord keeps
+       the chord margins; where not, the visit after it is drawn again as a careful walk draws (its
+       moves from the visit before and to the visit after clear), up to :data:`PATH_REDRAW_ROUNDS`
+       rounds, each checking again only the intervals its redraws can have moved.
+
+    ``begins`` and ``ends_at`` are recomputed from ``drawn`` (the intervals drawn, before the speed
+    bound) after the redraws. Returns ``(None, intervals, _)``: the key intervals the insertion rounds
+    must look at (``(m,)`` int, maybe empty); or ``(v, intervals, p)``: visit ``v`` could not be made
+    clear, the walk must be cut back to before it (``intervals``: those before it), and the spline is
+    settled before visit ``p`` (for the next call's ``path_start``)."""
+    from mscript.models.safety import KeyCheck, _Table
+
+    def keys_clear(qs: list, level: str) -> tuple[list, list, list]:
+        """Per entry of ``qs`` (key postures ``(m_i, n)``): whether all keep the ``level`` margins, values, exact."""
+        t = _Table(clearance, np.concatenate(qs))
+        ok = clearance._above(t, np.arange(t.n), level)
+        cuts = np.cumsum([len(x) for x in qs])[:-1]
+        return ([bool(o.all()) for o in np.split(ok, cuts)], np.split(t.V.copy(), cuts),
+                np.split(t.E.copy(), cuts))
+
+    def chords_clear(q0: np.ndarray, v0: np.ndarray, e0: np.ndarray, q1: np.ndarray, v1: np.ndarray,
+                     e1: np.ndarray) -> np.ndarray:
+        """``(m,)`` bool: the moves ``q0[i] -> q1[i]`` (values and exact flags known) keep the chord margins."""
+        t = _Table(clearance)
+        a = t.add(q0, v0, e0)
+        b = t.add(q1, v1, e1)
+        return clearance.check_chords(t, a, b, bounds=False)[0]
+
+    def from_init(q0: np.ndarray, v0: np.ndarray, e0: np.ndarray) -> bool:
+        if init is None:
+            return True
+        return bool(chords_clear(init[0][None], np.asarray(init[1])[None], np.asarray(init[2])[None],
+                                 q0[None], v0[None], e0[None])[0])
+
+    def accept(i: int, run: int, off: np.ndarray, q: np.ndarray, V: np.ndarray, E: np.ndarray) -> None:
+        placements[i] = (run, off, q, KeyCheck(values=V, exact=E, proven=np.zeros(len(q), bool)))
+
+    def retime() -> None:
+        for i in range(max(start, 1), len(visits)):
+            gap = max(drawn[i], float(np.max(np.abs(placements[i][2][0] - placements[i - 1][2][-1]) / model.speed)))
+            begins[i] = ends_at[i - 1] + gap
+            ends_at[i] = begins[i] + float(placements[i][1][-1])
+        if start == 0:
+            ends_at[0] = begins[0] + float(placements[0][1][-1])
+
+    def redraw_checked(i: int) -> bool:
+        """Draw visit ``i`` again until its key postures, the moves between them and from the visit before
+        and the move to the visit after are clear: at most :data:`POSTURE_REDRAWS` draws of its run, then
+        the cluster's demonstrated runs noise-free (at the chord margins); whether one was found."""
+        c, r = visits[i], placements[i][0]
+        pv = placements[i - 1] if i > 0 else None
+        prev = init if i == 0 else (pv[2][-1], pv[3].values[-1], pv[3].exact[-1])
+        nx = placements[i + 1] if i + 1 < len(visits) else None
+
+        def clear(x: np.ndarray, level: str):
+            kc = clearance.check_visit(x, prev, level)
+            if kc is not None and nx is not None and not chords_clear(
+                    x[-1:], kc.values[-1:], kc.exact[-1:], nx[2][:1], nx[3].values[:1], nx[3].exact[:1])[0]:
+                return None
+            return kc
+
+        for attempt in range(POSTURE_REDRAWS):
+            off, x = keys_of(c, r, draw_entry(c, r))
+            kc = clear(x, "key")
+            if kc is not None:
+                stats["redraws"] += attempt + 1
+                placements[i] = (r, off, x, kc)
+                return True
+        stats["redraws"] += POSTURE_REDRAWS
+        for j in range(n_runs[c]):
+            rr = (r + j) % n_runs[c]
+            off, x = keys_of(c, rr, np.clip(model.entries[c][rr], lo, hi))
+            kc = clear(x, "chord")
+            if kc is not None:
+                stats["fallbacks"] += 1
+                placements[i] = (rr, off, x, kc)
+                return True
+        return False
+
+    none = np.zeros(0, dtype=np.int64)
+    n = len(visits)
+    path_start = start if path_start is None else path_start
+    # 1. key postures
+    ok, V, E = keys_clear([pl[2] for pl in placements[start:]], "key")
+    for j, pl in enumerate(placements[start:]):
+        accept(start + j, pl[0], pl[1], pl[2], V[j], E[j])
+    if start == 0 and ok[0] and not from_init(placements[0][2][0], V[0][0], E[0][0]):
+        ok[0] = False
+    todo = [start + j for j in range(n - start) if not ok[j]]
+    for _ in range(POSTURE_REDRAWS - 1):
+        if not todo:
+            break
+        new = [keys_of(visits[i], placements[i][0], draw_entry(visits[i], placements[i][0])) for i in todo]
+        okn, Vn, En = keys_clear([x for _, x in new], "key")
+        stats["redraws"] += len(todo)
+        left = []
+        for j, i in enumerate(todo):
+            if okn[j] and (i > 0 or from_init(new[j][1][0], Vn[j][0], En[j][0])):
+                accept(i, placements[i][0], new[j][0], new[j][1], Vn[j], En[j])
+            else:
+                left.append(i)
+        todo = left
+    for i in todo:
+        c, r = visits[i], placements[i][0]
+        for j in range(n_runs[c]):
+            rr = (r + j) % n_runs[c]
+            off, x = keys_of(c, rr, np.clip(model.entries[c][rr], lo, hi))
+            okf, Vf, Ef = keys_clear([x], "chord")
+            if okf[0] and (i > 0 or from_init(x[0], Vf[0][0], Ef[0][0])):
+                accept(i, rr, off, x, Vf[0], Ef[0])
+                stats["fallbacks"] += 1
+                break
+        else:
+            retime()
+            return i, none, path_start
+    retime()
+    # 2. the spline. Intervals are kept as (visit, index in it of the key frame they end at): a fallback
+    # run changes a visit's number of key frames, and so the global indices after it.
+    lay = {}
+
+    def layout() -> None:
+        sizes = np.array([len(pl[1]) for pl in placements])
+        lay.update(sizes=sizes, first=np.r_[0, np.cumsum(sizes)[:-1]], owner=np.repeat(np.arange(n), sizes))
+
+    def local(idx: np.ndarray) -> set:
+        end = np.asarray(idx, np.int64) + 1
+        v = lay["owner"][end]
+        return set(zip(v.tolist(), (end - lay["first"][v]).tolist()))
+
+    def glob(pairs) -> np.ndarray:
+        if not pairs:
+            return none
+        v, j = np.array(sorted(pairs)).T
+        return lay["first"][v] + j - 1
+
+    def around(changed: list) -> np.ndarray:
+        """The intervals into, inside and out of each visit in ``changed``, and PATH_RECHECK more on either side."""
+        ch = np.array(changed, dtype=np.int64)
+        if not len(ch):
+            return none
+        first, sizes = lay["first"], lay["sizes"]
+        lo_i, hi_i = first[ch] - 1 - PATH_RECHECK, first[ch] + sizes[ch] + PATH_RECHECK
+        cand = np.arange(max(int(lo_i.min()), 0), min(int(hi_i.max()), int(sizes.sum()) - 2) + 1)
+        return cand[((cand[:, None] >= lo_i[None, :]) & (cand[:, None] <= hi_i[None, :])).any(axis=1)]
+
+    def cut(v: int, changed: list, failed: set) -> tuple[int, np.ndarray, int]:
+        """Give up at visit ``v``, with the intervals before it still to look at: those left to the insertion
+        rounds, those the redraws can have moved (not checked again yet) and those that failed."""
+        retime()
+        layout()
+        done = np.unique(np.concatenate([glob(pend), around(changed), glob(failed)]))
+        return v, done[done + 1 < lay["first"][v]], v
+
+    layout()
+    total = int(lay["sizes"].sum())
+    only = None if path_start == 0 else np.arange(max(lay["first"][path_start] - PATH_RECHECK - 2, 0), total - 1)
+    pend: set = set()  # intervals left to the insertion rounds (their chords clear)
+    failed: set = set()
+    changed: list = []
+    for _ in range(PATH_REDRAW_ROUNDS + 1):
+        times = np.concatenate([b + pl[1] for b, pl in zip(begins, placements)])
+        q = np.concatenate([pl[2] for pl in placements])
+        keys = _key_checks(clearance, placements)
+        bad = clearance.path_clear(times, q, keys, only)
+        if len(bad):
+            clear = chords_clear(q[bad], keys.values[bad], keys.exact[bad], q[bad + 1], keys.values[bad + 1],
+                                 keys.exact[bad + 1])
+            pend |= local(bad[clear])
+            bad = bad[~clear]
+        if not len(bad):
+            return None, glob(pend), 0
+        failed = local(bad)
+        # Chords that do not keep the margins: the visit after each drawn again with its moves checked,
+        # else (a chord into it) the visit before it.
+        changed = []
+        for v in sorted({w for w, _ in failed}):
+            into = (v, 0) in failed
+            if redraw_checked(v):
+                changed.append(v)
+            elif v > 0 and into and redraw_checked(v - 1):
+                changed.append(v - 1)
+            else:
+                return cut(v, changed, failed)
+        retime()
+        layout()
+        # What the redraws can have moved, and the failed intervals (a redraw before one may not reach it).
+        pend = {p for p in pend if p[0] not in changed}
+        failed = {p for p in failed if p[0] not in changed}
+        only = np.union1d(around(changed), glob(failed))
+    if not failed:  # the last redraws, not checked again: their chords are clear, the insertion rounds look
+        return None, np.union1d(glob(pend), around(changed)), 0
+    return cut(min(w for w, _ in failed), changed, failed)
