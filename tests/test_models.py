@@ -742,11 +742,12 @@ def test_spline_deviation_bounds_the_played_curve() -> None:
     assert sampled.max() > 0.1  # the curve does leave its chords
 
 
-def test_certified_chord_bounds_are_lower_bounds() -> None:
-    """check_chords' certified lower bound of every column along a clear chord (arms of g1, random
-    moves) is below every column's measured value (hull distances, the balance margin) at 65 points of
-    the chord; and a spline interval path_clear certifies from them (no sampling) keeps the path
-    margins at 200 points along the played curve."""
+def test_certified_spline_intervals_keep_the_path_margins() -> None:
+    """The path check's certificate (no forward kinematics: the chord bound ``(v_i + v_i+1 - travel) / 2``
+    from the key postures' values, minus ``lever . dev`` for the spline's exact deviation from the chord)
+    is sound: on small random moves of g1's arms, some intervals are certified, and each keeps every
+    column (hull distances, the balance margin) above the path margins at 200 points of the played
+    curve; the travel bound alone is a lower bound of every column at 65 points of each chord."""
     from mscript.models.safety import Clearance, KeyCheck, _Table, spline_deviation
     from mscript.robots import load_robot
     from mscript.timing.pathtime import QuinticPath
@@ -756,44 +757,32 @@ def test_certified_chord_bounds_are_lower_bounds() -> None:
     cl = Clearance(robot, arms)
     rng = np.random.default_rng(3)
     base = np.asarray(robot.standing_q, float)
-    q = np.tile(base, (10, 1))
-    q[:, arms] += rng.uniform(-0.2, 0.2, (10, int(arms.sum())))
-    q = np.clip(q, cl.q_min, cl.q_max)
-    t = _Table(cl, q)
-    a, b = np.arange(9), np.arange(1, 10)
-    clear, _, lower = cl.check_chords(t, a, b)
-    assert clear.sum() >= 4 and clear[:2].all(), clear
-    u = np.linspace(0.0, 1.0, 65)
-    for i in np.flatnonzero(clear):
-        assert np.all(np.isfinite(lower[i]))
-        for x in u:
-            qx = q[a[i]] + x * (q[b[i]] - q[a[i]])
-            v = cl.values(qx)
-            # values() measures hulls only below EXACT_BELOW; near it, the hull distance itself
-            near = np.flatnonzero(v[:-1] < 0.1)
-            v[near] = cl._exact(qx, near)
-            assert np.all(v >= lower[i] - 1e-6), (i, x, float(np.min(v - lower[i])))
-        assert np.all(lower[i] > 0.0)
-    # The path check on small moves: certified intervals are clear along the played curve.
     k = 6
     keys_q = np.tile(base, (k + 1, 1))
     keys_q[:, arms] += np.cumsum(rng.uniform(-0.05, 0.05, (k + 1, int(arms.sum()))), axis=0)
     keys_q = np.clip(keys_q, cl.q_min, cl.q_max)
     times = np.arange(k + 1) * 1.5
     tv = _Table(cl, keys_q)
-    lo_rows = np.full((k + 1, cl.n_columns), -np.inf)
-    ok, _, lo_rows[1:] = cl.check_chords(tv, np.arange(k), np.arange(1, k + 1))
-    assert ok.all()
-    kc = KeyCheck(values=tv.V[:k + 1].copy(), exact=tv.E[:k + 1].copy(), proven=np.zeros(k + 1, bool), lower=lo_rows)
+    tv.refine(np.arange(k + 1), tv.V < 0.1)
+    v = tv.V[:k + 1].copy()
+    cert = 0.5 * (v[:-1] + v[1:] - np.abs(np.diff(keys_q, axis=0)) @ cl.levers.T)            # (k, C)
+    for i in range(k):
+        for x in np.linspace(0.0, 1.0, 65):
+            qx = keys_q[i] + x * (keys_q[i + 1] - keys_q[i])
+            vx = cl.values(qx)
+            near = np.flatnonzero(vx[:-1] < 0.1)
+            vx[near] = cl._exact(qx, near)
+            assert np.all(vx >= cert[i] - 1e-6), (i, x, float(np.min(vx - cert[i])))
+    kc = KeyCheck(values=v, exact=tv.E[:k + 1].copy(), proven=np.zeros(k + 1, bool))
     assert len(cl.path_clear(times, keys_q, kc)) == 0
     path = QuinticPath(times, keys_q, cl.q_min, cl.q_max)
     dev = spline_deviation(path, times[:-1], np.diff(times), keys_q[:-1], keys_q[1:])
-    done = (lo_rows[1:] - dev @ cl.levers.T > cl.margins["path"][None, :]).all(axis=1)
+    done = (cert - dev @ cl.levers.T > cl.margins["path"][None, :]).all(axis=1)
     assert done.any()
     for i in np.flatnonzero(done):
         for x in np.linspace(0.0, 1.0, 200):
-            v = cl.values(np.asarray(path(np.array([times[i] + 1.5 * x]), 0))[0])
-            assert np.all(v > cl.margins["path"]), (i, x)
+            vx = cl.values(np.asarray(path(np.array([times[i] + 1.5 * x]), 0))[0])
+            assert np.all(vx > cl.margins["path"]), (i, x)
 
 
 def test_per_posture_columns_give_the_same_values() -> None:

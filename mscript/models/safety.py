@@ -47,9 +47,7 @@ Each column has a margin per *level*: ``key`` (a key posture), ``chord``
   :data:`PATH_SAMPLES` times per interval. First, with no forward kinematics
   and no samples, every column an interval provably keeps is *certified*:
   along the chord between its key
-  postures a column is at least ``L = (v_i + v_i+1 - travel) / 2`` (and at
-  least the walk's certified bound, :attr:`KeyCheck.lower`, when the walk kept
-  it: :data:`CHORD_BOUNDS`); the spline is within ``dev_j`` of the chord per
+  postures a column is at least ``L = (v_i + v_i+1 - travel) / 2``; the spline is within ``dev_j`` of the chord per
   joint at the same parameter (:func:`spline_deviation`: the Bernstein hull of
   spline minus chord, a true bound, not a sample maximum); and a posture
   ``dq`` away changes a column by at most ``lever . |dq|``. So ``L - lever .
@@ -120,11 +118,6 @@ EXACT_BELOW = 0.04
 CHORD_DEPTH = 3
 #: Further bisection levels of a chord below :data:`CHORD_DEPTH`, where it must be proven clear of contact.
 CHORD_CONTACT_DEPTH = 4
-#: Whether the walk's chord checks keep the bisection's certified lower bounds (:attr:`KeyCheck.lower`) for
-#: the path check. Off: the path check certifies from the travel bound between the key postures alone,
-#: which proves 95% of the columns the bisection's bounds do, and the bookkeeping cost the walk more
-#: (~4% of generation on the 60 s dance) than the columns it adds saved the path check.
-CHORD_BOUNDS = False
 #: Samples per key interval along the spline.
 PATH_SAMPLES = 16
 #: Bisection levels between adjacent spline samples (as chords).
@@ -418,15 +411,11 @@ class KeyCheck:
         proven: ``(m,)`` bool, the chord *into* each key posture (from the previous visit's last,
             or from the previous key posture) proven clear by travel bounds at every level
             (not only accepted at its last-level samples); entry 0 is False when there was none.
-        lower: ``(m, n_columns)`` metres, a certified lower bound of every column along the whole
-            chord into each key posture (:meth:`Clearance._segments`; ``-inf`` where there was
-            none); None: unknown (as all ``-inf``).
     """
 
     values: np.ndarray
     exact: np.ndarray
     proven: np.ndarray
-    lower: np.ndarray | None = None
 
 
 class _Table:
@@ -988,8 +977,8 @@ class Clearance:
 
     def _segments(self, t: _Table, items: np.ndarray, a: np.ndarray, b: np.ndarray, pa: np.ndarray,
                   pb: np.ndarray, level: str, point, n_items: int, travel_of=None, proof_from: int = 0,
-                  fail_at_end: bool = False, fail_fast: bool = False, mask: np.ndarray | None = None,
-                  bounds: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+                  fail_at_end: bool = False, fail_fast: bool = False,
+                  mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Bisect moves level by level: segment ``s`` of item ``items[s]`` runs from table row ``a[s]``
         (position ``pa[s]``) to ``b[s]`` (``pb[s]``, integer positions, ``pb - pa`` a power of 2);
         ``point(items, positions, (open (M, c), cidx (c,) or None: all columns)) -> (M,)`` table rows of
@@ -1005,26 +994,15 @@ class Clearance:
         found not clear ends the check (at least one item is then False; the others' answers are
         unfinished).
 
-        Returns ``(clear (n_items,), proven (n_items,), lower (n_items, n_columns))``: proven, every
-        segment proven at the margin; ``lower``, a **certified lower bound** of each checked column
-        along the whole item (metres): the least ``(v_a + v_b - travel) / 2`` over the segments the
-        column was closed on (by the travel bound at the margin, or at 0 on short segments). Sound:
-        at a point of a segment the column is at least ``v_a - T_a`` and at least ``v_b - T_b``
-        (``T_a``, ``T_b``: the travel bounds from either end, ``T_a + T_b <= travel``; ``v``: lower
-        bounds at the ends, hull distances or sphere/slab bounds), so at least their mean; the
-        segments a column was closed on cover the item. ``-inf`` for items not clear, columns not
-        checked, and columns of segments accepted at their ends only (no travel proof). Only with
-        ``bounds`` (else None: the bookkeeping costs ~10% of a bisection)."""
+        Returns ``(clear (n_items,), proven (n_items,))``: proven, every segment proven at the margin
+        (not only accepted at its ends). Sound: at a point of a segment a column is at least ``v_a - T_a``
+        and at least ``v_b - T_b`` (``T_a``, ``T_b``: the travel bounds from either end, ``T_a + T_b <=
+        travel``; ``v``: lower bounds at the ends, hull distances or sphere/slab bounds), so at least
+        ``(v_a + v_b - travel) / 2``."""
         m_all = self.margins[level]
         clear = np.ones(n_items, bool)
         proven = np.ones(n_items, bool)
-        lower = np.full((n_items, self.n_columns), np.inf) if bounds else None
-        if mask is None:
-            mask = np.ones((len(items), self.n_columns), bool)
-        else:
-            mask = np.asarray(mask, bool)
-            if bounds:
-                np.minimum.at(lower, items, np.where(mask, np.inf, -np.inf))
+        mask = np.ones((len(items), self.n_columns), bool) if mask is None else np.asarray(mask, bool)
         # The ends keep the margin (each row is checked once: the ends here, then each new middle for
         # the columns its segment left open).
         ends_ok = self._above(t, a, level, mask, fail_fast)
@@ -1032,7 +1010,7 @@ class Clearance:
             ends_ok &= self._above(t, b, level, mask, fail_fast)
         clear[items[~ends_ok]] = False
         if fail_fast and not clear.all():
-            return clear, proven & clear, lower
+            return clear, proven & clear
         # Columns still open somewhere: ``cidx``; ``mask`` and every array below hold only those (a column
         # closed for every segment never opens again: each level's mask is a subset of the last).
         cidx = np.arange(self.n_columns)
@@ -1069,21 +1047,12 @@ class Clearance:
                 open_ = np.where(short[:, None], at_zero, open_)
             keep = open_.any(axis=1) & clear[items]
             last = keep & (pb - pa <= 1)
-            if bounds:
-                # The columns closed here: their bound along this segment (open ones of a last segment:
-                # accepted, or failed, at the ends only).
-                closed = mask & ~open_
-                bnd = np.where(closed, 0.5 * (Va + Vb - travel), np.where(last[:, None] & open_, -np.inf, np.inf))
-                part = lower if full else lower[:, cidx]
-                np.minimum.at(part, items, bnd)
-                if not full:
-                    lower[:, cidx] = part
             if not keep.any():
                 break
             if fail_at_end:
                 clear[items[last]] = False
                 if fail_fast and last.any():
-                    return clear, proven & clear, lower
+                    return clear, proven & clear
             proven[items[last]] = False
             keep &= ~last & clear[items]
             if not keep.any():
@@ -1100,21 +1069,17 @@ class Clearance:
             mid = point(items, pm, (mask, cc))
             clear[items[~self._above(t, mid, level, mask, fail_fast, cc)]] = False
             if fail_fast and not clear.all():
-                return clear, proven & clear, lower
+                return clear, proven & clear
             items = cat((items, items))
             a, b = cat((a, mid)), cat((mid, b))
             pa, pb = cat((pa, pm)), cat((pm, pb))
             mask = cat((mask, mask))
-        if bounds:
-            lower[~clear] = -np.inf
-        return clear, proven & clear, lower
+        return clear, proven & clear
 
     def check_chords(self, t: _Table, a: np.ndarray, b: np.ndarray, level: str = "chord",
-                     depth: int = CHORD_DEPTH, fail_fast: bool = False,
-                     bounds: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """Straight moves between table rows ``a[i]`` and ``b[i]``: ``(clear, proven, lower)`` per move
-        (``lower`` ``(len(a), n_columns)``: each column's certified lower bound along the move from
-        the bisection, :meth:`_segments`; None without ``bounds``).
+                     depth: int = CHORD_DEPTH, fail_fast: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Straight moves between table rows ``a[i]`` and ``b[i]``: ``(clear, proven)`` per move
+        (:meth:`_segments`).
 
         ``depth`` levels of bisection at the margin; below them (segments of ``2**-depth`` of the move),
         a segment whose ends keep the margin must be proven clear of contact by the travel bound,
@@ -1153,8 +1118,7 @@ class Clearance:
 
         n = len(a)
         return self._segments(t, np.arange(n), a, b, np.zeros(n, np.int64), np.full(n, full, np.int64),
-                              level, point, n, proof_from=coarse, fail_at_end=True, fail_fast=fail_fast,
-                              bounds=bounds)
+                              level, point, n, proof_from=coarse, fail_at_end=True, fail_fast=fail_fast)
 
     def check_visit(self, q: np.ndarray, prev: tuple | None, key_level: str = "key") -> KeyCheck | None:
         """A visit's key postures ``q`` ``(m, n)``: every one above the ``key_level`` margins, every
@@ -1169,21 +1133,15 @@ class Clearance:
         if prev is not None:
             p = t.add(np.asarray(prev[0], float)[None], np.asarray(prev[1])[None], np.asarray(prev[2])[None])
             a, b = [int(p[0])] + a, [0] + b
-        lower = None
         if a:
-            clear, proven, lower = self.check_chords(t, np.array(a), np.array(b), fail_fast=True,
-                                                     bounds=CHORD_BOUNDS)
+            clear, proven = self.check_chords(t, np.array(a), np.array(b), fail_fast=True)
             if not clear.all():
                 return None
         else:
             proven = np.zeros(0, bool)
         into = np.zeros(len(q), bool)
         into[len(q) - len(proven):] = proven
-        bound = None
-        if lower is not None:
-            bound = np.full((len(q), self.n_columns), -np.inf)
-            bound[len(q) - len(lower):] = lower
-        return KeyCheck(values=t.V[keys].copy(), exact=t.E[keys].copy(), proven=into, lower=bound)
+        return KeyCheck(values=t.V[keys].copy(), exact=t.E[keys].copy(), proven=into)
 
     # --- compatibility: one posture, one chord -------------------------------
 
@@ -1206,13 +1164,11 @@ class Clearance:
         """``(m,)`` int, the key intervals ``i`` (from key frame ``i`` to ``i + 1``) along which the spline
         the timing stage plays through ``postures`` at ``times`` comes closer than the path margins
         (a pair's, or the balance margin); ``only``: check just these intervals. ``keys``: the key
-        postures' values and the chords' certified lower bounds (:class:`KeyCheck`), for all
-        ``postures``; None: measured, nothing certified.
+        postures' values (:class:`KeyCheck`), for all ``postures``; None: measured, nothing certified.
 
         **Certified columns** (no forward kinematics; proof in the module docs): along the chord
         between key postures ``i`` and ``i + 1`` each column is at least ``L_c = (v_i + v_i+1 -
-        travel_c) / 2`` (``v``: the keys' values in ``keys``; and at least :attr:`KeyCheck.lower`
-        where the walk kept its bisection's bounds). The spline differs from the chord at the same
+        travel_c) / 2`` (``v``: the keys' values in ``keys``). The spline differs from the chord at the same
         parameter by at most ``dev_j`` per joint (:func:`spline_deviation`, plus how far clipping to
         the limits moved the interval's end postures), and moving a posture by ``dq`` changes a column
         by at most ``lever[c] . |dq|``. So the spline keeps column ``c`` above ``L_c - lever[c] . dev``:
@@ -1233,20 +1189,13 @@ class Clearance:
         h = np.diff(times)
         idx = np.arange(len(h)) if only is None else np.unique(np.clip(np.asarray(only, np.int64), 0, len(h) - 1))
         t = _Table(self)
-        if keys is None:
-            rows = t.add(qc)
-            lower = None
-        else:
-            rows = t.add(qc, keys.values, keys.exact)
-            lower = None if keys.lower is None else np.asarray(keys.lower, float)[1:]
+        rows = t.add(qc) if keys is None else t.add(qc, keys.values, keys.exact)
         if keys is not None and len(idx):
             # Along the straight move between the (unclipped) key postures every column is at least
-            # (v_i + v_i+1 - travel) / 2 (the travel bound from either end), and at least what the walk's
-            # bisection certified; the clipped keys' chord is within the larger clip of its ends of it.
+            # (v_i + v_i+1 - travel) / 2 (the travel bound from either end); the clipped keys' chord is
+            # within the larger clip of its ends of it.
             v = np.asarray(keys.values, float)
             cert = 0.5 * (v[idx] + v[idx + 1] - np.abs(q[idx + 1] - q[idx]) @ self.levers.T)
-            if lower is not None:
-                cert = np.maximum(cert, lower[idx])
             moved = np.abs(qc - q)
             dev = spline_deviation(path, times[idx] - times[0], h[idx], qc[idx], qc[idx + 1])
             dev += np.maximum(moved[idx], moved[idx + 1])
@@ -1281,7 +1230,7 @@ class Clearance:
             return at(pb) - at(pa)
 
         n = len(hard)
-        clear, _, _ = self._segments(t, np.arange(n), rows[hard], rows[hard + 1], np.zeros(n, np.int64),
+        clear, _ = self._segments(t, np.arange(n), rows[hard], rows[hard + 1], np.zeros(n, np.int64),
                                      np.full(n, full, np.int64), "path", point, n, travel_of,
                                      mask=~done[~easy])
         return np.asarray(hard[~clear], dtype=np.int64)

@@ -928,12 +928,10 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
             q = np.insert(q, at, mid_q, axis=0)
             ids = np.insert(ids, at, ids[bad])
             measured = [clearance.measure(x) for x in mid_q]
-            # A half of a proven chord is proven: the chord into the new key frame inherits its chord's flag,
-            # and both halves its certified lower bounds (they are parts of it).
+            # A half of a proven chord is proven: the chord into the new key frame inherits its chord's flag.
             keys = KeyCheck(values=np.insert(keys.values, at, [m[0] for m in measured], axis=0),
                             exact=np.insert(keys.exact, at, [m[1] for m in measured], axis=0),
-                            proven=np.insert(keys.proven, at, keys.proven[at]),
-                            lower=None if keys.lower is None else np.insert(keys.lower, at, keys.lower[at], axis=0))
+                            proven=np.insert(keys.proven, at, keys.proven[at]))
             # The spline changes mostly next to the new key frames: check those intervals again.
             new_at = at + np.arange(len(at))
             only = (new_at[:, None] + np.arange(-PATH_RECHECK - 1, PATH_RECHECK + 1)[None, :]).ravel()
@@ -960,9 +958,7 @@ def _key_checks(clearance: Any, placements: Sequence) -> Any:
     accepted unchecked, its KeyCheck None, is measured now, nothing proven)."""
     from mscript.models.safety import KeyCheck
 
-    vals, exact, proven, lower = [], [], [], []
-    none = np.full(clearance.n_columns, -np.inf)
-    certified = False  # some chord kept its bisection's lower bounds (Clearance.check_visit)
+    vals, exact, proven = [], [], []
     for pl in placements:
         kc = pl[3]
         if kc is None:
@@ -971,15 +967,11 @@ def _key_checks(clearance: Any, placements: Sequence) -> Any:
                 vals.append(measured_v)
                 exact.append(measured_e)
                 proven.append(False)
-                lower.append(none)
         else:
             vals.extend(kc.values)
             exact.extend(kc.exact)
             proven.extend(kc.proven.tolist())
-            lower.extend(kc.lower if kc.lower is not None else [none] * len(kc.values))
-            certified |= kc.lower is not None
-    return KeyCheck(values=np.array(vals), exact=np.array(exact), proven=np.array(proven, bool),
-                    lower=np.array(lower) if certified else None)
+    return KeyCheck(values=np.array(vals), exact=np.array(exact), proven=np.array(proven, bool))
 
 
 def _repair_walk(model: StochasticModel, clearance: Any, init: tuple | None, visits: list, placements: list,
@@ -1022,7 +1014,7 @@ def _repair_walk(model: StochasticModel, clearance: Any, init: tuple | None, vis
         t = _Table(clearance)
         a = t.add(q0, v0, e0)
         b = t.add(q1, v1, e1)
-        return clearance.check_chords(t, a, b, bounds=False)[0]
+        return clearance.check_chords(t, a, b)[0]
 
     def from_init(q0: np.ndarray, v0: np.ndarray, e0: np.ndarray) -> bool:
         if init is None:
