@@ -1185,7 +1185,9 @@ class Clearance:
         if len(times) < 2:
             return np.zeros(0, dtype=np.int64)
         qc = np.clip(q, self.q_min, self.q_max)
-        path = QuinticPath(times - times[0], qc, self.q_min, self.q_max)
+        # The spline of a joint that holds still is that constant (exactly): only the others are splined.
+        mv = np.flatnonzero(np.ptp(qc, axis=0) > 0)
+        path = QuinticPath(times - times[0], qc[:, mv], self.q_min[mv], self.q_max[mv])
         h = np.diff(times)
         idx = np.arange(len(h)) if only is None else np.unique(np.clip(np.asarray(only, np.int64), 0, len(h) - 1))
         t = _Table(self)
@@ -1197,8 +1199,8 @@ class Clearance:
             v = np.asarray(keys.values, float)
             cert = 0.5 * (v[idx] + v[idx + 1] - np.abs(q[idx + 1] - q[idx]) @ self.levers.T)
             moved = np.abs(qc - q)
-            dev = spline_deviation(path, times[idx] - times[0], h[idx], qc[idx], qc[idx + 1])
-            dev += np.maximum(moved[idx], moved[idx + 1])
+            dev = np.maximum(moved[idx], moved[idx + 1])
+            dev[:, mv] += spline_deviation(path, times[idx] - times[0], h[idx], qc[idx][:, mv], qc[idx + 1][:, mv])
             done = cert - dev @ self.levers.T > self.margins["path"][None, :]          # (I, C)
         else:
             done = np.zeros((len(idx), self.n_columns), bool)
@@ -1208,7 +1210,8 @@ class Clearance:
             return np.zeros(0, dtype=np.int64)
         u = np.linspace(0.0, 1.0, PATH_SAMPLES + 1)
         s = times[hard, None] - times[0] + h[hard, None] * u[None, :]               # (H, S+1)
-        hv = np.asarray(path(s.ravel(), 0)).reshape(len(hard), len(u), -1)         # (H, S+1, n)
+        hv = np.broadcast_to(qc[0], (len(hard), len(u), qc.shape[1])).copy()         # (H, S+1, n)
+        hv[:, :, mv] = np.asarray(path(s.ravel(), 0)).reshape(len(hard), len(u), len(mv))
         sub = 2 ** PATH_SUBDEPTH
         full = PATH_SAMPLES * sub
 
