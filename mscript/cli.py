@@ -403,8 +403,24 @@ def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+#: Thread-count variables of the BLAS libraries numpy and scipy may load.
+BLAS_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _single_threaded_blas() -> None:
+    """Run BLAS on one thread unless the user chose otherwise (before numpy is loaded, when it can still
+    take effect). The pipeline's linear algebra is small matrices and long dot products, where extra
+    BLAS threads only spin: ``mscript run stdlib_motions/welcome.motion`` cost 1.1-1.2 s of CPU for
+    ~1.0 s of wall time with them, 0.8 s without, and retargeting the 63 s dance onto g1 2.2 s of CPU
+    for 1.2 s of wall time (3.7-4.5 s on a loaded machine) before its dot products left BLAS."""
+    if "numpy" not in sys.modules:
+        for name in BLAS_THREAD_VARIABLES:
+            os.environ.setdefault(name, "1")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
+    _single_threaded_blas()
     try:
         argv = list(sys.argv[1:] if argv is None else argv)
         selected = next((a for a in argv if not a.startswith("-")), "")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -111,3 +112,16 @@ def test_check_imports_nothing_heavy(tmp_path: Path) -> None:
             "print(rc, heavy)\n")
     r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert r.stdout.strip().endswith("0 []"), r.stdout + r.stderr
+
+
+def test_the_command_line_runs_blas_on_one_thread_unless_told_otherwise() -> None:
+    """``mscript`` sets the BLAS thread counts to 1 before numpy loads (extra threads only spin on the
+    pipeline's small matrices), and leaves a count the user set alone."""
+    code = ("import os, sys; import mscript.cli as c; c.main(['--version']); "
+            "import numpy; print(','.join(os.environ[v] for v in c.BLAS_THREAD_VARIABLES))")
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "1,1,1"
+    env["OPENBLAS_NUM_THREADS"] = "2"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "1,2,1"
