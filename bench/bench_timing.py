@@ -6,13 +6,15 @@ Per motion (a synthetic 60 s smooth walk at 30 Hz and as key frames every
 0.5 s; the bundled demos ``library/demos/*.bvh`` retargeted onto g1):
 
 * the timing stage's speed: motion duration / wall time of ``time_segment`` +
-  ``sample`` at 100 Hz, warm (imports excluded), default and fastest mode
-  (target >= 50x);
+  ``sample`` at 100 Hz, warm (imports excluded), the least of
+  ``SPEED_REPEATS`` runs, default and fastest mode (target >= 50x);
 * default mode: output duration vs demonstrated;
 * fastest mode vs the time-optimal duration for the same path and hard
-  velocity/acceleration limits, no jerk limit (target within 5%), on four
-  grids: toppra on the default grid, on the finer grid fastest mode plans on
-  (``refine_grid``), on toppra's own automatic grid, and mscript's
+  velocity/acceleration limits, no jerk limit (target within 5%), on five
+  grids: toppra on the default grid, on the finer grid ``refine_grid`` makes,
+  mscript's reachability pass (toppra's durations, tested) on that grid split
+  in ``FASTEST_SPLIT`` (the grid fastest mode plans on), toppra on its own
+  automatic grid, and mscript's
   reachability pass on the default grid split 32 times ("converged": the
   continuous optimum within ~0.3%, the lowest of the four); vs
   ``jerk_bound_duration`` on that converged grid (the same with the path's
@@ -24,16 +26,18 @@ Per motion (a synthetic 60 s smooth walk at 30 Hz and as key frames every
 * the largest distance from the output samples to the planned path (rad),
   measured geometrically (projection on a dense polyline of the path).
 
-Measured (docs/timing.md has the table; 2 cores under load, ~20-35 s;
-retargeting of Dec 13): fastest mode 1.021-1.090x the optimum on its refined
-grid on the demos (boxing 1.071, handshake 1.059, heart 1.083, infinity
-1.070, introduce 1.062, raise_left 1.090), 1.051-1.117x the converged
-optimum, 0.94-1.08x toppra's on the default grid; toppra on its own grid is
-0.6-2.1% above the converged optimum and fails on raise_left; the jerk bound
-alone is 1.007-1.049x the converged optimum; uniform / fastest 2.08-3.33x on
-the demos, 2.75x and 1.34x on the synthetic motions; default / demonstrated
+Measured (docs/timing.md has the table; 2 cores under load, ~3-5 min;
+13 Dec 13:45 UTC): fastest mode 1.004-1.073x the optimum on the refined grid
+on the demos (heart 1.070, infinity 1.058, raise_left 1.073 miss; before
+this round 1.021-1.090x, six misses), 1.022-1.088x the optimum on that grid
+split in two (the grid it plans on), 1.033-1.100x the converged optimum,
+0.92-1.06x toppra's on the default grid; toppra on its own grid is 0.6-2.1%
+above the converged optimum and fails on raise_left; the jerk bound alone
+is 1.007-1.049x the converged optimum; uniform / fastest 2.11-3.40x on the
+demos, 2.77x and 1.35x on the synthetic motions; default / demonstrated
 1.00-1.09x except boxing and the dances (1.37-1.62x, velocity and
-acceleration bound); every worst ratio <= 1; path deviation <= 3.6e-05 rad.
+acceleration bound); stage speed 65x (the 60 s synthetic path in fastest
+mode) and up; every worst ratio <= 1; path deviation <= 3.6e-05 rad.
 """
 
 from __future__ import annotations
@@ -53,8 +57,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mscript.robots import load_robot  # noqa: E402
 from mscript.timing import Limits, path_deviation, sample, time_segment, worst_ratios  # noqa: E402
-from mscript.timing.parameterize import (jerk_bound_duration, toppra_optimal_duration,  # noqa: E402
-                                         uniform_scaling_duration)
+from mscript.timing.parameterize import (FASTEST_SPLIT, jerk_bound_duration,  # noqa: E402
+                                         toppra_optimal_duration, uniform_scaling_duration)
 
 
 #: The converged reference: every grid interval split in this many (about 1 ms
@@ -80,11 +84,19 @@ def smooth_walk(g1, limits, T=60.0, hz=30.0, amp=0.5, seed=0):
     return np.clip(q, mid - half, mid + half), t
 
 
+#: The stage's wall time is the least of this many runs (the machine is shared:
+#: one run can take 3x another).
+SPEED_REPEATS = 3
+
+
 def timed(q, t, limits, fastest, name, rate):
-    t0 = time.perf_counter()
-    seg = time_segment(q, t, limits, fastest=fastest, label=name)
-    traj = sample([seg], limits, rate)
-    return seg, traj, time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(SPEED_REPEATS):  # the same input gives the same output: keep the last
+        t0 = time.perf_counter()
+        seg = time_segment(q, t, limits, fastest=fastest, label=name)
+        traj = sample([seg], limits, rate)
+        best = min(best, time.perf_counter() - t0)
+    return seg, traj, best
 
 
 def run(name, q, t, limits, rate=100.0):
@@ -100,6 +112,8 @@ def run(name, q, t, limits, rate=100.0):
         opt_r = toppra_optimal_duration(q, t, limits, refined=True)
     except Exception:  # noqa: BLE001
         opt_r = toppra_optimal_duration(q, t, limits, solver="own", refined=True)
+    # the grid fastest mode plans on: the refined grid split in FASTEST_SPLIT
+    opt_s = toppra_optimal_duration(q, t, limits, solver="own", refined=True, subdivide=FASTEST_SPLIT)
     try:
         opt_a = toppra_optimal_duration(q, t, limits, automatic_grid=True)
     except Exception:  # noqa: BLE001
@@ -117,7 +131,9 @@ def run(name, q, t, limits, rate=100.0):
     print(f"  default : {traj.duration:7.2f} s ({traj.duration / demo:.3f}x demonstrated), "
           f"{len(seg.slowdowns)} slow-downs; stage {wall:.3f} s = {traj.duration / wall:.0f}x faster than the motion")
     print(f"  fastest : {traj_f.duration:7.2f} s; optimal ({opt_by}) {opt:.2f} s -> {traj_f.duration / opt:.3f}x "
-          f"(on fastest mode's refined grid {opt_r:.2f} s -> {traj_f.duration / opt_r:.3f}x; "
+          f"(on the refined grid {opt_r:.2f} s -> {traj_f.duration / opt_r:.3f}x; "
+          f"on that grid split in {FASTEST_SPLIT}, which fastest mode plans on, {opt_s:.2f} s -> "
+          f"{traj_f.duration / opt_s:.3f}x; "
           f"on toppra's automatic grid {opt_a:.2f} s -> {traj_f.duration / opt_a:.3f}x; "
           f"converged {opt_c:.2f} s -> {traj_f.duration / opt_c:.3f}x); "
           f"jerk bound {jb:.2f} s ({jb / opt_c:.3f}x converged) -> {traj_f.duration / jb:.3f}x; "
@@ -128,6 +144,7 @@ def run(name, q, t, limits, rate=100.0):
     print(f"  largest distance from the path: {dev:.2e} / {dev_f:.2e} rad")
     return {"name": name, "speed": min(traj.duration / wall, traj_f.duration / wall_f),
             "default": traj.duration / demo, "opt": traj_f.duration / opt, "opt_r": traj_f.duration / opt_r,
+            "opt_s": traj_f.duration / opt_s,
             "opt_a_cell": (f"{traj_f.duration / opt_a:.3f}" if 0.5 < opt_a / opt_c < 2.0
                            else f"fails (toppra {opt_a:.1f} s)"),
             "opt_c": traj_f.duration / opt_c,
@@ -163,12 +180,14 @@ def main() -> None:
             except Exception as exc:  # noqa: BLE001 - benchmark: report and go on
                 print(f"\n{path.stem}: skipped ({exc})")
     print("\n| motion | stage speed | default / demonstrated | fastest / toppra optimal | same, refined grid "
-          "| same, toppra's grid | same, converged | fastest / jerk bound | jerk bound / converged "
+          f"| same, refined grid split in {FASTEST_SPLIT} | same, toppra's grid | same, converged "
+          "| fastest / jerk bound | jerk bound / converged "
           "| uniform / fastest | rounds | worst v / a / j | position | path deviation (rad) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         w = r["worst"]
         print(f"| {r['name']} | {r['speed']:.0f}x | {r['default']:.3f} | {r['opt']:.3f} | {r['opt_r']:.3f} | "
+              f"{r['opt_s']:.3f} | "
               f"{r['opt_a_cell']} | {r['opt_c']:.3f} | {r['jb']:.3f} | "
               f"{r['jb_opt']:.3f} | {r['uni']:.2f} | {r['rounds'][0]} / {r['rounds'][1]} | "
               f"{w['velocity']:.3f} / {w['acceleration']:.3f} / "

@@ -22,6 +22,22 @@ def shared_demos() -> Path:
     return DEMOS
 
 
+@pytest.fixture(scope="session")
+def g1():
+    """The Unitree G1 robot (:func:`mscript.robots.load_robot`), shared by the tests that only read it."""
+    from mscript.robots import load_robot
+
+    return load_robot("g1")
+
+
+@pytest.fixture(scope="session")
+def limits(g1):
+    """G1's timing limits (:meth:`mscript.timing.Limits.from_robot`)."""
+    from mscript.timing import Limits
+
+    return Limits.from_robot(g1)
+
+
 def language_md_scripts() -> list[tuple[str, str]]:
     """The example scripts of ``../shared/spec/LANGUAGE.md``: (name, text)."""
     import re

@@ -11,13 +11,7 @@ import pytest
 from mscript import check_text
 from mscript.compose import BuildContext, fill, flatten
 from mscript.retarget import Cache
-from mscript.robots import load_robot
 from mscript.semantics.lower import lower_script
-
-
-@pytest.fixture(scope="module")
-def g1():
-    return load_robot("g1")
 
 
 @pytest.fixture(scope="module")

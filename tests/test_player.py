@@ -7,22 +7,10 @@ import pytest
 
 from mscript.errors import MscriptError
 from mscript.player import Player
-from mscript.timing import Limits, sample, time_segment
+from mscript.timing import sample, time_segment
 from mscript.timing.sample import CHECK_RTOL
 
 RATE = 100.0
-
-
-@pytest.fixture(scope="module")
-def g1():
-    from mscript.robots import load_robot
-
-    return load_robot("g1")
-
-
-@pytest.fixture(scope="module")
-def limits(g1):
-    return Limits.from_robot(g1)
 
 
 def _traj(g1, limits, amplitude=0.6, seconds=2.0, rate=RATE):

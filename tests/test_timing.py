@@ -9,22 +9,11 @@ import numpy as np
 import pytest
 
 from mscript.errors import MscriptError, Span
-from mscript.robots import load_robot
 from mscript.timing import Limits, check_limits, path_deviation, sample, time_segment, transition, worst_ratios
 from mscript.timing.parameterize import (jerk_bound_duration, toppra_optimal_duration,
                                          uniform_scaling_duration)
 
 SPAN = Span("test.motion", 3, 5, 3, 12)
-
-
-@pytest.fixture(scope="module")
-def g1():
-    return load_robot("g1")
-
-
-@pytest.fixture(scope="module")
-def limits(g1):
-    return Limits.from_robot(g1)
 
 
 def smooth_walk(g1, limits, T=12.0, hz=30.0, amp=0.5, seed=0):
@@ -221,14 +210,17 @@ def test_demos_stay_on_path(g1, limits, name):
 def test_gentle_lowering_is_shorter_and_inside(g1, limits):
     # fastest mode lowers a failing window by half the factor each round
     # (more rounds): on heart shorter than full steps (2% with the retargeting
-    # of Dec 12, 0.7% with that of Dec 13), every 100 Hz sample still inside
+    # of Dec 12, 0.7% with that of Dec 13, 0.5% since failing samples lower
+    # only their own window), every 100 Hz sample still inside
     from pathlib import Path
 
     from mscript.demos import read_demo
     from mscript.retarget import retarget
-    from mscript.timing.parameterize import (ACCELERATION_SHARE, END_REFINEMENT, FASTEST_TEMPO_CAP,
-                                             MAX_GRID_STEP, VELOCITY_SHARE, _grid, _Path, smoothing_window)
-    from mscript.timing.pathtime import PathTimer, refine_grid
+    from mscript.timing.parameterize import (ACCELERATION_SHARE, END_REFINEMENT, FASTEST_ACCELERATION_SHARE,
+                                             FASTEST_SPLIT, FASTEST_TEMPO_CAP, FASTEST_VELOCITY_SHARE,
+                                             MAX_GRID_STEP, VELOCITY_SHARE, _grid, _Path, _subdivide,
+                                             smoothing_window)
+    from mscript.timing.pathtime import PathTimer, refine_grid, split_points
 
     folder = Path(__file__).resolve().parents[1] / "library" / "demos"
     jp = retarget(read_demo(folder / "heart.bvh"), g1)
@@ -238,16 +230,17 @@ def test_gentle_lowering_is_shorter_and_inside(g1, limits):
     cols = np.flatnonzero(np.ptp(q, axis=0) > 0)
     grid = refine_grid(path, _grid(s, MAX_GRID_STEP, END_REFINEMENT), cols, limits.v_max[cols] * VELOCITY_SHARE,
                        limits.a_max[cols] * ACCELERATION_SHARE, FASTEST_TEMPO_CAP)
+    grid = _subdivide(grid, FASTEST_SPLIT)  # the grid fastest mode plans on
     out = {}
     for gentle in (False, True):
-        timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, v_share=VELOCITY_SHARE,
-                          a_share=ACCELERATION_SHARE, sd_cap=FASTEST_TEMPO_CAP, window=smoothing_window(limits),
-                          cols=cols, gentle=gentle)
+        timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, v_share=FASTEST_VELOCITY_SHARE,
+                          a_share=FASTEST_ACCELERATION_SHARE, sd_cap=FASTEST_TEMPO_CAP, window=smoothing_window(limits),
+                          cols=cols, gentle=gentle, points=split_points(FASTEST_SPLIT))
         timer.refine(0.01)
         r, _ = timer.ratios_at(0.01, np.arange(timer.n_samples(0.01) + 1))
         assert r.max() <= 1.0
         out[gentle] = timer.timing.duration
-    assert out[True] <= 0.995 * out[False]
+    assert out[True] <= 0.997 * out[False]
     seg = time_segment(jp.q, jp.times, limits, fastest=True)
     assert seg.duration == out[True]
 

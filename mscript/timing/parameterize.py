@@ -38,7 +38,8 @@ import numpy as np
 
 from mscript.errors import Diagnostic, MscriptError, Span
 from mscript.timing.limits import Limits
-from mscript.timing.pathtime import PathTimer, QuinticPath, const_accel_times, reachability, refine_grid
+from mscript.timing.pathtime import (PathTimer, QuinticPath, const_accel_times, reachability, refine_grid,
+                                     split_points)
 from mscript.timing.trajectory import SourceInterval
 
 __all__ = [
@@ -58,6 +59,14 @@ __all__ = [
 #: stretches of the profile, a little headroom saves rounds of the loop.
 VELOCITY_SHARE = 0.997
 ACCELERATION_SHARE = 0.99
+
+#: The same in fastest mode: none. Its check-and-lower loop checks every sample
+#: (exact values and finite differences) against the hard limits anyway and
+#: lowers gently; without the margins the demos come out 0.1-0.4% shorter
+#: (heart 0.04% longer), for a few more rounds. (The refined grid is still
+#: estimated with the margins above, so it is the grid the references use.)
+FASTEST_VELOCITY_SHARE = 1.0
+FASTEST_ACCELERATION_SHARE = 1.0
 
 #: The averaging window is this times the longest ``a_max / j_max``: the time
 #: the jerk limit needs to swing the acceleration from one limit to the other.
@@ -80,6 +89,14 @@ END_REFINEMENT = 10
 #: stretch where nothing moves would otherwise take zero time and make the
 #: problem ill-conditioned (sd up to 1e8).
 FASTEST_TEMPO_CAP = 100.0
+
+#: In fastest mode every interval of the (refined) grid is split in this many
+#: equal pieces: the jerk caps at a grid point hold both intervals beside it,
+#: so a finer grid lets the profile follow the path's own jerk more closely
+#: (the demos 0.5-1.6% shorter, the 1.2 rad jump test 4%; the 60 s synthetic
+#: path, the slowest case, 1.2x the CPU). Splitting only the intervals where
+#: the path turns (a non-uniform grid) made the jump test 8% longer instead.
+FASTEST_SPLIT = 2
 
 #: A stretch is reported as slowed down when it needs this much more time
 #: than demonstrated (ratio), and at least :data:`SLOWDOWN_MIN_EXTRA` seconds.
@@ -525,9 +542,13 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
         if fastest if refine is None else refine:
             grid = refine_grid(path, grid, cols, limits.v_max[cols] * VELOCITY_SHARE,
                                limits.a_max[cols] * ACCELERATION_SHARE, sd_cap)
-        timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, v_share=VELOCITY_SHARE,
-                          a_share=ACCELERATION_SHARE, sd_cap=sd_cap, window=w, cols=cols, gentle=fastest,
-                          interior=not fastest)
+        if fastest:
+            grid = _subdivide(grid, FASTEST_SPLIT)
+        shares = (FASTEST_VELOCITY_SHARE, FASTEST_ACCELERATION_SHARE) if fastest else \
+            (VELOCITY_SHARE, ACCELERATION_SHARE)
+        timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, v_share=shares[0],
+                          a_share=shares[1], sd_cap=sd_cap, window=w, cols=cols, gentle=fastest,
+                          interior=not fastest, points=split_points(FASTEST_SPLIT) if fastest else None)
         timer.refine(1.0 / check_rate)
     except (ValueError, ArithmeticError, FloatingPointError) as exc:
         raise MscriptError(f"cannot time {what}: no jerk-limited timing found ({exc})"

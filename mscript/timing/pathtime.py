@@ -404,8 +404,19 @@ def reachability(grid, d1, d2, v_max, a_lim, sd_cap, u_cap, cache: dict | None =
     U = u_cap[:-1]
     finite_u = np.isfinite(U)
     Uf = np.where(finite_u, U, 1e300)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        xu = np.where(cache["kpos"], (W0 + U) / cache["absk"], np.inf).min(axis=0)
+    incremental = prev is not None and "X" in cache and "xu" in cache
+    if incremental:
+        # only the columns whose u cap changed (the rest as in the last call)
+        U_last = cache["U"]
+        cu = np.flatnonzero(U != U_last)
+        xu = cache["xu"].copy()
+        if len(cu):
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                xu[cu] = np.where(cache["kpos"][:, cu], (W0[:, cu] + U[cu]) / cache["absk"][:, cu],
+                                  np.inf).min(axis=0)
+    else:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            xu = np.where(cache["kpos"], (W0 + U) / cache["absk"], np.inf).min(axis=0)
     xmax = np.minimum(cache["xv"], sd_cap ** 2)
     xs = np.minimum(np.minimum(xmax[:-1], cache["xb"]), np.minimum(cache["xpair"], xu))
     xs = np.maximum(np.minimum(xs, cache["lim0"]), 0.0)
@@ -434,19 +445,27 @@ def reachability(grid, d1, d2, v_max, a_lim, sd_cap, u_cap, cache: dict | None =
     x = np.array(x)
     # the passes above use only the rows that bind somewhere on a sample of
     # their range; verify every row (and the u cap's), redo both passes
-    # exactly if one fails
+    # exactly if one fails. After a change, only the intervals whose ends or
+    # u cap changed: the others are the last call's, verified then.
     u = (x[1:] - x[:-1]) / two_ds
-    kx = K0 * x[:-1]
+    if incremental:
+        x_last = prev[1]
+        cv = np.flatnonzero((x[:-1] != x_last[:-1]) | (x[1:] != x_last[1:]) | (U != U_last))
+        Kv, Wfv, Wzv, uv, xv0, Uv, Ufv = (K0[:, cv], Wf0[:, cv], cache["Wz"][:, cv], u[cv], x[:-1][cv], U[cv],
+                                           Uf[cv])
+    else:
+        Kv, Wfv, Wzv, uv, xv0, Uv, Ufv = K0, Wf0, cache["Wz"], u, x[:-1], U, Uf
+    kx = Kv * xv0
     tol = np.abs(kx)
     tol += 1.0
-    tol += cache["Wz"]
+    tol += Wzv
     tol *= 1e-9
-    hi = kx + Wf0
+    hi = kx + Wfv
     hi += tol
-    lo = kx - Wf0
+    lo = kx - Wfv
     lo -= tol
-    tol_u = 1e-9 * (1.0 + np.where(finite_u, U, 0.0))
-    ok = bool(np.all(u <= hi) and np.all(u >= lo) and np.all(u <= Uf + tol_u) and np.all(u >= -Uf - tol_u))
+    tol_u = 1e-9 * (1.0 + np.where(np.isfinite(Uv), Uv, 0.0))
+    ok = bool(np.all(uv <= hi) and np.all(uv >= lo) and np.all(uv <= Ufv + tol_u) and np.all(uv >= -Ufv - tol_u))
     if not ok:
         inv = cache["inv"]
         slope_b = np.concatenate([cache["slope_b"].T, np.ones((N, 1))], axis=1)
@@ -457,6 +476,7 @@ def reachability(grid, d1, d2, v_max, a_lim, sd_cap, u_cap, cache: dict | None =
         x = _forward_exact(K, Wf, X, two_ds)
         Xa = X
     cache["X"] = Xa
+    cache["xu"], cache["U"] = xu, U
     return x
 
 
@@ -566,24 +586,39 @@ def _acceleration_rows(ds, d1, d2, a_lim):
         xb = np.where(tiny & (np.abs(beta) > 0), A / np.abs(beta), np.inf).min(axis=0)
         K = np.where(tiny, 0.0, -beta / np.where(tiny, 1.0, alpha))
         W = np.where(tiny, np.inf, A / np.abs(np.where(tiny, 1.0, alpha)))
-    # every unordered pair once: the pair bounds x by (w_a + w_b) / |k_a - k_b|
+    # every unordered pair once: the pair bounds x by (w_a + w_b) / |k_a - k_b|;
+    # row a against all the rows after it, on blocks of columns that stay in
+    # cache (contiguous slices, no gathers)
     R = K.shape[0]
-    ia, ib = np.triu_indices(R, 1)
     xpair = np.full(N, np.inf)
-    chunk = max(1, 50000 // max(len(ia), 1))  # blocks that stay in cache
-    for c0 in range(0, N, chunk):
-        kt = K[:, c0:c0 + chunk]
-        wt = W[:, c0:c0 + chunk]
-        dk = kt[ia]
-        dk -= kt[ib]
-        np.abs(dk, out=dk)
-        sw = wt[ia]
-        sw += wt[ib]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lim = np.where(dk > 1e-12, sw / dk, np.inf)
-        if len(lim):
-            xpair[c0:c0 + chunk] = lim.min(axis=0)
+    for c0 in range(0, N, _PAIR_COLUMNS):
+        Kc = K[:, c0:c0 + _PAIR_COLUMNS]
+        Wc = W[:, c0:c0 + _PAIR_COLUMNS]
+        n = Kc.shape[1]
+        dk = np.empty((R, n))
+        sw = np.empty((R, n))
+        lim = np.empty((R, n))
+        ok = np.empty((R, n), dtype=bool)
+        out = xpair[c0:c0 + _PAIR_COLUMNS]
+        for a in range(R - 1):
+            m = R - a - 1
+            d = dk[:m]
+            np.subtract(Kc[a], Kc[a + 1:], out=d)
+            np.abs(d, out=d)
+            sa = sw[:m]
+            np.add(Wc[a], Wc[a + 1:], out=sa)
+            la = lim[:m]
+            la.fill(np.inf)
+            oa = ok[:m]
+            np.greater(d, 1e-12, out=oa)
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                np.divide(sa, d, out=la, where=oa)
+            np.minimum(out, la.min(axis=0), out=out)
     return K, W, xb, xpair
+
+
+#: Columns (intervals) per block of the pair bounds in :func:`_acceleration_rows`.
+_PAIR_COLUMNS = 2048
 
 
 #: Sample points per interval's range on which the binding rows are found.
@@ -800,6 +835,17 @@ GENTLE_ROUNDS = 30
 #: velocity and the path's own jerk at all of them, acceleration inside.
 INTERIOR_POINTS = np.concatenate([[1e-9], np.arange(1, 8) / 8.0, [1 - 1e-9]])
 
+
+def split_points(split: int) -> np.ndarray:
+    """:data:`INTERIOR_POINTS` for a grid whose intervals were split evenly in
+    ``split`` (1, 2, 4 or 8): as many points per interval of the grid before
+    the split (the interior ones at ``j / (8 / split)``, and both ends)."""
+    n = 8 // int(split)
+    if n * int(split) != 8:
+        raise ValueError(f"split must be 1, 2, 4 or 8, got {split}")
+    return np.concatenate([[1e-9], np.arange(1, n) / float(n), [1 - 1e-9]])
+
+
 #: Default mode, before any check: rounds of lowering the caps at both ends of
 #: the intervals whose acceleration inside (between the grid points, where the
 #: passes do not hold it) goes over the limit, so that it would come down to
@@ -812,6 +858,13 @@ INTERIOR_POINTS = np.concatenate([[1e-9], np.arange(1, 8) / 8.0, [1 - 1e-9]])
 #: loop lowers less).
 INTERIOR_ROUNDS = 2
 INTERIOR_TARGET = 0.995
+
+#: Where a sample fails by its exact values (not a finite difference), lower
+#: only the reference under its own window ``[t - w, t]``, not a stencil's
+#: reach more on both sides (the last :data:`MAX_ROUNDS` / 2 rounds widen
+#: again, as before, so the loop still ends). Fastest mode on the demos:
+#: 0.2-0.9% shorter.
+PRECISE_WINDOWS = True
 
 #: Samples either side of a changed stretch that a local re-check includes
 #: (the finite-difference stencils reach three samples).
@@ -839,10 +892,15 @@ class PathTimer:
             inside a grid interval goes over the limit (:data:`INTERIOR_ROUNDS`;
             default mode: fewer rounds of the loop; in fastest mode, with
             ``gentle``, it makes the timing longer).
+        points: where in each grid interval (fractions, increasing, the ends
+            included) the caps look at the path (default
+            :data:`INTERIOR_POINTS`; a grid split evenly in ``k`` can take
+            ``k`` times fewer, :func:`split_points`).
     """
 
     def __init__(self, path: QuinticPath, grid, v_max, a_max, j_max, *, v_share: float, a_share: float,
-                 sd_cap: float, window: float, cols=None, gentle: bool = False, interior: bool = False):
+                 sd_cap: float, window: float, cols=None, gentle: bool = False, interior: bool = False,
+                 points: np.ndarray | None = None):
         self.path = path
         self.gentle = bool(gentle)
         self.grid = np.asarray(grid, float)
@@ -863,7 +921,7 @@ class PathTimer:
         # points, so caps at both ends hold the velocity on the whole interval)
         g0, g1 = self.grid[:-1], self.grid[1:]
         N = len(g0)
-        f = INTERIOR_POINTS
+        f = INTERIOR_POINTS if points is None else np.asarray(points, dtype=np.float64)
         sq = (g0[None, :] + f[:, None] * (g1 - g0)[None, :]).ravel()  # (len(f) * N,), point-major
         _, p1, p2, p3 = path.states_t(sq, cols, position=False)  # (k, len(f) * N)
         iv, ia, ij = (1.0 / x[:, None] for x in (self.v_max, self.a_max, self.j_max))
@@ -1022,12 +1080,15 @@ class PathTimer:
         """Index of the last sample at ``dt`` (the first at or after the end)."""
         return int(math.ceil(self.timing.duration / dt - 1e-9))
 
-    def ratios_at(self, dt: float, idx: np.ndarray):
+    def ratios_at(self, dt: float, idx: np.ndarray, exact: bool = False):
         """Worst ratios of the samples ``idx * dt`` (sorted indices): their exact
         velocity, acceleration and jerk and the finite differences among
         consecutive ones, as :func:`mscript.timing.check_limits` sees them,
-        each attributed to a sample of its stencil. Returns ``((3, m),
-        (q, qd, qdd))`` (the states of the moving joints, ``(len(cols), m)``)."""
+        each attributed to a sample of its stencil (samples ``k - 1 .. k + 2``
+        at most are attributed to ``k``). Returns ``((3, m), (q, qd, qdd))``
+        (the states of the moving joints, ``(len(cols), m)``); with ``exact``,
+        ``((3, m), (q, qd, qdd), (3, m))``, the last the ratios of the exact
+        values alone (without the finite differences)."""
         times = idx * dt
         q, qd, qdd, qddd = self.analytic(times)
         iv, ia, ij = (1.0 / x[:, None] for x in (self.v_max, self.a_max, self.j_max))
@@ -1042,8 +1103,9 @@ class PathTimer:
         r[2] = worst(qddd, ij)
         r[0] = worst(np.abs(qd, out=qddd), iv)  # qddd's buffer reused
         r[1] = worst(np.abs(qdd, out=qddd), ia)
+        r_exact = r.copy() if exact else None
         if m < 2:
-            return r, (q, qd, qdd)
+            return (r, (q, qd, qdd), r_exact) if exact else (r, (q, qd, qdd))
         gap = np.diff(idx)
         whole = bool(np.all(gap == 1))
 
@@ -1064,7 +1126,7 @@ class PathTimer:
                 ok3 = None if whole else (gap[:-2] == 1) & (gap[1:-1] == 1) & (gap[2:] == 1)
                 at_least(2, 1, 2, worst(d2q[:, 1:] - d2q[:, :-1], ij / dt ** 3), ok3)
             at_least(1, 1, 1, worst(d2q, ia / dt ** 2), ok2)
-        return r, (q, qd, qdd)
+        return (r, (q, qd, qdd), r_exact) if exact else (r, (q, qd, qdd))
 
     def sampled(self, dt: float):
         """``(times, (q, qd, qdd))`` of every joint at ``k * dt`` once
@@ -1078,10 +1140,21 @@ class PathTimer:
     # -- lowering
 
     def lower(self, times, ratios, pad: float, detect: float = HARD_TARGET,
-              target: float = CHECK_TARGET, power: float = 1.0, step: float = LOWER_STEP) -> bool:
+              target: float = CHECK_TARGET, power: float = 1.0, step: float = LOWER_STEP,
+              exact=None) -> bool:
         """Lower the bounds on the grid points under the windows of the samples
         above ``detect``, towards ``target`` (``power`` of the factor that
-        would get there, at least ``step``); False if none is."""
+        would get there, at least ``step``); False if none is.
+
+        A sample at ``t`` depends on the reference over ``[t - w, t]``. Without
+        ``exact``, every failing sample's window is widened by ``pad`` on both
+        sides (the finite-difference stencils). With ``exact`` (``(3, m)``, the
+        ratios of the exact values alone, :meth:`ratios_at`), only a sample that
+        fails by a finite difference (a ratio above ``detect`` that its exact
+        value is not) gets the stencil's reach, ``pad / 2`` before and ``pad``
+        after (stencils span samples ``k - 1 .. k + 2`` at ``pad = 2 dt``); one
+        that fails by its exact values gets ``[t - w, t]`` alone (see
+        :data:`PRECISE_WINDOWS`)."""
         bad = ratios > detect
         cols = np.flatnonzero(bad.any(axis=0))
         if len(cols) == 0:
@@ -1092,8 +1165,14 @@ class PathTimer:
         u_pt = np.abs(np.concatenate([u, [0.0]]))
         u_pt = np.maximum(u_pt, np.abs(np.concatenate([[0.0], u])))
         tt = times[cols]
-        i0 = np.clip(np.searchsorted(tg, tt - self.w - pad, side="left") - 1, 0, n1 - 1)
-        i1 = np.clip(np.searchsorted(tg, tt + pad, side="right"), 0, n1 - 1)
+        if exact is None:
+            before = after = pad
+        else:
+            by_fd = (bad[:, cols] & (exact[:, cols] <= detect)).any(axis=0)
+            before = np.where(by_fd, 0.5 * pad, 0.0)
+            after = np.where(by_fd, pad, 0.0)
+        i0 = np.clip(np.searchsorted(tg, tt - self.w - before, side="left") - 1, 0, n1 - 1)
+        i1 = np.clip(np.searchsorted(tg, tt + after, side="right"), 0, n1 - 1)
         rv, ra, rj = np.maximum(ratios[:, cols], 1e-300)
         fv = np.where(rv > detect, np.minimum(step, target / rv), 1.0)
         fa = np.where(ra > detect, np.minimum(step, target / ra), 1.0)
@@ -1156,10 +1235,12 @@ class PathTimer:
             full = idx is None
             if full:
                 idx = np.arange(self.n_samples(dt) + 1)
-            r, states = self.ratios_at(dt, idx)
+            r, states, r_exact = self.ratios_at(dt, idx, exact=True)
             gentle = self.rounds - r0 < gentle_rounds
             step = (GENTLE_POWER, GENTLE_STEP) if gentle else (1.0, LOWER_STEP)
-            if not self.lower(idx * dt, r, 2 * dt, power=step[0], step=step[1]):
+            precise = PRECISE_WINDOWS and self.rounds - r0 < MAX_ROUNDS // 2 + gentle_rounds
+            if not self.lower(idx * dt, r, 2 * dt, power=step[0], step=step[1],
+                              exact=r_exact if precise else None):
                 if full:
                     self._verified = (dt, self.timing, idx * dt, states)
                     return
