@@ -62,6 +62,14 @@ guide and guide_proud of G1 and guide_proud of Talos), and against "ref+all" our
 mean and p95 on all 14 (mean x0.68-1.02, p95 x0.54-1.08). The elbow misses on Talos (guide
 10.5, raise-up-both 10.2, wave-both 13.9 deg) are the reference's own (10.5, 9.9, 13.9):
 the profile's narrowed lift limit (0.17 rad, keeps the hands off the thighs).
+
+The speed pass after retarget-7 (2026-12-13, docs/retargeting.md "Speed, after retarget-7"):
+the same algorithm with less work per QP iteration, fewer iterations and cheaper
+linearizations; every figure of this script's tables the same as before (one /vdt 0.998 ->
+0.999). CPU time of the G1 dance solve (OMP_NUM_THREADS=1, min of 5, interleaved) ~1.25 s
+-> ~0.96-0.98 s (~65x real time); 300x is not met. Without OMP_NUM_THREADS=1 (the command
+line's default) it had cost 2.4-4.5 s of CPU time (OpenBLAS threads spinning around the QP's
+long dot products), now the same as with it.
 """
 
 from __future__ import annotations

@@ -45,6 +45,17 @@ __all__ = ["bounded_qp", "best_bounded_path", "bounded_windows", "clamp_forward"
 #: The QP's step bound is ``step * (1 - MARGIN)``: a safety margin against round-off.
 MARGIN = 1e-9
 
+#: The interior-point iterations also stop (complementarity and primal residual within the
+#: tolerance) once a step moves no joint by more than this (rad): late in the iterations the
+#: Newton matrix is too ill-conditioned for the dual residual to fall much further, and the
+#: steps only shrink (1e-5 .. 1e-9 rad on the dance's QPs).
+STEP_TOL = 1e-6
+
+#: Initial interior-point multipliers (all equal). 0.1 rather than 1: 8-15% fewer iterations
+#: on the benchmark clips (G1 dance, punch, kick, bow, wave, raise; Talos punch, wave, guide;
+#: Talos dance +1%).
+Z0 = 0.1
+
 #: Frames a window around a too-fast step starts with on each side.
 WINDOW = 6
 
@@ -76,6 +87,13 @@ def clamp_zero_phase(x: np.ndarray, lower, upper, step: np.ndarray) -> np.ndarra
     f = clamp_forward(x, lower, upper, step)
     b = clamp_forward(x[::-1], lower, upper, step[::-1])[::-1]
     return 0.5 * (f + b)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    """``a . b`` of two long vectors without BLAS: OpenBLAS multithreads ``ddot`` on vectors
+    this long, and without ``OMP_NUM_THREADS=1`` its idle threads then spin between the
+    calls (the G1 dance cost 3.7-4.5 s of CPU time instead of 1.0 s on the 2-core machine)."""
+    return float(np.einsum("i,i->", a, b))
 
 
 def _max_step(s: np.ndarray, ds: np.ndarray) -> float:
@@ -145,7 +163,8 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
         na = len(act)
         A_act = np.ascontiguousarray(A[act])
         AT_act = np.ascontiguousarray(A_act.transpose(0, 2, 1))
-        parts.append(np.asarray(b, dtype=float).ravel())
+        # only those frames' rows get slacks (the others are inert: 0 <= b)
+        parts.append(np.asarray(b, dtype=float)[act].ravel())
     h = np.concatenate(parts)
     M = h.size
     o_q = 2 * P
@@ -160,11 +179,8 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
         oq = out[o_q:o_a].reshape(2, n, k)
         oq[0] = v
         np.negative(v, out=oq[1])
-        if rows is not None:
-            oa = out[o_a:].reshape(n, mr)
-            oa[:] = 0.0
-            if na:
-                oa[act] = np.matmul(A_act, v[act][:, :, None])[:, :, 0]
+        if na:
+            out[o_a:].reshape(na, mr)[:] = np.matmul(A_act, v[act][:, :, None])[:, :, 0]
         return out
 
     def GT(t: np.ndarray) -> np.ndarray:
@@ -176,13 +192,13 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
         out[1:] += w
         out[:-1] -= w
         if na:
-            out[act] += np.matmul(AT_act, t[o_a:].reshape(n, mr)[act][:, :, None])[:, :, 0]
+            out[act] += np.matmul(AT_act, t[o_a:].reshape(na, mr)[:, :, None])[:, :, 0]
         return out
 
     d = np.clip(y, lower, upper) - y
     scale = 0.1 * max(float(np.max(step)) if step.size else 0.1, 1e-9)
     s = np.maximum(h - G(d), scale)
-    z = np.ones(M)
+    z = np.full(M, Z0)
     if diag:
         Hd = H
         hmul = lambda v: Hd * v  # noqa: E731
@@ -205,20 +221,24 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
             bv[0] += s_diag
             base[k] = s_off1.reshape(N)
             base[2 * k].reshape(n, k)[:-2] = w
+        # LAPACK's layout (column-major): no copy in each call
+        base = np.asfortranarray(base)
         hmul = lambda v: _dsbmv(bw, 1.0, base, v.reshape(N), lower=1).reshape(n, k)  # noqa: E731
         if na:
             # the rows' (k, k) blocks sum_m wa_m a_m a_m^T, lower band entries (offset o, column j)
             po, pj = np.array([(o, j) for o in range(k) for j in range(k - o)]).T
             AA = A_act[:, :, pj + po] * A_act[:, :, pj]     # (na, m, pairs)
             AAT = np.ascontiguousarray(AA.transpose(0, 2, 1))
-            nd = k                                           # the first k pairs are the diagonal
+            # flat positions in the band storage of each active frame's pairs
+            band_at = ((act[:, None] * k + pj[None, :]) * (bw + 1) + po[None, :]).ravel()
+    moved = np.inf
     for _ in range(max_iter):
         rd = hmul(d) - g + GT(z)
         rp = G(d)
         rp += s
         rp -= h
-        mu = np.dot(s, z) / M
-        if mu < tol * 1e-2 and np.abs(rp).max() < tol and np.abs(rd).max() < tol:
+        mu = _dot(s, z) / M
+        if mu < tol * 1e-2 and np.abs(rp).max() < tol and (moved < STEP_TOL or np.abs(rd).max() < tol):
             break
         wv = z / s
         wp = wv[:o_q].reshape(2, n - 1, k)
@@ -236,14 +256,12 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
                 break
             solve = lambda r: dpttrs(fd, fe, r.T.reshape(N))[0].reshape(k, n).T  # noqa: E731
         else:
-            ab = base.copy()
-            if na:
-                band = np.matmul(AAT, wv[o_a:].reshape(n, mr)[act][:, :, None])[:, :, 0]   # (na, pairs)
-                dia[act] += band[:, :nd]
-                abv = ab[:k].reshape(k, n, k)
-                abv[po[None, nd:], act[:, None], pj[None, nd:]] += band[:, nd:]
+            ab = base.copy(order="F")
             ab[0] += dia.reshape(N)
-            ab[k].reshape(n, k)[:-1] -= a
+            ab[k, : N - k] -= a.reshape(-1)
+            if na:
+                band = np.matmul(AAT, wv[o_a:].reshape(na, mr)[:, :, None])[:, :, 0]   # (na, pairs)
+                ab.T.reshape(-1)[band_at] += band.ravel()
             L, info = _dpbtrf(ab, lower=1, overwrite_ab=1)
             if info != 0:
                 break
@@ -268,7 +286,7 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
         _, ds, dz = newton(sz)
         ap = _max_step(s, ds)
         ad = _max_step(z, dz)
-        mu_aff = np.dot(s + ap * ds, z + ad * dz) / M
+        mu_aff = _dot(s + ap * ds, z + ad * dz) / M
         sm = (mu_aff / mu) ** 3 * mu
         ds *= dz
         ds += sz
@@ -277,9 +295,11 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
         ap = min(1.0, 0.995 * _max_step(s, ds))
         ad = min(1.0, 0.995 * _max_step(z, dz))
         # (one dot product is finite only if ds and dz are; ds includes G dx)
-        if not (np.isfinite(ap) and np.isfinite(ad) and np.isfinite(np.dot(ds, dz))):
+        if not (np.isfinite(ap) and np.isfinite(ad) and np.isfinite(_dot(ds, dz))):
             break                                            # numerical breakdown: keep the last iterate
-        d = d + ap * dx
+        dx *= ap
+        d = d + dx
+        moved = np.abs(dx).max()
         ds *= ap
         s += ds
         dz *= ad

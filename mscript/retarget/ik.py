@@ -209,7 +209,8 @@ class ArmProblem:
 
     def augmented(self, q: np.ndarray, wrist: np.ndarray, elbow_point: np.ndarray, weight: float,
                   vol_a: np.ndarray | None = None, vol_b: np.ndarray | None = None,
-                  force: np.ndarray | None = None, within: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                  force: np.ndarray | None = None, within: float = 0.0,
+                  segments: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`residual_and_jacobian` plus one keep-out row per control point:
         ``(n_rows,)``, ``(n_rows, k)``.
 
@@ -220,7 +221,8 @@ class ArmProblem:
         is negative: the bounded path's Gauss-Newton rounds keep a row once it was
         needed, so that it does not switch on and off from round to round); ``within``:
         rows also for points less than that many metres outside the margin (a linearization
-        for the bounded path must see the volume a point rests against).
+        for the bounded path must see the volume a point rests against). ``segments``:
+        :meth:`segments` of ``vol_a``, ``vol_b``, when the caller has them.
         """
         m, d = self.model, self.data
         pin.computeJointJacobians(m, d, q)
@@ -237,12 +239,7 @@ class ArmProblem:
         J[3:6] = gFJ(m, d, fe, LWA)[:3] * we
         cps = self.cp_frames
         if cps:
-            if vol_a is None and vol_b is None:
-                va, ab, den = self._segments
-            else:
-                va = self.vol_a if vol_a is None else vol_a
-                ab = (self.vol_b if vol_b is None else vol_b) - va
-                den = np.maximum((ab * ab).sum(axis=1), 1e-18)
+            va, ab, den = self.segments(vol_a, vol_b) if segments is None else segments
             pts = np.array([uf(m, d, f).translation for f in cps])
             # nearest point of every segment to every control point, (P, V)
             ap = pts[:, None, :] - va
@@ -262,6 +259,16 @@ class ArmProblem:
                     J[6 + i] = wk * (nrm @ gFJ(m, d, cps[i], LWA)[:3])
         return r, J
 
+    def segments(self, vol_a: np.ndarray | None = None,
+                 vol_b: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Keep-out segments ``(V, 3)`` from ``vol_a`` to ``vol_b`` (None: the standing ones):
+        start points, segment vectors and ``(V,)`` squared lengths (at least 1e-18)."""
+        if vol_a is None and vol_b is None:
+            return self._segments
+        va = self.vol_a if vol_a is None else vol_a
+        ab = (self.vol_b if vol_b is None else vol_b) - va
+        return va, ab, np.maximum((ab * ab).sum(axis=1), 1e-18)
+
     @functools.cached_property
     def _segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The standing volumes' start points, segment vectors and squared lengths."""
@@ -271,6 +278,11 @@ class ArmProblem:
     @functools.cached_property
     def _cp_offset(self) -> np.ndarray:
         return self.cp_radius + self.margin
+
+    @functools.cached_property
+    def _cp_vol_offset(self) -> np.ndarray:
+        """``(P, V)`` what a centre-to-segment distance loses to the radii and the margin."""
+        return self.vol_radius[None, :] + self._cp_offset[:, None]
 
     @functools.cached_property
     def _cp_range(self) -> np.ndarray:
@@ -422,20 +434,25 @@ def keepout_volumes(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray
         vj[v] = joints.index(int(fr.parentJoint))
     n = len(q)
     js = [root, *joints]
-    R = np.empty((n, len(js), 3, 3))
-    t = np.empty((n, len(js), 3))
-    key = q[:, other]
-    qi = std.copy()
-    oMi = data.oMi
-    for i in range(n):
-        if i and np.array_equal(key[i], key[i - 1]):
-            R[i], t[i] = R[i - 1], t[i - 1]
-            continue
-        qi[other] = key[i]
-        pin.forwardKinematics(model, data, qi)
-        for c, j in enumerate(js):
-            M = oMi[j]
-            R[i, c], t[i, c] = M.rotation, M.translation
+    qf = np.where(other, q, std)                                      # arm joints at standing
+    placed = _joint_placements(model, qf, js)
+    if placed is not None:
+        R, t = placed
+    else:                                                             # a joint type the arrays lack
+        R = np.empty((n, len(js), 3, 3))
+        t = np.empty((n, len(js), 3))
+        key = q[:, other]
+        qi = std.copy()
+        oMi = data.oMi
+        for i in range(n):
+            if i and np.array_equal(key[i], key[i - 1]):
+                R[i], t[i] = R[i - 1], t[i - 1]
+                continue
+            qi[other] = key[i]
+            pin.forwardKinematics(model, data, qi)
+            for c, j in enumerate(js):
+                M = oMi[j]
+                R[i, c], t[i, c] = M.rotation, M.translation
     # T0 T_root^-1 T_j, vectorized over frames
     Rr, tr = R[:, 0], t[:, 0]
     Rrel = np.einsum("ij,nkj->nik", T0.rotation, Rr)                   # R0 Rr^T
@@ -445,6 +462,43 @@ def keepout_volumes(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray
     a = np.einsum("nvij,vj->nvi", Rv, local_a) + tv
     b = np.einsum("nvij,vj->nvi", Rv, local_b) + tv
     return a, b
+
+
+_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
+
+
+def _joint_placements(model: pin.Model, q: np.ndarray, joints: Sequence[int]) -> tuple[np.ndarray, np.ndarray] | None:
+    """World rotations ``(n, J, 3, 3)`` and origins ``(n, J, 3)`` of ``joints`` for ``(n, nq)``
+    configurations ``q``: :func:`pinocchio.forwardKinematics`, vectorized over the
+    configurations (the joints' ancestors must be 1-DoF revolute joints; otherwise None)."""
+    need: set[int] = set()
+    for j in joints:
+        while j > 0:
+            need.add(int(j))
+            j = int(model.parents[j])
+    n = len(q)
+    R: dict[int, np.ndarray] = {0: np.broadcast_to(np.eye(3), (n, 3, 3))}
+    P: dict[int, np.ndarray] = {0: np.zeros((n, 3))}
+    for j in sorted(need):                                           # parents come first
+        jm = model.joints[j]
+        kind = jm.shortname()
+        if kind in _AXES:
+            a = np.array(_AXES[kind])
+        elif kind == "JointModelRevoluteUnaligned":
+            a = np.asarray(jm.extract().axis, dtype=float)
+        else:
+            return None
+        if jm.nq != 1:
+            return None
+        M = model.jointPlacements[j]
+        pj = int(model.parents[j])
+        K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+        r0 = M.rotation
+        x = q[:, jm.idx_q]
+        local = r0 + np.sin(x)[:, None, None] * (r0 @ K) + (1.0 - np.cos(x))[:, None, None] * (r0 @ K @ K)
+        R[j] = R[pj] @ local
+        P[j] = P[pj] + R[pj] @ M.translation
+    return (np.stack([R[int(j)] for j in joints], axis=1), np.stack([P[int(j)] for j in joints], axis=1))
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -469,14 +523,15 @@ def _polish(problem: ArmProblem, q: np.ndarray, wrist: np.ndarray, elbow_point: 
     lam = options.damping
     w = options.elbow_weight
     aug = problem.augmented
-    r, J = aug(q, wrist, elbow_point, w, vol_a, vol_b)
+    seg = problem.segments(vol_a, vol_b) if problem.cp_frames else None
+    r, J = aug(q, wrist, elbow_point, w, vol_a, vol_b, segments=seg)
     cost = float(r @ r)
     eye = np.eye(len(q))
     dot = np.dot
     for _ in range(iterations):
         Jt = J.T
-        cand = (q + _spd_solve(dot(Jt, J) + lam * eye, dot(Jt, r))).clip(lo, hi)
-        r2, J2 = aug(cand, wrist, elbow_point, w, vol_a, vol_b)
+        cand = np.minimum(np.maximum(q + _spd_solve(dot(Jt, J) + lam * eye, dot(Jt, r)), lo), hi)
+        r2, J2 = aug(cand, wrist, elbow_point, w, vol_a, vol_b, segments=seg)
         c2 = float(r2 @ r2)
         if c2 < cost:
             done = cost - c2 < 1e-10
@@ -616,37 +671,78 @@ class _Chain:
     def kinematics(self, q: np.ndarray, jacobians: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """``(m, F, 3)`` frame positions (base frame, m) for ``(m, k)`` angles ``q`` and,
         with ``jacobians``, ``(m, F, 3, k)`` their linear Jacobians (LOCAL_WORLD_ALIGNED)."""
+        pos, W, O = self.placements(q)
+        if not jacobians:
+            return pos, None
+        return pos, self.jacobians(W, O, pos, np.arange(len(self.frame_joint)))
+
+    def placements(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(m, F, 3)`` frame positions for ``(m, k)`` angles ``q``, and the joints' world axes
+        and origins ``(3, m, k)`` each (coordinate first), for :meth:`jacobians`."""
         m, k = q.shape
         R = np.empty((k + 1, m, 3, 3))
         P = np.empty((k + 1, m, 3))
-        W = np.zeros((k + 1, m, 3))
+        W = np.empty((k + 1, m, 3))
         R[0] = np.eye(3)
         P[0] = 0.0
+        W[0] = 0.0
         c, s = np.cos(q), np.sin(q)
+        c = 1.0 - c
+        consts = self._consts
         for j in range(1, k + 1):
             pj = self.parent[j]
-            Rp = R[pj] @ self.rot0[j]
-            P[j] = P[pj] + R[pj] @ self.pos0[j]
+            rot0, rk, rkk, pa = consts[j]
+            # R_j = R_p rot0 (I + s K + (1 - c) K^2); its origin and axis from R_p
+            local = rot0 + s[:, j - 1, None, None] * rk + c[:, j - 1, None, None] * rkk
+            np.matmul(R[pj], local, out=R[j])
+            both = R[pj] @ pa                                            # (m, 3, 2)
+            np.add(P[pj], both[:, :, 0], out=P[j])
+            W[j] = both[:, :, 1]
+        pos = np.empty((m, len(self.frame_joint), 3))
+        for j, fs, fp in self._frames_by_joint:                          # frames on joint j at once
+            pos[:, fs] = (P[j][:, :, None] + R[j] @ fp).transpose(0, 2, 1)
+        return pos, np.ascontiguousarray(W[1:].transpose(2, 1, 0)), np.ascontiguousarray(P[1:].transpose(2, 1, 0))
+
+    def jacobians(self, W: np.ndarray, O: np.ndarray, pos: np.ndarray, which: np.ndarray) -> np.ndarray:
+        """``(m, len(which), 3, k)`` linear Jacobians of frames ``which`` from :meth:`placements`'
+        output (``W``, ``O`` ``(3, m, k)``, ``pos`` ``(m, F, 3)``; any subset of its ``m`` rows)."""
+        m = pos.shape[0]
+        k = W.shape[2]
+        # column i of frame f: w_i x (p_f - o_i) where joint i supports f; one coordinate at a
+        # time (contiguous (m, F, k) arrays)
+        Wc = W[:, :, None, :]                                            # (3, m, 1, k)
+        Oc = O[:, :, None, :]
+        pc = np.ascontiguousarray(pos[:, which].transpose(2, 0, 1))[:, :, :, None]   # (3, m, F', 1)
+        rel = [pc[i] - Oc[i] for i in range(3)]                          # (m, F', k) each
+        cols = np.empty((m, len(which), 3, k))                            # (m, F', 3, k)
+        for i in range(3):
+            a, b = (i + 1) % 3, (i + 2) % 3
+            np.subtract(Wc[a] * rel[b], Wc[b] * rel[a], out=cols[:, :, i])
+        sup = self.supports[which, 1:]
+        for f in np.flatnonzero(~sup.all(axis=1)):
+            cols[:, f][..., ~sup[f]] = 0.0
+        return cols
+
+    @functools.cached_property
+    def _frames_by_joint(self) -> list:
+        """``(joint, frame indices, (3, n) their positions in the joint)`` per joint with frames."""
+        out = []
+        for j in np.unique(self.frame_joint):
+            fs = np.flatnonzero(self.frame_joint == j)
+            out.append((int(j), fs, np.ascontiguousarray(self.frame_pos[fs].T)))
+        return out
+
+    @functools.cached_property
+    def _consts(self) -> list:
+        """Per joint ``rot0``, ``rot0 K``, ``rot0 K^2`` (``K``: the axis' cross-product matrix)
+        and ``(3, 2)`` ``[pos0, rot0 axis]``."""
+        out: list = [None]
+        for j in range(1, len(self.parent)):
             a = self.axis[j]
             K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-            rot = np.eye(3) + s[:, j - 1, None, None] * K + (1.0 - c[:, j - 1])[:, None, None] * (K @ K)
-            R[j] = Rp @ rot
-            W[j] = Rp @ a
-        fj = self.frame_joint
-        pos = (P[fj] + (R[fj] @ self.frame_pos[:, None, :, None])[..., 0]).transpose(1, 0, 2)
-        if not jacobians:
-            return pos, None
-        # column i of frame f: w_i x (p_f - o_i) where joint i supports f
-        Wj = W[1:].transpose(1, 0, 2)                                   # (m, k, 3)
-        Oj = P[1:].transpose(1, 0, 2)
-        rel = pos[:, :, None, :] - Oj[:, None, :, :]                   # (m, F, k, 3)
-        w = Wj[:, None]
-        cols = np.empty((m, len(self.frame_joint), 3, k))                # (m, F, 3, k)
-        cols[:, :, 0] = w[..., 1] * rel[..., 2] - w[..., 2] * rel[..., 1]
-        cols[:, :, 1] = w[..., 2] * rel[..., 0] - w[..., 0] * rel[..., 2]
-        cols[:, :, 2] = w[..., 0] * rel[..., 1] - w[..., 1] * rel[..., 0]
-        cols *= self.supports[None, :, None, 1:]
-        return pos, cols
+            r0 = self.rot0[j]
+            out.append((r0, r0 @ K, r0 @ K @ K, np.stack((self.pos0[j], r0 @ a), axis=1)))
+        return out
 
 
 def _chain(problem: "ArmProblem") -> _Chain:
@@ -706,17 +802,17 @@ def _fk_points(problem: ArmProblem, q: np.ndarray, frames: np.ndarray | None = N
 def _min_clearance(problem: ArmProblem, pts: np.ndarray, volumes, frames: np.ndarray | None = None) -> np.ndarray:
     """Per frame the smallest control point clearance (metres, margin subtracted) for points
     ``pts`` from :func:`_fk_points` (only ``frames`` if given)."""
-    idx = slice(None) if frames is None else frames
-    if volumes is None:
-        c, _ = problem.clearance(pts[idx, 3:])
-    else:
-        c, _ = problem.clearance(pts[idx, 3:], volumes[0][idx], volumes[1][idx])
-    return c.min(axis=(1, 2))
+    idx = np.arange(len(pts)) if frames is None else np.asarray(frames, dtype=np.intp)
+    return _segment_distances(problem, pts[idx, 3:], volumes, idx)[1].min(axis=(1, 2))
 
 
 def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Dot products over a last axis of length 3 (faster than ``(a * b).sum(-1)``)."""
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+#: :func:`_fk_points` indices of the elbow and the wrist.
+_ELBOW_WRIST = np.array([1, 2])
 
 
 def _linearize(problem: ArmProblem, q: np.ndarray, frames: np.ndarray, wrist: np.ndarray,
@@ -738,38 +834,20 @@ def _linearize(problem: ArmProblem, q: np.ndarray, frames: np.ndarray, wrist: np
         return
     cps = problem.cp_frames
     k = q.shape[1]
-    pos, jac = problem.chain.kinematics(q[frames])                   # (nf, F, 3), (nf, F, 3, k)
-    if known is not None:
-        pos = known[frames]
+    chain = problem.chain
+    pos_q, W, O = chain.placements(q[frames])                       # (nf, F, 3), (3, nf, k) x 2
+    pos = pos_q if known is None else known[frames]
     if pts is not None:
         pts[frames] = pos
     length = problem.length
     we = weight / problem.upper_length
     r[frames, :3] = (wrist[frames] - pos[:, 2]) / length
     r[frames, 3:6] = (elbow_pts[frames] - pos[:, 1]) * we
-    J[frames, :3] = jac[:, 2] / length
-    J[frames, 3:6] = jac[:, 1] * we
+    jac = chain.jacobians(W, O, pos_q, _ELBOW_WRIST)                 # (nf, 2, 3, k)
+    J[frames, :3] = jac[:, 1] / length
+    J[frames, 3:6] = jac[:, 0] * we
     if cps:
-        # nearest point of every segment to every control point, (nf, P, V): the same
-        # arithmetic as ArmProblem.augmented, vectorized over frames, one coordinate at a
-        # time (contiguous (nf, P, V) arrays instead of strided (nf, P, V, 3) ones)
-        if volumes is None:
-            va, ab, den = problem._segments                          # (V, 3), (V, 3), (V,)
-            vac = [va[:, i] for i in range(3)]
-            abc = [ab[:, i] for i in range(3)]
-        else:
-            va = volumes[0][frames]                                  # (nf, V, 3)
-            ab = volumes[1][frames] - va
-            den = np.maximum(_dot3(ab, ab), 1e-18)[:, None, :]
-            vac = [va[:, None, :, i] for i in range(3)]
-            abc = [ab[:, None, :, i] for i in range(3)]
-        pc = pos[:, 3:]
-        ap = [pc[:, :, i, None] - vac[i] for i in range(3)]
-        sc = ((ap[0] * abc[0] + ap[1] * abc[1] + ap[2] * abc[2]) / den).clip(0.0, 1.0)
-        diff = [ap[i] - sc * abc[i] for i in range(3)]
-        dist = np.sqrt(diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2])
-        c = dist - problem.vol_radius - problem._cp_offset[:, None]
-        j = c.argmin(axis=2)[:, :, None]                             # nearest volume, (nf, P, 1)
+        dist, c, j, diff = _segment_distances(problem, pos[:, 3:], volumes, frames)
         ci = np.take_along_axis(c, j, axis=2)[:, :, 0]
         on = ci < within
         if force is not None:
@@ -779,9 +857,47 @@ def _linearize(problem: ArmProblem, q: np.ndarray, frames: np.ndarray, wrist: np
         nj = np.take_along_axis(dist, j, axis=2)[:, :, 0]
         nrm = dj / np.maximum(nj, 1e-12)[:, :, None]
         rows = np.where(on, -wk * ci, 0.0)
-        jrows = wk * np.einsum("fpi,fpik->fpk", nrm, jac[:, 3:]) * on[:, :, None]
+        # the control points' Jacobians only on the frames that have a row
+        jrows = np.zeros((nf, len(cps), k))
+        sel = np.flatnonzero(on.any(axis=1))
+        if sel.size:
+            jcp = chain.jacobians(W[:, sel], O[:, sel], pos_q[sel], np.arange(3, 3 + len(cps)))
+            jrows[sel] = wk * np.einsum("fpi,fpik->fpk", nrm[sel], jcp) * on[sel, :, None]
         r[frames, 6:] = rows
         J[frames, 6:] = jrows
+
+
+def _segment_distances(problem: ArmProblem, pc: np.ndarray, volumes, frames) -> tuple:
+    """Control points ``pc`` ``(nf, P, 3)`` of ``frames`` against the keep-out segments
+    (``volumes``: per-frame end points, or None for the standing ones): ``(nf, P, V)`` centre
+    to segment distance and clearance (margin subtracted), ``(nf, P, 1)`` the nearest volume,
+    and the three ``(nf, P, V)`` coordinates of segment point -> centre. The same arithmetic
+    as :meth:`ArmProblem.augmented`, vectorized over frames, one coordinate at a time
+    (contiguous ``(nf, P, V)`` arrays instead of strided ``(nf, P, V, 3)`` ones)."""
+    if volumes is None:
+        va, ab, den = problem._segments                         # (V, 3), (V, 3), (V,)
+        vac = [va[:, i] for i in range(3)]
+        abc = [ab[:, i] for i in range(3)]
+    else:
+        va = volumes[0][frames]                                  # (nf, V, 3)
+        ab = volumes[1][frames] - va
+        den = np.maximum(_dot3(ab, ab), 1e-18)[:, None, :]
+        vac = [va[:, None, :, i] for i in range(3)]
+        abc = [ab[:, None, :, i] for i in range(3)]
+    diff = [pc[:, :, i, None] - vac[i] for i in range(3)]                 # centre - segment start
+    sc = diff[0] * abc[0]
+    sc += diff[1] * abc[1]
+    sc += diff[2] * abc[2]
+    sc /= den
+    np.clip(sc, 0.0, 1.0, out=sc)
+    for i in range(3):                                                    # centre - nearest point
+        diff[i] -= sc * abc[i]
+    dist = np.square(diff[0])
+    dist += np.square(diff[1])
+    dist += np.square(diff[2])
+    np.sqrt(dist, out=dist)
+    c = dist - problem._cp_vol_offset
+    return dist, c, c.argmin(axis=2)[:, :, None], diff
 
 
 def _keepout_fix(problem: ArmProblem, ideal: np.ndarray, Js: np.ndarray, rs: np.ndarray, pts: np.ndarray,
@@ -941,6 +1057,7 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
                 Jr = Jr * on[:, :, None]
             b = np.where(on, np.maximum(-r_lin[:, 6:], 0.0) - np.einsum("tpi,ti->tp", Jr, delta), 1.0)
             cons = (-Jr, b)
+        resolve = None
         for _ in range(KEEPOUT_ACTIVE if keepout_ else 1):
             Ja, ra = J_lin, r_lin
             if keepout:
@@ -962,17 +1079,24 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
             if mask is None:
                 x, mask = bounded_windows(ideal, lower, upper, steps, hessian, grad, also=also, smooth=smooth,
                                           rows=cons)
-            else:
+            elif resolve is None:
                 x = best_bounded_path(ideal, lo, hi, steps, hessian, grad, mask=mask, smooth=smooth,
                                       start=start, rows=cons, tol=ROUND_TOL)
+            else:
+                # an active-set re-solve: only the windows whose active rows changed (the
+                # windows are independent problems; the others keep their solution)
+                x = best_bounded_path(ideal, lo, hi, steps, hessian, grad, mask=resolve, smooth=smooth,
+                                      start=x, rows=cons, tol=ROUND_TOL)
             if not keepout_:
                 break
             # hinge rows: on where the solution is predicted inside the margin
             pred = r_lin[:, 6:] - np.einsum("tpi,ti->tp", J_lin[:, 6:], x - q_lin)
             now = active | ((pred > 0.0) & (J_lin[:, 6:].any(axis=2)))
-            if np.array_equal(now, active):
+            changed = np.any(now != active, axis=1)
+            if not changed.any():
                 break
             active = now
+            resolve = _windows_touching(mask, changed)
         return x, mask
 
     q, mask = qp(ideal, r, J, 0.0)
@@ -1118,6 +1242,20 @@ REFINE_TAPER = 4
 REFINE_ROUGH = 0.01
 
 
+def _windows_touching(mask: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """``(n,)`` bool: the runs of ``mask`` that contain a True frame of ``frames`` ``(n,)``
+    (all of ``mask`` if such a frame lies outside it)."""
+    if np.any(frames & ~mask):
+        return mask
+    runs = _runs(mask)
+    cum = np.concatenate(([0], np.cumsum(frames)))
+    hit = cum[runs[:, 1]] - cum[runs[:, 0]] > 0
+    out = np.zeros_like(mask)
+    for r0, r1 in runs[hit]:
+        out[r0:r1] = True
+    return out
+
+
 def _grow(mask: np.ndarray, by: int) -> np.ndarray:
     """``mask`` ``(n,)`` dilated by ``by`` frames on each side."""
     out = mask.copy()
@@ -1234,9 +1372,11 @@ def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
     J = np.empty((6, k))
     r = np.empty(6)
     scale = np.array([inv_len] * 3 + [we] * 3)             # rows: wrist / L, elbow x w / L_u
-    scale_col = scale[:, None]
     dot = np.dot
     dposv = _dposv
+    mn, mx, mul, sub = np.minimum, np.maximum, np.multiply, np.subtract
+    sigma_standing = sigma * standing
+    rho_sigma = rho + sigma
 
     starts = np.vstack([problem.standing[None], _starts(problem, options.first_frame_starts, options.seed)])
     recover_starts = starts[: 1 + min(options.first_frame_starts, 2)]
@@ -1248,31 +1388,31 @@ def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
     threshold = 0.05 ** 2        # residual cost that triggers a search: ~5% of arm length or ~10 deg
     cooldown, next_search = 8, 0
     for t in range(1, n):
-        qi = (ideal + ideal - ideal_prev).clip(lower, upper)
+        qi = mn(mx(ideal + ideal - ideal_prev, lower), upper)
         pt, et = wrist[t], elbow_pts[t]
         cost = 0.0
         q0 = qi
-        prev = ideal
+        # damped toward the prediction, and toward the previous frame (rho) and standing (sigma)
+        pull = rho * ideal + sigma_standing
         for _ in range(iterations):
             q0 = qi
             cJJ(m, d, qi)
-            J[:3] = gFJ(m, d, fw, LWA)[:3]
-            J[3:] = gFJ(m, d, fe, LWA)[:3]
-            J *= scale_col
-            r[:3] = pt - uf(m, d, fw).translation
-            r[3:] = et - uf(m, d, fe).translation
+            mul(gFJ(m, d, fw, LWA)[:3], inv_len, out=J[:3])
+            mul(gFJ(m, d, fe, LWA)[:3], we, out=J[3:])
+            sub(pt, uf(m, d, fw).translation, out=r[:3])
+            sub(et, uf(m, d, fe).translation, out=r[3:])
             r *= scale
             cost = dot(r, r)
             Jt = J.T
             # damped toward the prediction, and (rho) toward the previous frame: a joint the
             # targets hardly determine (upper-arm yaw of a straight arm) then stays put
             # instead of carrying on at the predicted velocity
-            rhs = dot(Jt, r) + rho * (prev - qi) + sigma * (standing - qi)
+            rhs = dot(Jt, r) + (pull - rho_sigma * qi)
             if dposv is not None:
                 dq = dposv(dot(Jt, J) + lam_eye, rhs)[1]
             else:  # pragma: no cover
                 dq = np.linalg.solve(dot(Jt, J) + lam_eye, rhs)
-            qi = (qi + dq).clip(lower, upper)
+            qi = mn(mx(qi + dq, lower), upper)
             if abs(dq).max() < tol:
                 break
         Js[t, :6] = J

@@ -1,0 +1,112 @@
+"""The retargeting solver's vectorized pieces against the per-frame Pinocchio code they
+replace (real robot models), and the interior-point QP's bookkeeping."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from mscript.retarget.bounded import bounded_qp
+from mscript.retarget.ik import (
+    _linearize, _min_clearance, _windows_touching, arm_problem, keepout_volumes,
+)
+from mscript.robots import load_robot
+
+
+def _torso_head_configs(robot, n: int, seed: int) -> np.ndarray:
+    """``(n, n_joints)`` standing configurations with the torso and head joints spread over
+    their limits (what :func:`keepout_volumes` sees)."""
+    rng = np.random.default_rng(seed)
+    q = np.tile(np.asarray(robot.standing_q, dtype=float), (n, 1))
+    moving = sorted(i for limb in ("torso", "head") for i in robot.limbs[limb])
+    lo, hi = robot.lower[moving], robot.upper[moving]
+    q[:, moving] = lo + (hi - lo) * rng.random((n, len(moving)))
+    return q
+
+
+@pytest.mark.parametrize("robot_name", ("g1", "romeo"))
+def test_keepout_volumes_match_per_frame_forward_kinematics(robot_name):
+    """The keep-out volumes brought into the arms' frame, vectorized over frames, are
+    Pinocchio's per-frame ``T_root(standing) T_root(q)^-1 oMf(q)``."""
+    robot = load_robot(robot_name)
+    ko = robot.keepout
+    q = _torso_head_configs(robot, 12, 5)
+    a, b = keepout_volumes(robot, q)
+    model = robot.model
+    data = model.createData()
+    arm_first = min(model.getJointId(robot.joint_names[i]) for i in robot.limbs["left_arm"])
+    root = int(model.parents[arm_first])
+    pin.forwardKinematics(model, data, np.asarray(robot.standing_q, dtype=float))
+    T0 = data.oMi[root].copy()
+    for t in range(len(q)):
+        pin.framesForwardKinematics(model, data, q[t])
+        to_arms = T0 * data.oMi[root].inverse()
+        for v, f in enumerate(ko.volume_frames):
+            M = to_arms * data.oMf[int(f)]
+            assert np.allclose(a[t, v], M.act(ko.volume_a[v]), atol=1e-12)
+            assert np.allclose(b[t, v], M.act(ko.volume_b[v]), atol=1e-12)
+
+
+def test_linearize_matches_the_per_frame_residual_with_keepout_rows():
+    """The vectorized linearization (control point Jacobians only on the frames that have a
+    keep-out row) equals :meth:`ArmProblem.augmented` frame by frame, rows on and off, with
+    moving volumes; the clearance it reports is the per-frame minimum."""
+    robot = load_robot("g1")
+    problem = arm_problem(robot, "left")
+    n = 60
+    rng = np.random.default_rng(7)
+    qa = problem.lower + (problem.upper - problem.lower) * rng.random((n, len(problem.joints)))
+    full = _torso_head_configs(robot, n, 8)
+    volumes = keepout_volumes(robot, full)
+    wrist = problem.shoulder + rng.normal(0.0, 0.2, (n, 3))
+    elbow = problem.shoulder + rng.normal(0.0, 0.1, (n, 3))
+    r = np.zeros((n, problem.n_rows))
+    J = np.zeros((n, problem.n_rows, len(problem.joints)))
+    pts = np.zeros((n, 3 + len(problem.cp_frames), 3))
+    within = 0.03
+    _linearize(problem, qa, np.arange(n), wrist, elbow, 0.3, volumes, r, J, within=within, pts=pts)
+    on = off = 0
+    clear = _min_clearance(problem, pts, volumes)
+    for t in range(n):
+        rt, Jt = problem.augmented(qa[t], wrist[t], elbow[t], 0.3, volumes[0][t], volumes[1][t], within=within)
+        assert np.allclose(r[t], rt, atol=1e-10) and np.allclose(J[t], Jt, atol=1e-10)
+        rows = np.any(Jt[6:] != 0.0, axis=1)
+        on += int(rows.any())
+        off += int(not rows.all())
+        c, _ = problem.clearance(pts[t, 3:], volumes[0][t], volumes[1][t])
+        assert abs(clear[t] - c.min()) < 1e-12
+    assert on >= 5 and off >= 5                          # both kinds of frame took part
+
+
+def test_windows_touching_picks_the_runs_with_a_changed_frame():
+    mask = np.zeros(20, dtype=bool)
+    mask[2:6] = mask[9:14] = mask[16:19] = True
+    changed = np.zeros(20, dtype=bool)
+    changed[10] = True
+    out = _windows_touching(mask, changed)
+    assert out[9:14].all() and out.sum() == 5
+    changed[17] = True
+    assert _windows_touching(mask, changed).sum() == 8
+    changed[7] = True                                    # outside every run: all of them
+    assert np.array_equal(_windows_touching(mask, changed), mask)
+    assert not _windows_touching(mask, np.zeros(20, dtype=bool)).any()
+
+
+def test_bounded_qp_stops_on_a_converged_iterate():
+    """The interior-point method's stop on a vanishing step (the dual residual stalls late)
+    still leaves an optimal, feasible offset: the same as a tight solve to 1e-6 rad."""
+    rng = np.random.default_rng(3)
+    n, k = 80, 3
+    B = rng.normal(size=(n, k, k))
+    H = np.einsum("tij,tkj->tik", B, B) + 0.1 * np.eye(k)
+    g = rng.normal(size=(n, k))
+    y = np.cumsum(rng.normal(0.0, 0.3, (n, k)), axis=0)
+    step = np.full((n - 1, k), 0.05)
+    lo, hi = np.full(k, -1.0), np.full(k, 1.0)
+    w = np.full((n - 2, k), 0.5)
+    d = bounded_qp(H, g, y, lo, hi, step, smooth=w, tol=1e-7)
+    tight = bounded_qp(H, g, y, lo, hi, step, smooth=w, tol=1e-12, max_iter=200)
+    x = y + d
+    assert np.abs(d - tight).max() < 1e-5
+    assert np.all(np.abs(np.diff(x, axis=0)) <= step + 1e-7) and np.all(x >= lo - 1e-7) and np.all(x <= hi + 1e-7)
