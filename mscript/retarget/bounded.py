@@ -231,16 +231,34 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
             AAT = np.ascontiguousarray(AA.transpose(0, 2, 1))
             # flat positions in the band storage of each active frame's pairs
             band_at = ((act[:, None] * k + pj[None, :]) * (bw + 1) + po[None, :]).ravel()
+    def neg_g_plus(v: np.ndarray, nr: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``nr - G v`` (flat) into ``out``, without forming ``G v``."""
+        dv = v[1:] - v[:-1]
+        op = out[:o_q].reshape(2, n - 1, k)
+        nq = nr[:o_q].reshape(2, n - 1, k)
+        np.subtract(nq[0], dv, out=op[0])
+        np.add(nq[1], dv, out=op[1])
+        oq = out[o_q:o_a].reshape(2, n, k)
+        nb = nr[o_q:o_a].reshape(2, n, k)
+        np.subtract(nb[0], v, out=oq[0])
+        np.add(nb[1], v, out=oq[1])
+        if na:
+            np.subtract(nr[o_a:].reshape(na, mr), np.matmul(A_act, v[act][:, :, None])[:, :, 0],
+                        out=out[o_a:].reshape(na, mr))
+        return out
+
+    nrp = np.empty(M)
     moved = np.inf
     for _ in range(max_iter):
         rd = hmul(d) - g + GT(z)
-        rp = G(d)
-        rp += s
-        rp -= h
+        # -rp = h - s - G d (the primal residual, negated)
+        np.subtract(h, s, out=nrp)
+        neg_g_plus(d, nrp, nrp)
         mu = _dot(s, z) / M
-        if mu < tol * 1e-2 and np.abs(rp).max() < tol and (moved < STEP_TOL or np.abs(rd).max() < tol):
+        if mu < tol * 1e-2 and np.abs(nrp).max() < tol and (moved < STEP_TOL or np.abs(rd).max() < tol):
             break
-        wv = z / s
+        inv_s = 1.0 / s
+        wv = z * inv_s
         wp = wv[:o_q].reshape(2, n - 1, k)
         wq = wv[o_q:o_a].reshape(2, n, k)
         a = wp[0] + wp[1]
@@ -266,31 +284,28 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
             if info != 0:
                 break
             solve = lambda r: _dpbtrs(L, r.reshape(N), lower=1)[0].reshape(n, k)  # noqa: E731
-        zrp = z * rp
+        wnrp = wv * nrp
 
-        def newton(rc):
-            t = zrp - rc
-            t /= s
-            dx = solve(-rd - GT(t))
-            ds = G(dx)
-            ds += rp
-            np.negative(ds, out=ds)
-            dz = z * ds
-            dz += rc
-            dz /= s
-            np.negative(dz, out=dz)
+        def newton(nrc_s):
+            """The Newton direction for ``-rc / s`` = ``nrc_s`` (``rc``: the complementarity
+            target): ``ds = -(rp + G dx)``, ``dz = -(rc + z ds) / s``."""
+            dx = solve(GT(wnrp - nrc_s) - rd)
+            ds = neg_g_plus(dx, nrp, np.empty(M))
+            dz = wv * ds
+            np.subtract(nrc_s, dz, out=dz)
             return dx, ds, dz
 
-        # predictor (affine scaling), then Mehrotra's corrector
-        sz = s * z
-        _, ds, dz = newton(sz)
+        # predictor (affine scaling: rc = s z, so -rc / s = -z), then Mehrotra's corrector
+        _, ds, dz = newton(-z)
         ap = _max_step(s, ds)
         ad = _max_step(z, dz)
-        mu_aff = _dot(s + ap * ds, z + ad * dz) / M
+        mu_aff = (mu * M + ad * _dot(s, dz) + ap * _dot(ds, z) + ap * ad * _dot(ds, dz)) / M
         sm = (mu_aff / mu) ** 3 * mu
+        # corrector: rc = s z + ds dz - sm, so -rc / s = (sm - ds dz) / s - z
         ds *= dz
-        ds += sz
-        ds -= sm
+        np.subtract(sm, ds, out=ds)
+        ds *= inv_s
+        ds -= z
         dx, ds, dz = newton(ds)
         ap = min(1.0, 0.995 * _max_step(s, ds))
         ad = min(1.0, 0.995 * _max_step(z, dz))
