@@ -828,20 +828,26 @@ def test_a_cluster_no_repair_makes_clear_is_excluded_and_the_walk_goes_on(shared
     means = np.asarray(m.means, float)
     act = np.asarray(m.active, bool)
     standing = int(np.argmin(((np.asarray(robot.standing_q)[act] - means[:, act]) ** 2).sum(axis=1)))
-    # a well-visited cluster (not the largest), not the one nearest standing (where the motion starts from)
-    forbidden = next(int(c) for c in np.argsort(m.populations)[::-1][1:] if c != standing)
     real = Clearance.for_model(robot, m)
 
-    class Picky(Clearance):
-        def _above(self, t, rows, level, mask=None, fail_fast=False, cidx=None):
-            out = super()._above(t, rows, level, mask, fail_fast, cidx)
-            q = t.Q[rows][:, act]
-            near = np.argmin(((q[:, None, :] - means[None][..., act]) ** 2).sum(axis=2), axis=1)
-            return out & (near != forbidden)
+    def picky_for(forbidden: int) -> Clearance:
+        class Picky(Clearance):
+            def _above(self, t, rows, level, mask=None, fail_fast=False, cidx=None):
+                out = super()._above(t, rows, level, mask, fail_fast, cidx)
+                q = t.Q[rows][:, act]
+                near = np.argmin(((q[:, None, :] - means[None][..., act]) ** 2).sum(axis=2), axis=1)
+                return out & (near != forbidden)
+        return Picky.for_model(robot, m)
 
-    picky = Picky.for_model(robot, m)
-    runs = [generate_motion(m, 20.0, seed, clearance=picky, initial=robot.standing_q) for seed in (0, 1, 2)]
-    assert sum(g.stats["bans"] for g in runs) > 0
+    # The most populated cluster (not the one nearest standing, where the motion starts) whose region,
+    # rejected, makes some repair fail.
+    for forbidden in (int(c) for c in np.argsort(m.populations)[::-1] if c != standing):
+        picky = picky_for(forbidden)
+        runs = [generate_motion(m, 20.0, seed, clearance=picky, initial=robot.standing_q) for seed in (0, 1, 2)]
+        if sum(g.stats["bans"] for g in runs) > 0:
+            break
+    else:
+        raise AssertionError("no cluster's exclusion was needed")
     for g in runs:
         q = np.asarray(g.postures)[:, act]
         near = np.argmin(((q[:, None, :] - means[None][..., act]) ** 2).sum(axis=2), axis=1)

@@ -192,6 +192,9 @@ PATH_ROUNDS = 6
 PATH_RECHECK = 3
 #: With a clearance check: rounds of redraws where the spline through an unchecked walk comes too close.
 PATH_REDRAW_ROUNDS = 4
+#: With a clearance check: most times a motion is cut back and walked on where inserted key frames did not
+#: make the spline clear.
+MAX_RESTARTS = 20
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -862,81 +865,81 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
     start_bans = np.zeros(k, dtype=bool)
     begin(start_bans)
     extend()
-    only = None
-    if clearance is not None and not forced[0]:
-        settled, path_from, pending = 0, 0, []
-        while True:
-            v, todo, path_from = _repair_walk(model, clearance, init, visits, placements, begins, ends_at, drawn,
-                                              keys_of, draw_entry, lo, hi, n_runs, stats, settled, path_from)
-            pending.append(todo)
-            if v == 0 and start is not None:  # the given start has no clear first visit: accepted unchecked
-                forced[0] = True
-            elif v == 0:  # no clear first visit of that cluster: another start
-                stats["bans"] += 1
-                start_bans[visits[0]] = True
-                begin(start_bans)
-                settled, path_from, pending = 0, 0, []
-            elif v is not None:  # no repair made visit v clear: exclude its cluster there, walk on from before it
-                stats["bans"] += 1
-                while len(visits) > v + 1:
-                    pop()
-                bad = pop()
-                bans[-1] = bans[-1].copy()
-                bans[-1][bad] = True
-                settled = len(visits)
-            elif ends_at[-1] < duration_s:  # the repairs shortened the motion: walk on
-                settled = path_from = len(visits)
-            else:
-                break
-            if forced[0]:
-                break
+
+    def exclude(v: int) -> None:
+        """Exclude visit ``v``'s cluster at its step and walk on from before it (``v == 0``: another start)."""
+        stats["bans"] += 1
+        if v == 0:
+            start_bans[visits[0]] = True
+            begin(start_bans)
+        else:
+            while len(visits) > v + 1:
+                pop()
+            bad = pop()
+            bans[-1] = bans[-1].copy()
+            bans[-1][bad] = True
+        extend()
+
+    def assemble() -> tuple:
+        sizes = [len(pl[1]) for pl in placements]
+        return (np.concatenate([b + pl[1] for b, pl in zip(begins, placements)]),
+                np.concatenate([pl[2] for pl in placements]),
+                np.concatenate([np.full(len(pl[1]), c, dtype=np.int64) for c, pl in zip(visits, placements)]),
+                np.repeat(np.arange(len(visits)), sizes), np.r_[0, np.cumsum(sizes)[:-1]])
+
+    done = clearance is None or forced[0]
+    settled, path_from, pending, restarts = 0, 0, [], 0
+    while not done and not forced[0]:
+        # Check and repair the visits from ``settled`` on (the spline from ``path_from``'s on).
+        v, todo, path_from = _repair_walk(model, clearance, init, visits, placements, begins, ends_at, drawn,
+                                          keys_of, draw_entry, lo, hi, n_runs, stats, settled, path_from)
+        pending.append(todo)
+        if v == 0 and start is not None:  # the given start has no clear first visit: accepted unchecked
+            forced[0] = True
+        elif v is not None:  # no repair made visit v clear: exclude its cluster there, walk on from before it
+            exclude(v)
+            settled, path_from = (v, v) if v > 0 else (0, 0)
+            if v == 0:
+                pending = []
+            continue
+        elif ends_at[-1] < duration_s:  # the repairs shortened the motion: walk on
+            settled = path_from = len(visits)
             extend()
-            if forced[0]:
-                break
-        if ends_at[-1] < duration_s:  # the search gave up before the duration: the rest unchecked
-            extend()
+            continue
+        if forced[0]:
+            break
         n_keys = sum(len(pl[1]) for pl in placements)
         while len(visits) > 1 and ends_at[-2] >= duration_s:  # the repairs lengthened it: the last is not needed
             pop()
         if sum(len(pl[1]) for pl in placements) < n_keys:  # the spline's end moved: its last intervals again
             n_keys = sum(len(pl[1]) for pl in placements)
             pending.append(np.arange(max(n_keys - PATH_RECHECK - 2, 0), n_keys - 1))
-        only = None if forced[0] else np.concatenate(pending)
+        # The intervals left: midpoints of their (clear) chords become key frames.
+        times, q, ids, own, first = assemble()
+        times, q, ids, own, left = _insert_midpoints(clearance, times, q, ids, own, _key_checks(clearance, placements),
+                                                     np.concatenate(pending), stats)
+        if not len(left):
+            done = True
+        elif restarts >= MAX_RESTARTS:
+            stats["unsafe"] += 1
+            done = True
+        else:  # where that does not work either: exclude the visit after the interval, as above
+            restarts += 1
+            v = int(own[left[0] + 1])
+            pending = [p[p + 1 < first[v]] for p in pending] if v > 0 else []
+            exclude(v)
+            settled, path_from = (v, v) if v > 0 else (0, 0)
+    if forced[0] and ends_at[-1] < duration_s:  # the search gave up before the duration: the rest unchecked
+        extend()
     stats["backtracks"] = walk["backtracks"]
-    stats["unsafe"] = int(forced[0])
+    stats["unsafe"] += int(forced[0])
+    if clearance is None or forced[0]:
+        times, q, ids, own, _ = assemble()
+        if clearance is not None:  # accepted unchecked: the spline's key frames still where they help
+            times, q, ids, own, left = _insert_midpoints(clearance, times, q, ids, own,
+                                                         _key_checks(clearance, placements), None, stats)
+            stats["unsafe"] += int(len(left) > 0)
     v = np.asarray(visits, dtype=np.int64)
-
-    times = np.concatenate([b + pl[1] for b, pl in zip(begins, placements)])
-    q = np.concatenate([pl[2] for pl in placements])
-    ids = np.concatenate([np.full(len(pl[1]), c, dtype=np.int64) for c, pl in zip(v, placements)])
-    if clearance is not None and (only is None or len(only)):
-        # The curve the timing stage plays (the spline through the key postures) must keep the path
-        # margins too: where it does not, the chord's midpoint (clear) becomes a key frame, which pulls
-        # the spline onto the chord.
-        from mscript.models.safety import KeyCheck
-
-        keys = _key_checks(clearance, placements)
-        for _ in range(PATH_ROUNDS):
-            bad = clearance.path_clear(times, q, keys, only)
-            if not len(bad):
-                break
-            stats["inserted"] += len(bad)
-            mid_t = 0.5 * (times[bad] + times[bad + 1])
-            mid_q = 0.5 * (q[bad] + q[bad + 1])
-            at = bad + 1
-            times = np.insert(times, at, mid_t)
-            q = np.insert(q, at, mid_q, axis=0)
-            ids = np.insert(ids, at, ids[bad])
-            measured = [clearance.measure(x) for x in mid_q]
-            # A half of a proven chord is proven: the chord into the new key frame inherits its chord's flag.
-            keys = KeyCheck(values=np.insert(keys.values, at, [m[0] for m in measured], axis=0),
-                            exact=np.insert(keys.exact, at, [m[1] for m in measured], axis=0),
-                            proven=np.insert(keys.proven, at, keys.proven[at]))
-            # The spline changes mostly next to the new key frames: check those intervals again.
-            new_at = at + np.arange(len(at))
-            only = (new_at[:, None] + np.arange(-PATH_RECHECK - 1, PATH_RECHECK + 1)[None, :]).ravel()
-        else:
-            stats["unsafe"] += int(len(clearance.path_clear(times, q, keys, only)) > 0)
     return Generated(times=_readonly(times), postures=_readonly(q), cluster_ids=_readonly(ids),
                      visits=_readonly(v), seed=seed, stats=MappingProxyType(stats))
 
@@ -952,6 +955,45 @@ def generate(model: StochasticModel, duration_s: float, seed: int | None = None,
     """
     g = generate_motion(model, duration_s, seed, lower, upper, start=start, max_verbatim=max_verbatim)
     return g.times, g.postures, g.cluster_ids
+
+def _insert_midpoints(clearance: Any, times: np.ndarray, q: np.ndarray, ids: np.ndarray, own: np.ndarray,
+                      keys: Any, only: np.ndarray | None, stats: dict) -> tuple:
+    """Where the spline through the key postures comes closer than the path margins, and the chord of the
+    interval keeps the chord margins, the chord's midpoint (clear) becomes a key frame, which pulls the
+    spline onto the chord: up to :data:`PATH_ROUNDS` rounds, the intervals ``only`` first (None: all),
+    then those next to the new key frames. ``own``: each key frame's visit (inserted ones take their
+    interval's). Returns ``(times, q, ids, own, left)``: ``left``, the intervals still too close (empty
+    when the spline is clear), or at once those whose chords are not clear."""
+    from mscript.models.safety import KeyCheck, _Table
+
+    for _ in range(PATH_ROUNDS):
+        bad = clearance.path_clear(times, q, keys, only)
+        if not len(bad):
+            return times, q, ids, own, bad
+        t = _Table(clearance)
+        a = t.add(q[bad], keys.values[bad], keys.exact[bad])
+        b = t.add(q[bad + 1], keys.values[bad + 1], keys.exact[bad + 1])
+        clear = clearance.check_chords(t, a, b)[0]
+        if not clear.all():
+            return times, q, ids, own, bad[~clear]
+        stats["inserted"] += len(bad)
+        mid_t = 0.5 * (times[bad] + times[bad + 1])
+        mid_q = 0.5 * (q[bad] + q[bad + 1])
+        at = bad + 1
+        times = np.insert(times, at, mid_t)
+        q = np.insert(q, at, mid_q, axis=0)
+        ids = np.insert(ids, at, ids[bad])
+        own = np.insert(own, at, own[bad])
+        measured = [clearance.measure(x) for x in mid_q]
+        # A half of a proven chord is proven: the chord into the new key frame inherits its chord's flag.
+        keys = KeyCheck(values=np.insert(keys.values, at, [m[0] for m in measured], axis=0),
+                        exact=np.insert(keys.exact, at, [m[1] for m in measured], axis=0),
+                        proven=np.insert(keys.proven, at, keys.proven[at]))
+        # The spline changes mostly next to the new key frames: check those intervals again.
+        new_at = at + np.arange(len(at))
+        only = (new_at[:, None] + np.arange(-PATH_RECHECK - 1, PATH_RECHECK + 1)[None, :]).ravel()
+    return times, q, ids, own, clearance.path_clear(times, q, keys, only)
+
 
 def _key_checks(clearance: Any, placements: Sequence) -> Any:
     """One :class:`~mscript.models.safety.KeyCheck` for the key postures of all ``placements`` (a visit
