@@ -71,11 +71,9 @@ linearizations; every figure of this script's tables the same as before (one /vd
 line's default) it had cost 2.4-4.5 s of CPU time (OpenBLAS threads spinning around the QP's
 long dot products), now the same as with it.
 
-retarget-8 (2026-12-13, docs/retargeting.md "Speed, retarget-8"): keep-out rows out to 5 cm in
-the Gauss-Newton rounds, two keep-out rounds instead of three, trust region 0.25 rad, a leaner
-QP loop. No pass/fail cell of either table changed (overshoot 0, every step within the bound);
-G1 dance solve 0.93-1.06 s -> 0.76-0.86 s CPU (~78x real time, interleaved pairs -14..-20%);
-300x not met.
+retarget-9 (2026-12-13, docs/retargeting.md "Speed, retarget-8 and retarget-9"): a leaner QP loop (~5% of QP
+time). Round changes that made the G1 dance 14-20% faster still (0.76-0.86 s CPU) were taken out:
+they moved the dance's key frames and the stochastic model's TV (issue 6). 300x not met.
 """
 
 from __future__ import annotations

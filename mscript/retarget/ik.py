@@ -1133,7 +1133,7 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
 
     # the first QP's path is feasible: from here on, a window's round must lower its objective
     rq, Jq = r.copy(), J.copy()
-    _linearize(problem, q, frames, wrist, elbow_pts, w, volumes, rq, Jq, within=ROUND_NEAR, pts=pts)
+    _linearize(problem, q, frames, wrist, elbow_pts, w, volumes, rq, Jq, within=KEEPOUT_NEAR, pts=pts)
     best = run_objective(q, rq)
     lam = np.zeros(n_runs)
     live = np.ones(n_runs, dtype=bool)
@@ -1164,7 +1164,7 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
                 break
             xa = q + a * step_x
             rx, Jx, px = rq.copy(), Jq.copy(), pts.copy()
-            _linearize(problem, xa, fr, wrist, elbow_pts, w, volumes, rx, Jx, within=ROUND_NEAR, pts=px)
+            _linearize(problem, xa, fr, wrist, elbow_pts, w, volumes, rx, Jx, within=KEEPOUT_NEAR, pts=px)
             f = run_objective(xa, rx)
             ok = (f < best) & live & ~better
             take = np.flatnonzero(in_run & ok[run_idx])
@@ -1270,13 +1270,6 @@ def _grow(mask: np.ndarray, by: int) -> np.ndarray:
 #: point that was clear may come closer).
 FIRST_NEAR = 0.05
 
-#: ... and in the Gauss-Newton rounds (linearized at step-feasible paths): a point within
-#: this of the margin gets a row, i.e. may not cross the margin to first order. With only
-#: the points within :data:`KEEPOUT_NEAR` (5 mm), a round's step drove clear points into the
-#: volumes, the true objective rose and the long windows backtracked to a quarter step
-#: (the G1 dance: 11 rounds on its left arm instead of 5).
-ROUND_NEAR = 0.05
-
 #: Interior-point tolerance of the rounds' QPs (each is checked on the true objective).
 ROUND_TOL = 1e-7
 
@@ -1285,17 +1278,14 @@ ROUND_TOL = 1e-7
 SMOOTHING = 0.015
 
 #: Most a joint may move in one Gauss-Newton round after the first (rad): the
-#: linearization (keep-out normals above all) is trusted that far (0.2 before retarget-8:
-#: it bound on 10-30% of the G1 dance's frames; with :data:`KEEPOUT_ROUNDS` 2 the larger
-#: region does better than three keep-out rounds did with 0.2).
-TRUST_REGION = 0.25
+#: linearization (keep-out normals above all) is trusted that far.
+TRUST_REGION = 0.2
 
 #: Gauss-Newton (Levenberg-Marquardt) rounds after the first QP, without keep-out rows.
 GN_ROUNDS = 2
 
-#: More rounds for arms with keep-out rows (3 before retarget-8: with the rows out to
-#: :data:`ROUND_NEAR` the rounds take whole steps; 1 left points up to 3.4 mm inside).
-KEEPOUT_ROUNDS = 2
+#: More rounds for arms with keep-out rows.
+KEEPOUT_ROUNDS = 3
 
 #: Rounds beyond those for the windows where a control point is still more than
 #: :data:`KEEPOUT_TOLERANCE` inside the margin.
