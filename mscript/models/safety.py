@@ -1013,17 +1013,18 @@ class Clearance:
             return clear, proven & clear
         # Columns still open somewhere: ``cidx``; ``mask`` and every array below hold only those (a column
         # closed for every segment never opens again: each level's mask is a subset of the last).
-        cidx = np.arange(self.n_columns)
-        m, lev = m_all, self.levers
-        m2 = 2 * m
-        full = True
-        cat = np.concatenate
-        alive = mask.any(axis=0)
-        if not alive.all():
+        def narrow(cidx: np.ndarray, mask: np.ndarray, full: bool, m, lev, m2) -> tuple:
+            """Drop the columns no segment has open any more."""
+            alive = mask.any(axis=0)
+            if alive.all():
+                return cidx, mask, full, m, lev, m2
             cidx, mask = cidx[alive], mask[:, alive]
-            full = False
-            m, lev = m_all[cidx], self.levers[cidx]
-            m2 = 2 * m
+            m = m_all[cidx]
+            return cidx, mask, False, m, self.levers[cidx], 2 * m
+
+        cidx, mask, full, m, lev, m2 = narrow(np.arange(self.n_columns), mask, True, m_all, self.levers,
+                                              2 * m_all)
+        cat = np.concatenate
         while len(items):
             TQ, TV = t._Q, t._V                              # the table's arrays (rows a, b < t.n)
             dq = np.abs(TQ[b] - TQ[a]) if travel_of is None else travel_of(items, pa, pb)
@@ -1058,12 +1059,7 @@ class Clearance:
             if not keep.any():
                 break
             items, a, b, pa, pb, mask = items[keep], a[keep], b[keep], pa[keep], pb[keep], open_[keep]
-            alive = mask.any(axis=0)
-            if not alive.all():
-                cidx, mask = cidx[alive], mask[:, alive]
-                full = False
-                m, lev = m_all[cidx], self.levers[cidx]
-                m2 = 2 * m
+            cidx, mask, full, m, lev, m2 = narrow(cidx, mask, full, m, lev, m2)
             pm = (pa + pb) // 2
             cc = None if full else cidx
             mid = point(items, pm, (mask, cc))
@@ -1142,6 +1138,16 @@ class Clearance:
         into = np.zeros(len(q), bool)
         into[len(q) - len(proven):] = proven
         return KeyCheck(values=t.V[keys].copy(), exact=t.E[keys].copy(), proven=into)
+
+    def moves_clear(self, q0: np.ndarray, v0: np.ndarray, e0: np.ndarray, q1: np.ndarray, v1: np.ndarray,
+                    e1: np.ndarray, level: str = "chord") -> np.ndarray:
+        """``(m,)`` bool: the straight moves ``q0[i] -> q1[i]`` (``(m, n)`` postures with their values and
+        exact flags already known, as :class:`KeyCheck` holds them) keep the ``level`` margins
+        (:meth:`check_chords`)."""
+        t = _Table(self)
+        a = t.add(q0, v0, e0)
+        b = t.add(q1, v1, e1)
+        return self.check_chords(t, a, b, level)[0]
 
     # --- compatibility: one posture, one chord -------------------------------
 

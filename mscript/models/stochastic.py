@@ -881,10 +881,8 @@ def generate_motion(model: StochasticModel, duration_s: float, seed: int | None 
         extend()
 
     def assemble() -> tuple:
-        sizes = [len(pl[1]) for pl in placements]
-        return (np.concatenate([b + pl[1] for b, pl in zip(begins, placements)]),
-                np.concatenate([pl[2] for pl in placements]),
-                np.concatenate([np.full(len(pl[1]), c, dtype=np.int64) for c, pl in zip(visits, placements)]),
+        times, q, sizes = _walk_keys(begins, placements)
+        return (times, q, np.repeat(np.asarray(visits, dtype=np.int64), sizes),
                 np.repeat(np.arange(len(visits)), sizes), np.r_[0, np.cumsum(sizes)[:-1]])
 
     done = clearance is None or forced[0]
@@ -964,16 +962,14 @@ def _insert_midpoints(clearance: Any, times: np.ndarray, q: np.ndarray, ids: np.
     then those next to the new key frames. ``own``: each key frame's visit (inserted ones take their
     interval's). Returns ``(times, q, ids, own, left)``: ``left``, the intervals still too close (empty
     when the spline is clear), or at once those whose chords are not clear."""
-    from mscript.models.safety import KeyCheck, _Table
+    from mscript.models.safety import KeyCheck
 
     for _ in range(PATH_ROUNDS):
         bad = clearance.path_clear(times, q, keys, only)
         if not len(bad):
             return times, q, ids, own, bad
-        t = _Table(clearance)
-        a = t.add(q[bad], keys.values[bad], keys.exact[bad])
-        b = t.add(q[bad + 1], keys.values[bad + 1], keys.exact[bad + 1])
-        clear = clearance.check_chords(t, a, b)[0]
+        clear = clearance.moves_clear(q[bad], keys.values[bad], keys.exact[bad], q[bad + 1], keys.values[bad + 1],
+                                      keys.exact[bad + 1])
         if not clear.all():
             return times, q, ids, own, bad[~clear]
         stats["inserted"] += len(bad)
@@ -993,6 +989,13 @@ def _insert_midpoints(clearance: Any, times: np.ndarray, q: np.ndarray, ids: np.
         new_at = at + np.arange(len(at))
         only = (new_at[:, None] + np.arange(-PATH_RECHECK - 1, PATH_RECHECK + 1)[None, :]).ravel()
     return times, q, ids, own, clearance.path_clear(times, q, keys, only)
+
+
+def _walk_keys(begins: Sequence[float], placements: Sequence) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(times (m,) s, postures (m, d) rad, sizes (visits,))`` of a walk's key frames: each visit's run
+    offsets after its begin."""
+    return (np.concatenate([b + pl[1] for b, pl in zip(begins, placements)]),
+            np.concatenate([pl[2] for pl in placements]), np.array([len(pl[1]) for pl in placements]))
 
 
 def _key_checks(clearance: Any, placements: Sequence) -> Any:
@@ -1029,11 +1032,12 @@ def _repair_walk(model: StochasticModel, clearance: Any, init: tuple | None, vis
        that fails is drawn again, all such visits together, up to :data:`POSTURE_REDRAWS` draws in all,
        then its cluster's demonstrated runs are tried noise-free (at the chord margins).
     2. The spline through the key postures (:meth:`~mscript.models.safety.Clearance.path_clear`, the
-       intervals from ``start``'s on). An interval that comes too close is left to the insertion
-       rounds of :func:`generate_motion` (which pull the spline onto its chord) where its chord keeps
-       the chord margins; where not, the visit after it is drawn again as a careful walk draws (its
-       moves from the visit before and to the visit after clear), up to :data:`PATH_REDRAW_ROUNDS`
-       rounds, each checking again only the intervals its redraws can have moved.
+       intervals from ``path_start``'s on). An interval that comes too close is left to
+       :func:`_insert_midpoints` (which pulls the spline onto its chord) where its chord keeps the
+       chord margins; where not, the visit after it is drawn again with its moves checked (from the
+       visit before, inside it, to the visit after; else, for a move into it, the visit before it),
+       up to :data:`PATH_REDRAW_ROUNDS` rounds, each checking again only the intervals its redraws can
+       have moved.
 
     ``begins`` and ``ends_at`` are recomputed from ``drawn`` (the intervals drawn, before the speed
     bound) after the redraws. Returns ``(None, intervals, _)``: the key intervals the insertion rounds
@@ -1050,18 +1054,10 @@ def _repair_walk(model: StochasticModel, clearance: Any, init: tuple | None, vis
         return ([bool(o.all()) for o in np.split(ok, cuts)], np.split(t.V.copy(), cuts),
                 np.split(t.E.copy(), cuts))
 
-    def chords_clear(q0: np.ndarray, v0: np.ndarray, e0: np.ndarray, q1: np.ndarray, v1: np.ndarray,
-                     e1: np.ndarray) -> np.ndarray:
-        """``(m,)`` bool: the moves ``q0[i] -> q1[i]`` (values and exact flags known) keep the chord margins."""
-        t = _Table(clearance)
-        a = t.add(q0, v0, e0)
-        b = t.add(q1, v1, e1)
-        return clearance.check_chords(t, a, b)[0]
-
     def from_init(q0: np.ndarray, v0: np.ndarray, e0: np.ndarray) -> bool:
         if init is None:
             return True
-        return bool(chords_clear(init[0][None], np.asarray(init[1])[None], np.asarray(init[2])[None],
+        return bool(clearance.moves_clear(init[0][None], np.asarray(init[1])[None], np.asarray(init[2])[None],
                                  q0[None], v0[None], e0[None])[0])
 
     def accept(i: int, run: int, off: np.ndarray, q: np.ndarray, V: np.ndarray, E: np.ndarray) -> None:
@@ -1075,6 +1071,20 @@ def _repair_walk(model: StochasticModel, clearance: Any, init: tuple | None, vis
         if start == 0:
             ends_at[0] = begins[0] + float(placements[0][1][-1])
 
+    def demonstrated(i: int, clear) -> bool:
+        """Visit ``i`` replaced by the first of its cluster's demonstrated runs, noise-free, for which
+        ``clear(key postures)`` gives a KeyCheck (else None); whether one did."""
+        c, r = visits[i], placements[i][0]
+        for j in range(n_runs[c]):
+            rr = (r + j) % n_runs[c]
+            off, x = keys_of(c, rr, np.clip(model.entries[c][rr], lo, hi))
+            kc = clear(x)
+            if kc is not None:
+                stats["fallbacks"] += 1
+                placements[i] = (rr, off, x, kc)
+                return True
+        return False
+
     def redraw_checked(i: int) -> bool:
         """Draw visit ``i`` again until its key postures, the moves between them and from the visit before
         and the move to the visit after are clear: at most :data:`POSTURE_REDRAWS` draws of its run, then
@@ -1086,7 +1096,7 @@ def _repair_walk(model: StochasticModel, clearance: Any, init: tuple | None, vis
 
         def clear(x: np.ndarray, level: str):
             kc = clearance.check_visit(x, prev, level)
-            if kc is not None and nx is not None and not chords_clear(
+            if kc is not None and nx is not None and not clearance.moves_clear(
                     x[-1:], kc.values[-1:], kc.exact[-1:], nx[2][:1], nx[3].values[:1], nx[3].exact[:1])[0]:
                 return None
             return kc
@@ -1099,15 +1109,7 @@ def _repair_walk(model: StochasticModel, clearance: Any, init: tuple | None, vis
                 placements[i] = (r, off, x, kc)
                 return True
         stats["redraws"] += POSTURE_REDRAWS
-        for j in range(n_runs[c]):
-            rr = (r + j) % n_runs[c]
-            off, x = keys_of(c, rr, np.clip(model.entries[c][rr], lo, hi))
-            kc = clear(x, "chord")
-            if kc is not None:
-                stats["fallbacks"] += 1
-                placements[i] = (rr, off, x, kc)
-                return True
-        return False
+        return demonstrated(i, lambda x: clear(x, "chord"))
 
     none = np.zeros(0, dtype=np.int64)
     n = len(visits)
@@ -1132,17 +1134,16 @@ def _repair_walk(model: StochasticModel, clearance: Any, init: tuple | None, vis
             else:
                 left.append(i)
         todo = left
-    for i in todo:
-        c, r = visits[i], placements[i][0]
-        for j in range(n_runs[c]):
-            rr = (r + j) % n_runs[c]
-            off, x = keys_of(c, rr, np.clip(model.entries[c][rr], lo, hi))
+    def keys_only(i: int):
+        def clear(x: np.ndarray):
             okf, Vf, Ef = keys_clear([x], "chord")
             if okf[0] and (i > 0 or from_init(x[0], Vf[0][0], Ef[0][0])):
-                accept(i, rr, off, x, Vf[0], Ef[0])
-                stats["fallbacks"] += 1
-                break
-        else:
+                return KeyCheck(values=Vf[0], exact=Ef[0], proven=np.zeros(len(x), bool))
+            return None
+        return clear
+
+    for i in todo:
+        if not demonstrated(i, keys_only(i)):
             retime()
             return i, none, path_start
     retime()
@@ -1190,12 +1191,11 @@ def _repair_walk(model: StochasticModel, clearance: Any, init: tuple | None, vis
     failed: set = set()
     changed: list = []
     for _ in range(PATH_REDRAW_ROUNDS + 1):
-        times = np.concatenate([b + pl[1] for b, pl in zip(begins, placements)])
-        q = np.concatenate([pl[2] for pl in placements])
+        times, q, _ = _walk_keys(begins, placements)
         keys = _key_checks(clearance, placements)
         bad = clearance.path_clear(times, q, keys, only)
         if len(bad):
-            clear = chords_clear(q[bad], keys.values[bad], keys.exact[bad], q[bad + 1], keys.values[bad + 1],
+            clear = clearance.moves_clear(q[bad], keys.values[bad], keys.exact[bad], q[bad + 1], keys.values[bad + 1],
                                  keys.exact[bad + 1])
             pend |= local(bad[clear])
             bad = bad[~clear]
