@@ -24,20 +24,28 @@ Per motion (a synthetic 60 s smooth walk at 30 Hz and as key frames every
 * the worst limit ratio per kind (position: how far into the range; velocity,
   acceleration, jerk: reported states and finite differences), <= 1;
 * the largest distance from the output samples to the planned path (rad),
-  measured geometrically (projection on a dense polyline of the path).
+  measured geometrically (projection on a dense polyline of the path);
+* fastest mode's exact jerk *between* the samples (the planned ``s(t)`` at
+  ``BETWEEN_RATE``, worst ratio over joints): not checked by the planner,
+  not written (the output is the samples), reported so that a change which
+  gains time there shows it.
 
-Measured (docs/timing.md has the table; 2 cores under load, ~3-5 min;
-13 Dec 13:45 UTC): fastest mode 1.004-1.073x the optimum on the refined grid
-on the demos (heart 1.070, infinity 1.058, raise_left 1.073 miss; before
-this round 1.021-1.090x, six misses), 1.022-1.088x the optimum on that grid
-split in two (the grid it plans on), 1.033-1.100x the converged optimum,
-0.92-1.06x toppra's on the default grid; toppra on its own grid is 0.6-2.1%
-above the converged optimum and fails on raise_left; the jerk bound alone
-is 1.007-1.049x the converged optimum; uniform / fastest 2.11-3.40x on the
-demos, 2.77x and 1.35x on the synthetic motions; default / demonstrated
-1.00-1.09x except boxing and the dances (1.37-1.62x, velocity and
-acceleration bound); stage speed 65x (the 60 s synthetic path in fastest
-mode) and up; every worst ratio <= 1; path deviation <= 3.6e-05 rad.
+Measured (docs/timing.md has the table; 2 cores under load, ~1-5 min;
+13 Dec 15:45 UTC, the paths of the committed retargeting): fastest mode
+1.001-1.065x the optimum on the refined grid on the demos (heart 1.065,
+infinity 1.052, raise_left 1.064 miss; introduce 1.038, boxing 1.047; with
+the trailing window of the round before 1.004-1.073x), 1.019-1.081x the
+optimum on that grid split in two (the grid it plans on), 1.030-1.093x the
+converged optimum, 0.92-1.06x toppra's on the default grid; toppra on its
+own grid is 0.6-2.1% above the converged optimum and fails on raise_left;
+the jerk bound alone is 1.007-1.049x the converged optimum; uniform /
+fastest 2.12-3.40x on the demos, 2.77x and 1.35x on the synthetic motions;
+default / demonstrated 1.00-1.09x except boxing and the dances (1.37-1.62x,
+velocity and acceleration bound), unchanged; stage speed 47-64x over four
+runs on the 60 s synthetic path in fastest mode (the slowest case; the
+trailing window 64-68x), 94x and up otherwise; every worst ratio <= 1; path
+deviation <= 3.7e-05 rad; fastest mode's jerk between samples 1.02-1.90x
+the limit (with the trailing window 1.02-2.07x).
 """
 
 from __future__ import annotations
@@ -84,6 +92,20 @@ def smooth_walk(g1, limits, T=60.0, hz=30.0, amp=0.5, seed=0):
     return np.clip(q, mid - half, mid + half), t
 
 
+#: Rate (Hz) at which fastest mode's exact jerk between the samples is measured.
+BETWEEN_RATE = 4000.0
+
+
+def jerk_between(seg) -> float:
+    """Worst ``|jerk| / j_max`` of the planned timing of a path segment at
+    :data:`BETWEEN_RATE`, over the moving joints."""
+    timer = seg.evaluate.timer
+    T = timer.timing.duration
+    tt = np.linspace(0.0, T, int(T * BETWEEN_RATE) + 1)
+    return max(float((np.abs(timer.analytic(chunk)[3]) / timer.j_max[:, None]).max())
+               for chunk in np.array_split(tt, max(1, len(tt) // 20000)))
+
+
 #: The stage's wall time is the least of this many runs (the machine is shared:
 #: one run can take 3x another).
 SPEED_REPEATS = 3
@@ -125,6 +147,7 @@ def run(name, q, t, limits, rate=100.0):
     rf = worst_ratios(traj_f, limits)
     dev = path_deviation(traj, seg, traj.meta["timing"]["segments"][0])
     dev_f = path_deviation(traj_f, seg_f, traj_f.meta["timing"]["segments"][0])
+    jbetween = jerk_between(seg_f)
     demo = float(t[-1] - t[0])
     print(f"\n{name}: {len(t)} postures, {demo:.1f} s demonstrated, {limits.n_joints} joints, "
           f"{seg.info['flattened_knots']} knots flattened (spline overshoot {seg.info['spline_overshoot']:.3f} rad)")
@@ -141,7 +164,8 @@ def run(name, q, t, limits, rate=100.0):
           f"= {traj_f.duration / wall_f:.0f}x")
     print("  worst limit ratio (default / fastest): " + ", ".join(
         f"{k} {r[k]:.4f}/{rf[k]:.4f}" for k in ("position", "velocity", "acceleration", "jerk")))
-    print(f"  largest distance from the path: {dev:.2e} / {dev_f:.2e} rad")
+    print(f"  largest distance from the path: {dev:.2e} / {dev_f:.2e} rad; fastest mode's jerk between "
+          f"samples (exact, {BETWEEN_RATE:.0f} Hz, not written): {jbetween:.2f}x the limit")
     return {"name": name, "speed": min(traj.duration / wall, traj_f.duration / wall_f),
             "default": traj.duration / demo, "opt": traj_f.duration / opt, "opt_r": traj_f.duration / opt_r,
             "opt_s": traj_f.duration / opt_s,
@@ -150,7 +174,7 @@ def run(name, q, t, limits, rate=100.0):
             "opt_c": traj_f.duration / opt_c,
             "jb": traj_f.duration / jb, "rounds": (seg.info["rounds"], seg_f.info["rounds"]),
             "jb_opt": jb / opt_c, "uni": uni / traj_f.duration,
-            "worst": {k: max(r[k], rf[k]) for k in r}, "dev": max(dev, dev_f)}
+            "worst": {k: max(r[k], rf[k]) for k in r}, "dev": max(dev, dev_f), "between": jbetween}
 
 
 def main() -> None:
@@ -182,8 +206,9 @@ def main() -> None:
     print("\n| motion | stage speed | default / demonstrated | fastest / toppra optimal | same, refined grid "
           f"| same, refined grid split in {FASTEST_SPLIT} | same, toppra's grid | same, converged "
           "| fastest / jerk bound | jerk bound / converged "
-          "| uniform / fastest | rounds | worst v / a / j | position | path deviation (rad) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+          "| uniform / fastest | rounds | worst v / a / j | position | path deviation (rad) "
+          "| fastest, jerk between samples |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         w = r["worst"]
         print(f"| {r['name']} | {r['speed']:.0f}x | {r['default']:.3f} | {r['opt']:.3f} | {r['opt_r']:.3f} | "
@@ -191,7 +216,7 @@ def main() -> None:
               f"{r['opt_a_cell']} | {r['opt_c']:.3f} | {r['jb']:.3f} | "
               f"{r['jb_opt']:.3f} | {r['uni']:.2f} | {r['rounds'][0]} / {r['rounds'][1]} | "
               f"{w['velocity']:.3f} / {w['acceleration']:.3f} / "
-              f"{w['jerk']:.3f} | {w['position']:.4f} | {r['dev']:.1e} |")
+              f"{w['jerk']:.3f} | {w['position']:.4f} | {r['dev']:.1e} | {r['between']:.2f} |")
 
 
 if __name__ == "__main__":

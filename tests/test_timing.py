@@ -211,13 +211,15 @@ def test_gentle_lowering_is_shorter_and_inside(g1, limits):
     # fastest mode lowers a failing window by half the factor each round
     # (more rounds): on heart shorter than full steps (2% with the retargeting
     # of Dec 12, 0.7% with that of Dec 13, 0.5% since failing samples lower
-    # only their own window), every 100 Hz sample still inside
+    # only their own window, with the trailing window; 0.2% with fastest
+    # mode's centred one), every 100 Hz sample still inside
     from pathlib import Path
 
     from mscript.demos import read_demo
     from mscript.retarget import retarget
     from mscript.timing.parameterize import (ACCELERATION_SHARE, END_REFINEMENT, FASTEST_ACCELERATION_SHARE,
-                                             FASTEST_SPLIT, FASTEST_TEMPO_CAP, FASTEST_VELOCITY_SHARE,
+                                             FASTEST_CENTERED, FASTEST_SPLIT, FASTEST_TEMPO_CAP,
+                                             FASTEST_VELOCITY_SHARE,
                                              MAX_GRID_STEP, VELOCITY_SHARE, _grid, _Path, _subdivide,
                                              smoothing_window)
     from mscript.timing.pathtime import PathTimer, refine_grid, split_points
@@ -233,16 +235,19 @@ def test_gentle_lowering_is_shorter_and_inside(g1, limits):
     grid = _subdivide(grid, FASTEST_SPLIT)  # the grid fastest mode plans on
     out = {}
     for gentle in (False, True):
-        timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, v_share=FASTEST_VELOCITY_SHARE,
-                          a_share=FASTEST_ACCELERATION_SHARE, sd_cap=FASTEST_TEMPO_CAP, window=smoothing_window(limits),
-                          cols=cols, gentle=gentle, points=split_points(FASTEST_SPLIT))
-        timer.refine(0.01)
-        r, _ = timer.ratios_at(0.01, np.arange(timer.n_samples(0.01) + 1))
-        assert r.max() <= 1.0
-        out[gentle] = timer.timing.duration
-    assert out[True] <= 0.997 * out[False]
+        for centered in (False, True):
+            timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, v_share=FASTEST_VELOCITY_SHARE,
+                              a_share=FASTEST_ACCELERATION_SHARE, sd_cap=FASTEST_TEMPO_CAP,
+                              window=smoothing_window(limits), cols=cols, gentle=gentle,
+                              points=split_points(FASTEST_SPLIT), centered=centered)
+            timer.refine(0.01)
+            r, _ = timer.ratios_at(0.01, np.arange(timer.n_samples(0.01) + 1))
+            assert r.max() <= 1.0
+            out[gentle, centered] = timer.timing.duration
+    assert out[True, False] <= 0.997 * out[False, False]
+    assert out[True, True] <= 0.999 * out[False, True]
     seg = time_segment(jp.q, jp.times, limits, fastest=True)
-    assert seg.duration == out[True]
+    assert seg.duration == out[True, FASTEST_CENTERED]
 
 
 def test_transition_rest_to_rest_shortest(g1, limits):

@@ -32,9 +32,14 @@ def lowered_points(timer, dt, k, exact_fails: bool):
     return np.flatnonzero((timer.sd_cap != before[0]) | (timer.u_cap != before[1]))
 
 
-def test_a_sample_failing_by_its_exact_values_lowers_its_window_only(g1, limits):
+@pytest.mark.parametrize("centered", [True, False])
+def test_a_sample_failing_by_its_exact_values_lowers_its_window_only(g1, limits, monkeypatch, centered):
+    import mscript.timing.parameterize as parameterize
+
+    monkeypatch.setattr(parameterize, "FASTEST_CENTERED", centered)
     q, t = elbow_wave(g1, limits)
     seg = time_segment(q, t, limits, fastest=True)
+    assert seg.info["centered_window"] is centered
     dt = 0.01
     k = seg.evaluate.timer.n_samples(dt) // 2
     tk = k * dt
@@ -47,16 +52,22 @@ def test_a_sample_failing_by_its_exact_values_lowers_its_window_only(g1, limits)
     before = wide.sd_cap.copy()
     assert wide.lower(idx * dt, fake, 2 * dt)  # no exact ratios: both sides widened, as before
     old = np.flatnonzero(wide.sd_cap != before)
-    tg = seg.evaluate.timer.t
-    w = seg.evaluate.timer.w
-    # the window [t - w, t] of reference time, bracketed by one grid point either side
-    inside = np.flatnonzero((tg > tk - w) & (tg < tk))
+    timer = seg.evaluate.timer
+    tg = timer.t
+    w = timer.w
+    # the sample's window of reference time: [t - w, t] (trailing), [t - w / 2,
+    # t + w / 2] (centred, in the body of the segment), bracketed by one grid
+    # point either side
+    lo, hi = (tk - 0.5 * w, tk + 0.5 * w) if centered else (tk - w, tk)
+    if centered:
+        assert timer.timing.half_width(np.array([tk]))[0][0] == 0.5 * w
+    inside = np.flatnonzero((tg > lo) & (tg < hi))
     assert set(inside) <= set(own)
     assert len(own) <= len(inside) + 2
-    assert tg[own].min() <= tk - w and tg[own].max() >= tk
+    assert tg[own].min() <= lo and tg[own].max() >= hi
     # a finite-difference failure reaches one sample before, two after
     assert set(own) < set(fd) <= set(old)
-    assert tg[fd].min() < tk - w - 0.5 * dt and tg[fd].max() > tk + 1.5 * dt
+    assert tg[fd].min() < lo - 0.5 * dt and tg[fd].max() > hi + 1.5 * dt
     assert set(fd) < set(old)
 
 

@@ -98,6 +98,14 @@ FASTEST_TEMPO_CAP = 100.0
 #: the path turns (a non-uniform grid) made the jump test 8% longer instead.
 FASTEST_SPLIT = 2
 
+#: Fastest mode averages over a centred window whose width ramps from 0 at the
+#: ends of the segment (:class:`mscript.timing.pathtime.CenteredTiming`): the
+#: segment lasts the reference's duration instead of that plus the window
+#: (0.02 s on the profiles): 0.0-1.4% shorter on the demos, 2.1% on the 1.2
+#: rad jump test. Default mode keeps the trailing window (its output is
+#: compared byte for byte elsewhere).
+FASTEST_CENTERED = True
+
 #: A stretch is reported as slowed down when it needs this much more time
 #: than demonstrated (ratio), and at least :data:`SLOWDOWN_MIN_EXTRA` seconds.
 SLOWDOWN_RATIO = 1.05
@@ -498,7 +506,8 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
             demonstrated time, so the segment lasts at least
             ``demonstrated / speed``.
         fastest: drop the tempo bound: as fast as the limits allow (near
-            time-optimal), no slow-down warnings.
+            time-optimal), no slow-down warnings; averaged over the centred
+            window (:data:`FASTEST_CENTERED`; ``info["centered_window"]``).
         label, span: what and where, for messages and the source map.
         parts: sub-intervals of the path that other script constructs
             produced, as ``SourceInterval``s in demonstrated time (seconds
@@ -546,10 +555,19 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
             grid = _subdivide(grid, FASTEST_SPLIT)
         shares = (FASTEST_VELOCITY_SHARE, FASTEST_ACCELERATION_SHARE) if fastest else \
             (VELOCITY_SHARE, ACCELERATION_SHARE)
-        timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, v_share=shares[0],
-                          a_share=shares[1], sd_cap=sd_cap, window=w, cols=cols, gentle=fastest,
-                          interior=not fastest, points=split_points(FASTEST_SPLIT) if fastest else None)
-        timer.refine(1.0 / check_rate)
+        kw = dict(v_share=shares[0], a_share=shares[1], sd_cap=sd_cap, window=w, cols=cols, gentle=fastest,
+                  interior=not fastest, points=split_points(FASTEST_SPLIT) if fastest else None)
+        centered = fastest and FASTEST_CENTERED
+        try:
+            timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, centered=centered, **kw)
+            timer.refine(1.0 / check_rate)
+        except (ValueError, ArithmeticError, FloatingPointError):
+            if not centered:
+                raise
+            # the centred window found none (not seen on the demos): the trailing one
+            centered = False
+            timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, **kw)
+            timer.refine(1.0 / check_rate)
     except (ValueError, ArithmeticError, FloatingPointError) as exc:
         raise MscriptError(f"cannot time {what}: no jerk-limited timing found ({exc})"
                            f"{_culprit(path, grid, None, limits, 0)}", span,
@@ -582,7 +600,8 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
         a_start=zeros, demonstrated=demonstrated, warnings=warnings, slowdowns=slowdowns,
         parts=mapped,
         info={"grid_points": int(len(grid)), "postures": int(len(q)), "speed": float(speed),
-              "fastest": bool(fastest), "window": w, "rounds": int(timer.rounds),
+              "fastest": bool(fastest), "window": w, "centered_window": bool(timer.centered),
+              "rounds": int(timer.rounds),
               "flattened_knots": int(path.flattened.sum()),
               "spline_overshoot": float(path.spline_overshoot.max(initial=0.0))},
     )

@@ -21,6 +21,9 @@ The pieces, in the order :func:`mscript.timing.time_segment` uses them:
   ``sddd(t) = (sdd_ref(t) - sdd_ref(t - w)) / w`` is bounded. The joints are
   ``q(s(t))``: exactly on the path. Joint jerk is
   ``q''' sd^3 + 3 q'' sd sdd + q' sddd``.
+* :class:`CenteredTiming` -- fastest mode's ``s(t)``: the same average over a
+  centred window whose width ramps from 0 at both ends, so the segment
+  lasts the reference's duration (the trailing box adds ``w``).
 * :class:`PathTimer` -- the loop: solve, check the samples at the control
   rate (as :func:`mscript.timing.check_limits` does, plus their exact
   jerk), lower the local bounds (``ds/dt`` and ``|d2s/dt2|`` on the grid
@@ -40,7 +43,7 @@ import math
 
 import numpy as np
 
-__all__ = ["QuinticPath", "reachability", "SmoothTiming", "PathTimer", "refine_grid"]
+__all__ = ["QuinticPath", "reachability", "SmoothTiming", "CenteredTiming", "PathTimer", "refine_grid"]
 
 
 # ---------------------------------------------------------------- the path
@@ -765,6 +768,134 @@ class SmoothTiming:
         return 0.5 * (lo + hi)
 
 
+#: Fastest mode's window (:class:`CenteredTiming`): the half-width ramps from
+#: 0 at either end of the segment to ``w / 2`` over this many windows ``w``
+#: (1-4 measured: within 0.3% of each other on the demos).
+CENTERED_RAMP = 2.0
+
+#: With :class:`CenteredTiming`, the ``|d2s/dt2|`` cap of a grid point is
+#: scaled by this power of the window's half-width there (over ``w / 2``, at
+#: least :data:`RAMP_U_FLOOR`), on the first profile: where the window
+#: narrows, the same swing of ``sdd`` makes more jerk (``q' delta_u / (2 h)``).
+#: The checks hold the samples either way; this holds the jerk *between*
+#: them in the ramps, where the samples do not see it: on the demos, in the
+#: first and last 50 ms at 4 kHz, at most 1.4-1.7x the limit (the trailing
+#: window: 1.4-2.1x; the centred window without this: 1.9-5.5x, for 0-0.4%
+#: shorter motions). Floors 0.2 / 0.5 and power 0.5 / 0.75 measured: within
+#: 0.3% either way, higher peaks.
+RAMP_U_POWER = 1.0
+RAMP_U_FLOOR = 0.3
+
+#: Points per ramp at which :class:`CenteredTiming` verifies that ``ds/dt``
+#: does not go negative (in the ramps only: elsewhere it is a mean of the
+#: reference's, which is not negative).
+_MONOTONE_POINTS = 64
+
+
+def _ramp(x: np.ndarray):
+    """``rho(x) = 1 - (1 - x)^3`` on ``[0, 1]`` (1 beyond) and its first three
+    derivatives in ``x``: 0 at 0, 1 at 1 with zero slope and curvature there
+    (so the half-width below is C2)."""
+    x = np.clip(x, 0.0, 1.0)
+    y = 1.0 - x
+    return 1.0 - y ** 3, 3.0 * y * y, -6.0 * y, np.where(x < 1.0, 6.0, 0.0)
+
+
+class CenteredTiming(SmoothTiming):
+    """``s(t)`` = the reference averaged over a *centred* window whose half-width
+    ``h(t)`` ramps from 0 at both ends of the segment (fastest mode).
+
+    ``s(t) = (I(t + h) - I(t - h)) / (2 h)``, ``h(t) = (w / 2) rho(t / r)
+    rho((T - t) / r)`` with ``r = CENTERED_RAMP w`` and ``rho`` of
+    :func:`_ramp` (C2, so ``s`` has a bounded third derivative). Where ``h =
+    w / 2`` (the body of the segment) this is :class:`SmoothTiming`'s box,
+    ``w / 2`` earlier; the difference is at the ends: the output starts and
+    ends with the reference, so the segment lasts ``T``, not ``T + w``. At
+    ``t -> 0`` the path parameter accelerates at once (``sdd`` jumps), which
+    the joints do not feel: the path is clamped (``q' = 0`` at both ends), so
+    joint velocity ``q' sd`` and acceleration ``q'' sd^2 + q' sdd`` start
+    from 0 continuously. Output times are reference times (no shift).
+
+    :meth:`check_monotone` verifies that ``ds/dt`` does not go negative in
+    the ramps (:meth:`PathTimer.refine` calls it on the timing it keeps; not
+    seen on the demos; :func:`mscript.timing.time_segment` would then fall
+    back to :class:`SmoothTiming`).
+    """
+
+    def __init__(self, grid, sd, t, u, w: float, ramp: float | None = None):
+        super().__init__(grid, sd, t, u, w)
+        self.duration = self.T
+        self.ramp = float(CENTERED_RAMP if ramp is None else ramp) * self.w
+
+    def check_monotone(self) -> None:
+        """Raise ArithmeticError if ``ds/dt`` goes negative in a ramp (checked at
+        :data:`_MONOTONE_POINTS` points per ramp; elsewhere it is a mean of the
+        reference's ``ds/dt``, which is not negative)."""
+        edge = np.linspace(0.0, min(self.ramp, self.T), _MONOTONE_POINTS)
+        sd_edges = self.state(np.concatenate([edge, self.T - edge]))[1]
+        if np.any(sd_edges < -1e-9 * max(1.0, float(np.max(self.sd)))):
+            raise ArithmeticError("the centred window runs backwards at an end of the segment")
+
+    def half_width(self, t):
+        """``(h, dh/dt, d2h/dt2, d3h/dt3)`` at output times ``t`` (in ``[0, T]``), seconds."""
+        t = np.asarray(t, dtype=np.float64)
+        T, r, H = self.T, self.ramp, 0.5 * self.w
+        h = np.full(t.shape, H)
+        h1, h2, h3 = np.zeros(t.shape), np.zeros(t.shape), np.zeros(t.shape)
+        k = np.flatnonzero((t < r) | (t > T - r))  # in a ramp
+        if len(k):
+            tk = t[k]
+            a0, a1, a2, a3 = _ramp(tk / r)
+            b0, b1, b2, b3 = _ramp((T - tk) / r)
+            a1, a2, a3 = a1 / r, a2 / r ** 2, a3 / r ** 3
+            b1, b2, b3 = -b1 / r, b2 / r ** 2, -b3 / r ** 3
+            h[k] = H * a0 * b0
+            h1[k] = H * (a1 * b0 + a0 * b1)
+            h2[k] = H * (a2 * b0 + 2.0 * a1 * b1 + a0 * b2)
+            h3[k] = H * (a3 * b0 + 3.0 * a2 * b1 + 3.0 * a1 * b2 + a0 * b3)
+        return h, h1, h2, h3
+
+    def state(self, t):
+        """``(s, sd, sdd, sddd)`` at output times ``t`` ``(m,)``."""
+        t = np.asarray(t, dtype=np.float64)
+        tc = np.clip(t, 0.0, self.T)
+        h, h1, h2, h3 = self.half_width(tc)
+        inside = (tc > 0.0) & (tc < self.T) & (h > 1e-12)
+        h = np.where(inside, h, 1.0)
+        m = len(tc)
+        Iq, sq, vq, aq = self._ref(np.concatenate([tc + h, tc - h]))  # both edges in one pass
+        Ip, sp, vp, ap = Iq[:m], sq[:m], vq[:m], aq[:m]
+        Im, sm, vm, am = Iq[m:], sq[m:], vq[m:], aq[m:]
+        # the box of width 2 h (exact where h is constant) ...
+        g = 0.5 / h
+        s = (Ip - Im) * g
+        s1 = (sp - sm) * g
+        s2 = (vp - vm) * g
+        s3 = (ap - am) * g
+        # ... plus the terms of h's derivatives, in the ramps
+        k = np.flatnonzero(inside & ((tc < self.ramp) | (tc > self.T - self.ramp)))
+        if len(k):
+            gk, H1, H2, H3 = g[k], h1[k], h2[k], h3[k]
+            spk, smk, vpk, vmk, apk, amk = sp[k], sm[k], vp[k], vm[k], ap[k], am[k]
+            pp, mp = 1.0 + H1, 1.0 - H1  # d/dt of the window's edges t + h, t - h
+            A = Ip[k] - Im[k]
+            A1 = spk * pp - smk * mp
+            A2 = vpk * pp * pp - vmk * mp * mp + (spk + smk) * H2
+            A3 = apk * pp ** 3 - amk * mp ** 3 + 3.0 * H2 * (vpk * pp + vmk * mp) + (spk + smk) * H3
+            D1, D2, D3 = 2.0 * H1, 2.0 * H2, 2.0 * H3  # of the width D = 2 h; g = 1 / D
+            g1 = -D1 * gk * gk
+            g2 = (2.0 * D1 * D1 * gk - D2) * gk * gk
+            g3 = (-6.0 * D1 ** 3 * gk * gk + 6.0 * D1 * D2 * gk - D3) * gk * gk
+            s[k] = A * gk
+            s1[k] = A1 * gk + A * g1
+            s2[k] = A2 * gk + 2.0 * A1 * g1 + A * g2
+            s3[k] = A3 * gk + 3.0 * A2 * g1 + 3.0 * A1 * g2 + A * g3
+        zero = np.zeros_like(s)
+        s = np.where(inside, np.clip(s, 0.0, self.S), np.where(t >= self.T, self.S, 0.0))
+        return (self.s0 + s, np.where(inside, s1, zero), np.where(inside, s2, zero),
+                np.where(inside, s3, zero))
+
+
 # ---------------------------------------------------------------- the loop
 
 
@@ -896,13 +1027,17 @@ class PathTimer:
             included) the caps look at the path (default
             :data:`INTERIOR_POINTS`; a grid split evenly in ``k`` can take
             ``k`` times fewer, :func:`split_points`).
+        centered: average over :class:`CenteredTiming`'s centred window, whose
+            width ramps from 0 at the ends (the segment lasts ``T`` instead of
+            ``T + w``; fastest mode), instead of :class:`SmoothTiming`'s.
     """
 
     def __init__(self, path: QuinticPath, grid, v_max, a_max, j_max, *, v_share: float, a_share: float,
                  sd_cap: float, window: float, cols=None, gentle: bool = False, interior: bool = False,
-                 points: np.ndarray | None = None):
+                 points: np.ndarray | None = None, centered: bool = False):
         self.path = path
         self.gentle = bool(gentle)
+        self.centered = bool(centered)
         self.grid = np.asarray(grid, float)
         cols = np.arange(path.dof) if cols is None else np.asarray(cols, dtype=np.int64)
         self.cols = cols
@@ -948,6 +1083,16 @@ class PathTimer:
         self.sd_cap, self.u_cap = cap0, u0
         self.lowered = np.zeros(n1, dtype=bool)
         self.solve()
+        if self.centered:
+            # the centred window narrows at the ends: the same swing of sdd
+            # makes more jerk there (q' sddd ~ q' delta_u / (2 h)); the u cap
+            # follows the half-width on the first profile, in part
+            # (RAMP_U_POWER, at least RAMP_U_FLOOR of it)
+            f = self.timing.half_width(np.clip(self.t, 0.0, self.timing.T))[0] / (0.5 * self.w)
+            u0 = u0 * np.maximum(f, RAMP_U_FLOOR) ** RAMP_U_POWER
+            self._touched = u0 != self.u_cap  # only lowered: incremental
+            self.u_cap = u0
+            self.solve()
         # the acceleration inside the intervals (the passes hold it at the grid
         # points only): q'' x + q' u at the interior points, x linear in s; where
         # it goes over the limit on the first profile, the caps there are lowered
@@ -1008,7 +1153,10 @@ class PathTimer:
 
     def _reach(self, factor: float | None = None):
         """Grid index range within ``factor * w / 2`` of time of each point on the
-        current profile (``factor`` default :data:`REACH_FACTOR`)."""
+        current profile (``factor`` default :data:`REACH_FACTOR`; the same with
+        the centred window: a reach of ``factor * h(t)``, narrower in its ramps,
+        let the ``sdd`` caps jump where the window is narrow, 0-0.7% shorter
+        motions for jerk up to 14x the limit between samples there)."""
         factor = REACH_FACTOR if factor is None else factor
         r = 0.5 * self.w * factor
         t = self.t
@@ -1038,7 +1186,10 @@ class PathTimer:
         if not np.all(np.isfinite(t)):
             raise ArithmeticError("the profile stops on the path")
         self.x, self.sd, self.t, self.u = x, sd, t, u
-        self.timing = SmoothTiming(self.grid, sd, t, u, self.w)
+        if self.centered:
+            self.timing = CenteredTiming(self.grid, sd, t, u, self.w)
+        else:
+            self.timing = SmoothTiming(self.grid, sd, t, u, self.w)
         return self.timing
 
     # -- evaluation
@@ -1146,7 +1297,8 @@ class PathTimer:
         above ``detect``, towards ``target`` (``power`` of the factor that
         would get there, at least ``step``); False if none is.
 
-        A sample at ``t`` depends on the reference over ``[t - w, t]``. Without
+        A sample at ``t`` depends on the reference over ``[t - w, t]`` (with
+        ``centered``, over ``[t - h(t), t + h(t)]``). Without
         ``exact``, every failing sample's window is widened by ``pad`` on both
         sides (the finite-difference stencils). With ``exact`` (``(3, m)``, the
         ratios of the exact values alone, :meth:`ratios_at`), only a sample that
@@ -1171,8 +1323,13 @@ class PathTimer:
             by_fd = (bad[:, cols] & (exact[:, cols] <= detect)).any(axis=0)
             before = np.where(by_fd, 0.5 * pad, 0.0)
             after = np.where(by_fd, pad, 0.0)
-        i0 = np.clip(np.searchsorted(tg, tt - self.w - before, side="left") - 1, 0, n1 - 1)
-        i1 = np.clip(np.searchsorted(tg, tt + after, side="right"), 0, n1 - 1)
+        if self.centered:  # the reference under [t - h(t), t + h(t)]
+            hw = self.timing.half_width(np.clip(tt, 0.0, self.timing.T))[0]
+            i0 = np.clip(np.searchsorted(tg, tt - hw - before, side="left") - 1, 0, n1 - 1)
+            i1 = np.clip(np.searchsorted(tg, tt + hw + after, side="right"), 0, n1 - 1)
+        else:
+            i0 = np.clip(np.searchsorted(tg, tt - self.w - before, side="left") - 1, 0, n1 - 1)
+            i1 = np.clip(np.searchsorted(tg, tt + after, side="right"), 0, n1 - 1)
         rv, ra, rj = np.maximum(ratios[:, cols], 1e-300)
         fv = np.where(rv > detect, np.minimum(step, target / rv), 1.0)
         fa = np.where(ra > detect, np.minimum(step, target / ra), 1.0)
@@ -1211,8 +1368,12 @@ class PathTimer:
         m = self.n_samples(dt)
         if len(ci) == 0:
             return np.zeros(0, dtype=np.int64)
-        lo = np.clip(np.floor(self.t[ci] / dt).astype(np.int64) - _STENCIL, 0, m)
-        hi = np.clip(np.ceil((self.t[ci + 1] + self.w) / dt).astype(np.int64) + _STENCIL, 0, m)
+        if self.centered:  # samples at t see the reference over [t - w / 2, t + w / 2] at most
+            lo = np.clip(np.floor((self.t[ci] - 0.5 * self.w) / dt).astype(np.int64) - _STENCIL, 0, m)
+            hi = np.clip(np.ceil((self.t[ci + 1] + 0.5 * self.w) / dt).astype(np.int64) + _STENCIL, 0, m)
+        else:
+            lo = np.clip(np.floor(self.t[ci] / dt).astype(np.int64) - _STENCIL, 0, m)
+            hi = np.clip(np.ceil((self.t[ci + 1] + self.w) / dt).astype(np.int64) + _STENCIL, 0, m)
         mark = np.zeros(m + 2, dtype=np.int64)
         np.add.at(mark, lo, 1)
         np.add.at(mark, hi + 1, -1)
@@ -1242,6 +1403,8 @@ class PathTimer:
             if not self.lower(idx * dt, r, 2 * dt, power=step[0], step=step[1],
                               exact=r_exact if precise else None):
                 if full:
+                    if self.centered:
+                        self.timing.check_monotone()
                     self._verified = (dt, self.timing, idx * dt, states)
                     return
                 idx = None  # the changed stretches pass: check everything again
