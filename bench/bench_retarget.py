@@ -74,6 +74,15 @@ long dot products), now the same as with it.
 retarget-9 (2026-12-13, docs/retargeting.md "Speed, retarget-8 and retarget-9"): a leaner QP loop (~5% of QP
 time). Round changes that made the G1 dance 14-20% faster still (0.76-0.86 s CPU) were taken out:
 they moved the dance's key frames and the stochastic model's TV (issue 6). 300x not met.
+
+retarget-10 (2026-12-13, docs/retargeting.md "Speed, retarget-10"): the same algorithm with its
+hot loops compiled by numba (mscript/retarget/_jit.py). Every figure of the --quick table is the
+same as retarget-9's as printed (42 clip-robot pairs); joint paths within 3e-11 rad on the Bandai
+guide/raise/wave clips, 2.2e-5 rad on the G1 dance (rounding amplified by the solver's discrete
+decisions). CPU time of the dance solve (OMP_NUM_THREADS=1, median of 5, interleaved with
+retarget-9): G1 0.98-1.03 -> 0.43-0.45 s (~145x real time; 300x not met), Talos 0.42 -> 0.19 s
+(~330x). The xRT column of short clips rises 2-7x. The first solve after an install compiles
+the kernels (~17 s, once: numba's cache).
 """
 
 from __future__ import annotations

@@ -380,13 +380,17 @@ def test_smoothed_bounded_qp_with_rows_matches_a_generic_solver():
 @pytest.mark.parametrize("robot_name", ROBOTS)
 def test_vectorized_arm_kinematics_match_pinocchio(robot_name):
     """The arm chain as arrays (forward kinematics and point Jacobians for many frames at
-    once) gives Pinocchio's numbers on every robot's reduced arm model."""
+    once, numpy; forward kinematics compiled, :func:`_fk_points`) gives Pinocchio's numbers
+    on every robot's reduced arm model."""
+    from mscript.retarget.ik import _fk_points
+
     robot = load_robot(robot_name)
     for side in ("left", "right"):
         problem = arm_problem(robot, side)
         rng = np.random.default_rng(2)
         q = problem.lower + (problem.upper - problem.lower) * rng.random((20, len(problem.joints)))
         pos, jac = problem.chain.kinematics(q)
+        assert np.allclose(_fk_points(problem, q), pos, atol=1e-12)
         m, d = problem.model, problem.data
         for t in range(len(q)):
             pin.computeJointJacobians(m, d, q[t])
@@ -458,15 +462,15 @@ def test_bounded_qp_with_inert_rows_on_some_frames_matches_a_generic_solver():
 
 def test_batched_polish_matches_the_per_frame_polish():
     """The keep-out re-solve and the first frame's multi-start search polish many postures
-    at once (:func:`_polish_batch`); each row is the per-posture Levenberg-Marquardt of
-    :func:`_polish` (Pinocchio), to round-off, keep-out rows included."""
-    from mscript.retarget.ik import _BATCH, _polish, _polish_batch, _starts
+    at once (:func:`_polish_batch`, compiled); each row is the per-posture Levenberg-Marquardt
+    of :func:`_polish` (Pinocchio), to round-off, keep-out rows included."""
+    from mscript.retarget.ik import _polish, _polish_batch, _starts
 
     g1 = load_robot("g1")
     options = RetargetOptions()
     problem = arm_problem(g1, "left")
     wrist, elbow = problem.targets(_through_the_torso(g1))          # the hand swept through the torso
-    m = max(_BATCH, 12)
+    m = 12
     frames = np.linspace(0, len(wrist) - 1, m).astype(int)
     q0 = _starts(problem, m, 4)
     q0[0] = problem.standing

@@ -18,9 +18,9 @@ the path itself, which couple each frame with the next two.
 
 The constraint matrix only couples consecutive frames, so each Newton step of
 a Mehrotra predictor-corrector primal-dual interior point method is one
-banded Cholesky solve (tridiagonal per joint for diagonal ``H``; bandwidth k
-in frame-major order otherwise, 2k with the smoothing): O(n k^3) per step, ~10-20 steps, all joints
-and frames as arrays.
+banded ``L D L^T`` solve (bandwidth k in frame-major order, 2k with the
+smoothing): O(n k^3) per step, ~10-20 steps, compiled with numba
+(:func:`mscript.retarget._jit.interior_point`).
 
 Only frames near a step the ideal path cannot take are optimized
 (:func:`best_bounded_path` grows windows around them until each is
@@ -35,10 +35,6 @@ forward-clamped; the QP itself uses the bound shrunk by a relative 1e-9.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg.blas import dsbmv as _dsbmv
-from scipy.linalg.lapack import dpbtrf as _dpbtrf
-from scipy.linalg.lapack import dpbtrs as _dpbtrs
-from scipy.linalg.lapack import dpttrf, dpttrs
 
 __all__ = ["bounded_qp", "best_bounded_path", "bounded_windows", "clamp_forward", "clamp_zero_phase", "MARGIN"]
 
@@ -89,19 +85,6 @@ def clamp_zero_phase(x: np.ndarray, lower, upper, step: np.ndarray) -> np.ndarra
     return 0.5 * (f + b)
 
 
-def _dot(a: np.ndarray, b: np.ndarray) -> float:
-    """``a . b`` of two long vectors without BLAS: OpenBLAS multithreads ``ddot`` on vectors
-    this long, and without ``OMP_NUM_THREADS=1`` its idle threads then spin between the
-    calls (the G1 dance cost 3.7-4.5 s of CPU time instead of 1.0 s on the 2-core machine)."""
-    return float(np.einsum("i,i->", a, b))
-
-
-def _max_step(s: np.ndarray, ds: np.ndarray) -> float:
-    """The largest ``a <= 1`` with ``s + a ds >= 0`` (``s > 0``)."""
-    r = -float(np.min(ds / s)) if s.size else 0.0
-    return 1.0 if r <= 1.0 else 1.0 / r
-
-
 def _second_difference(v: np.ndarray, w: np.ndarray) -> np.ndarray:
     """``S v`` for ``S = D2^T diag(w) D2`` along axis 0 of ``(n, k)`` ``v``; ``w`` ``(n - 2, k)``
     (0 where a triple of rows is not three consecutive frames)."""
@@ -134,192 +117,65 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
         ``(n, k)`` the (approximately optimal, approximately feasible) offset ``d``.
 
     All slacks and multipliers live in one flat vector each (``[step+, step-, upper, lower,
-    rows]``), so that each interior-point operation is one numpy call; the rows' terms are
-    computed only on the frames where ``A`` is not zero (elsewhere they are exactly zero);
-    the Newton matrix is factored by LAPACK ``dpbtrf`` (``dpttrf`` for diagonal ``H``).
+    rows]``); the rows' terms are computed only on the frames where ``A`` is not zero
+    (elsewhere they are exactly zero). The iterations are compiled
+    (:func:`mscript.retarget._jit.interior_point`, numba): the Newton matrix (a diagonal ``H``
+    as a block one), bandwidth k or 2k in frame-major order, is factored as ``L D L^T``.
     """
     n, k = y.shape
     if smooth is not None and (n < 3 or not np.any(smooth)):
         smooth = None
     if rows is not None and rows[0].shape[1] == 0:
         rows = None
-    if (smooth is not None or rows is not None) and H.ndim == 2:
+    if H.ndim == 2:
         H = H[:, :, None] * np.eye(k)
     if smooth is not None:
         g = g - _second_difference(y, smooth)
     lower = np.broadcast_to(lower, (n, k))
     upper = np.broadcast_to(upper, (n, k))
-    diag = H.ndim == 2
     N = n * k
-    P = (n - 1) * k                                          # step rows per sign
-    Q = N                                                    # box rows per sign
     dy = y[1:] - y[:-1]
     parts = [(step - dy).ravel(), (step + dy).ravel(), (upper - y).ravel(), (y - lower).ravel()]
-    na = 0
     if rows is not None:
         A, b = rows
-        mr = A.shape[1]
         act = np.flatnonzero(np.any(A != 0.0, axis=(1, 2)))  # frames whose rows are not all zero
-        na = len(act)
-        A_act = np.ascontiguousarray(A[act])
-        AT_act = np.ascontiguousarray(A_act.transpose(0, 2, 1))
+        A_act = np.ascontiguousarray(A[act], dtype=float)
         # only those frames' rows get slacks (the others are inert: 0 <= b)
         parts.append(np.asarray(b, dtype=float)[act].ravel())
+    else:
+        act = np.zeros(0, dtype=np.intp)
+        A_act = np.zeros((0, 1, k))
     h = np.concatenate(parts)
     M = h.size
-    o_q = 2 * P
-    o_a = 2 * P + 2 * Q
-
-    def G(v: np.ndarray) -> np.ndarray:
-        """``G v`` (flat) for ``(n, k)`` ``v``: ``[D v; -D v; v; -v; A v]``."""
-        out = np.empty(M)
-        op = out[:o_q].reshape(2, n - 1, k)
-        np.subtract(v[1:], v[:-1], out=op[0])
-        np.negative(op[0], out=op[1])
-        oq = out[o_q:o_a].reshape(2, n, k)
-        oq[0] = v
-        np.negative(v, out=oq[1])
-        if na:
-            out[o_a:].reshape(na, mr)[:] = np.matmul(A_act, v[act][:, :, None])[:, :, 0]
-        return out
-
-    def GT(t: np.ndarray) -> np.ndarray:
-        """``G^T t`` ``(n, k)`` for flat ``t``."""
-        tp = t[:o_q].reshape(2, n - 1, k)
-        tq = t[o_q:o_a].reshape(2, n, k)
-        w = tp[0] - tp[1]
-        out = tq[0] - tq[1]
-        out[1:] += w
-        out[:-1] -= w
-        if na:
-            out[act] += np.matmul(AT_act, t[o_a:].reshape(na, mr)[:, :, None])[:, :, 0]
-        return out
-
-    d = np.clip(y, lower, upper) - y
+    bw = k if smooth is None else 2 * k                      # bandwidth of the Newton matrix
+    base = np.zeros((bw + 1, N))                             # H (+ S) in (LAPACK's) lower band storage
+    bv = base[:k].reshape(k, n, k)                           # base[o, t k + j] = H_t[j + o, j]
+    for o in range(k):
+        bv[o, :, : k - o] = np.diagonal(H, offset=-o, axis1=1, axis2=2)
+    if smooth is not None:
+        # S = D2^T W D2 per joint: diagonal, offset k (next frame) and 2k (frame after)
+        w = smooth
+        s_diag = np.zeros((n, k))
+        s_diag[:-2] += w
+        s_diag[1:-1] += 4.0 * w
+        s_diag[2:] += w
+        s_off1 = np.zeros((n, k))
+        s_off1[:-2] -= 2.0 * w
+        s_off1[1:-1] -= 2.0 * w
+        bv[0] += s_diag
+        base[k] = s_off1.reshape(N)
+        base[2 * k].reshape(n, k)[:-2] = w
+    base = np.ascontiguousarray(base.T)                      # the kernels' layout: (N, bw + 1)
+    from mscript.retarget import _jit                        # numba, only when a QP is solved
+    d = (np.clip(y, lower, upper) - y).reshape(N)
+    Gd = np.empty(M)
+    _jit.apply_g(d, n, k, A_act, act, Gd)
     scale = 0.1 * max(float(np.max(step)) if step.size else 0.1, 1e-9)
-    s = np.maximum(h - G(d), scale)
+    s = np.maximum(h - Gd, scale)
     z = np.full(M, Z0)
-    if diag:
-        Hd = H
-        hmul = lambda v: Hd * v  # noqa: E731
-    else:
-        bw = k if smooth is None else 2 * k                  # bandwidth of the Newton matrix
-        base = np.zeros((bw + 1, N))                         # H (+ S) in LAPACK lower band storage
-        bv = base[:k].reshape(k, n, k)                       # base[o, t k + j] = H_t[j + o, j]
-        for o in range(k):
-            bv[o, :, : k - o] = np.diagonal(H, offset=-o, axis1=1, axis2=2)
-        if smooth is not None:
-            # S = D2^T W D2 per joint: diagonal, offset k (next frame) and 2k (frame after)
-            w = smooth
-            s_diag = np.zeros((n, k))
-            s_diag[:-2] += w
-            s_diag[1:-1] += 4.0 * w
-            s_diag[2:] += w
-            s_off1 = np.zeros((n, k))
-            s_off1[:-2] -= 2.0 * w
-            s_off1[1:-1] -= 2.0 * w
-            bv[0] += s_diag
-            base[k] = s_off1.reshape(N)
-            base[2 * k].reshape(n, k)[:-2] = w
-        # LAPACK's layout (column-major): no copy in each call
-        base = np.asfortranarray(base)
-        hmul = lambda v: _dsbmv(bw, 1.0, base, v.reshape(N), lower=1).reshape(n, k)  # noqa: E731
-        if na:
-            # the rows' (k, k) blocks sum_m wa_m a_m a_m^T, lower band entries (offset o, column j)
-            po, pj = np.array([(o, j) for o in range(k) for j in range(k - o)]).T
-            AA = A_act[:, :, pj + po] * A_act[:, :, pj]     # (na, m, pairs)
-            AAT = np.ascontiguousarray(AA.transpose(0, 2, 1))
-            # flat positions in the band storage of each active frame's pairs
-            band_at = ((act[:, None] * k + pj[None, :]) * (bw + 1) + po[None, :]).ravel()
-    def neg_g_plus(v: np.ndarray, nr: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """``nr - G v`` (flat) into ``out``, without forming ``G v``."""
-        dv = v[1:] - v[:-1]
-        op = out[:o_q].reshape(2, n - 1, k)
-        nq = nr[:o_q].reshape(2, n - 1, k)
-        np.subtract(nq[0], dv, out=op[0])
-        np.add(nq[1], dv, out=op[1])
-        oq = out[o_q:o_a].reshape(2, n, k)
-        nb = nr[o_q:o_a].reshape(2, n, k)
-        np.subtract(nb[0], v, out=oq[0])
-        np.add(nb[1], v, out=oq[1])
-        if na:
-            np.subtract(nr[o_a:].reshape(na, mr), np.matmul(A_act, v[act][:, :, None])[:, :, 0],
-                        out=out[o_a:].reshape(na, mr))
-        return out
-
-    nrp = np.empty(M)
-    moved = np.inf
-    for _ in range(max_iter):
-        rd = hmul(d) - g + GT(z)
-        # -rp = h - s - G d (the primal residual, negated)
-        np.subtract(h, s, out=nrp)
-        neg_g_plus(d, nrp, nrp)
-        mu = _dot(s, z) / M
-        if mu < tol * 1e-2 and np.abs(nrp).max() < tol and (moved < STEP_TOL or np.abs(rd).max() < tol):
-            break
-        inv_s = 1.0 / s
-        wv = z * inv_s
-        wp = wv[:o_q].reshape(2, n - 1, k)
-        wq = wv[o_q:o_a].reshape(2, n, k)
-        a = wp[0] + wp[1]
-        dia = wq[0] + wq[1]
-        dia[1:] += a
-        dia[:-1] += a
-        if diag:
-            dia += Hd
-            e = np.zeros((k, n))
-            e[:, :-1] = -a.T
-            fd, fe, info = dpttrf(dia.T.reshape(N), e.reshape(N)[:-1])
-            if info != 0:
-                break
-            solve = lambda r: dpttrs(fd, fe, r.T.reshape(N))[0].reshape(k, n).T  # noqa: E731
-        else:
-            ab = base.copy(order="F")
-            ab[0] += dia.reshape(N)
-            ab[k, : N - k] -= a.reshape(-1)
-            if na:
-                band = np.matmul(AAT, wv[o_a:].reshape(na, mr)[:, :, None])[:, :, 0]   # (na, pairs)
-                ab.T.reshape(-1)[band_at] += band.ravel()
-            L, info = _dpbtrf(ab, lower=1, overwrite_ab=1)
-            if info != 0:
-                break
-            solve = lambda r: _dpbtrs(L, r.reshape(N), lower=1)[0].reshape(n, k)  # noqa: E731
-        wnrp = wv * nrp
-
-        def newton(nrc_s):
-            """The Newton direction for ``-rc / s`` = ``nrc_s`` (``rc``: the complementarity
-            target): ``ds = -(rp + G dx)``, ``dz = -(rc + z ds) / s``."""
-            dx = solve(GT(wnrp - nrc_s) - rd)
-            ds = neg_g_plus(dx, nrp, np.empty(M))
-            dz = wv * ds
-            np.subtract(nrc_s, dz, out=dz)
-            return dx, ds, dz
-
-        # predictor (affine scaling: rc = s z, so -rc / s = -z), then Mehrotra's corrector
-        _, ds, dz = newton(-z)
-        ap = _max_step(s, ds)
-        ad = _max_step(z, dz)
-        mu_aff = (mu * M + ad * _dot(s, dz) + ap * _dot(ds, z) + ap * ad * _dot(ds, dz)) / M
-        sm = (mu_aff / mu) ** 3 * mu
-        # corrector: rc = s z + ds dz - sm, so -rc / s = (sm - ds dz) / s - z
-        ds *= dz
-        np.subtract(sm, ds, out=ds)
-        ds *= inv_s
-        ds -= z
-        dx, ds, dz = newton(ds)
-        ap = min(1.0, 0.995 * _max_step(s, ds))
-        ad = min(1.0, 0.995 * _max_step(z, dz))
-        # (one dot product is finite only if ds and dz are; ds includes G dx)
-        if not (np.isfinite(ap) and np.isfinite(ad) and np.isfinite(_dot(ds, dz))):
-            break                                            # numerical breakdown: keep the last iterate
-        dx *= ap
-        d = d + dx
-        moved = np.abs(dx).max()
-        ds *= ap
-        s += ds
-        dz *= ad
-        z += dz
-    return d
+    _jit.interior_point(base, bw, n, k, np.ascontiguousarray(g, dtype=float).reshape(N), h, A_act, act, d, s,
+                        z, float(tol), int(max_iter), STEP_TOL)
+    return d.reshape(n, k)
 
 
 def _runs(mask: np.ndarray) -> np.ndarray:

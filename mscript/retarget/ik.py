@@ -289,6 +289,41 @@ class ArmProblem:
         return np.arange(len(self.cp_frames))
 
     @functools.cached_property
+    def _jit_ko(self) -> tuple:
+        """The keep-out constants of the compiled kernels (:mod:`mscript.retarget._jit`):
+        ``(P,)`` control point radius + margin, ``(V,)`` volume radii, the row weight."""
+        # (writable copies: a read-only array is another type to numba, another compilation)
+        return (np.array(self._cp_offset, dtype=float), np.array(self.vol_radius, dtype=float),
+                KEEPOUT_WEIGHT / self.length)
+
+    @functools.cached_property
+    def _jit_segs(self) -> tuple:
+        """The standing segments as the kernels take them: ``(1, V, 3)`` x 2, ``(1, V)``."""
+        va, ab, den = self._segments
+        return (np.ascontiguousarray(va, dtype=float)[None], np.ascontiguousarray(ab, dtype=float)[None],
+                np.ascontiguousarray(den, dtype=float)[None])
+
+    def _segs_of(self, volumes, rows=None) -> tuple[tuple, bool]:
+        """Keep-out segments for the kernels: the standing ones (``volumes`` None), else those of
+        per-frame end points ``volumes`` ``(n, V, 3)`` x 2 at ``rows`` (None: all ``n``, the
+        result then kept for the next call with the same ``volumes``); and whether per frame."""
+        if volumes is None or not self.cp_frames:
+            return self._jit_segs, False
+        if rows is None:
+            hit = _SEGS_MEMO.get("last")
+            if hit is not None and hit[0] is volumes:
+                return hit[1], True
+        va, vb = volumes
+        if rows is not None:
+            va, vb = va[rows], vb[rows]
+        va = np.ascontiguousarray(va, dtype=float)
+        ab = np.ascontiguousarray(vb - va)
+        segs = (va, ab, np.maximum(_dot3(ab, ab), 1e-18))
+        if rows is None:
+            _SEGS_MEMO["last"] = (volumes, segs)
+        return segs, True
+
+    @functools.cached_property
     def chain(self) -> "_Chain":
         """The reduced model as arrays, for kinematics vectorized over frames."""
         return _chain(self)
@@ -331,6 +366,10 @@ class ArmProblem:
                        pin.getFrameJacobian(m, d, fe, pin.LOCAL_WORLD_ALIGNED)[:3] * we))
         return r, J
 
+
+#: The last per-frame keep-out segments :meth:`ArmProblem._segs_of` computed, with the
+#: ``volumes`` tuple they came from (one entry: a solve uses one ``volumes`` for both arms).
+_SEGS_MEMO: dict[str, tuple] = {}
 
 #: In-process cache of reduced arm models: (urdf, profile bytes, side, standing/limits) -> ArmProblem.
 _ARM_CACHE: dict[tuple[str, bytes, str, bytes], ArmProblem] = {}
@@ -518,7 +557,9 @@ def _polish(problem: ArmProblem, q: np.ndarray, wrist: np.ndarray, elbow_point: 
             options: RetargetOptions, iterations: int, vol_a: np.ndarray | None = None,
             vol_b: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Levenberg-Marquardt with accept/reject from ``q``, clipped to the limits, on the
-    residual with the keep-out rows (:meth:`ArmProblem.augmented`); returns (q, cost)."""
+    residual with the keep-out rows (:meth:`ArmProblem.augmented`); returns (q, cost).
+    Pinocchio and numpy, one posture: the reference that the compiled
+    :func:`_polish_batch` (what the solver uses) is tested against."""
     lo, hi = problem.lower, problem.upper
     lam = options.damping
     w = options.elbow_weight
@@ -561,61 +602,28 @@ def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.solve(A, b)
 
 
-#: Fewer problems than this are polished one by one (Pinocchio per call beats the
-#: vectorized kinematics' overhead on a few rows).
-_BATCH = 6
-
-
 def _polish_batch(problem: ArmProblem, q: np.ndarray, wrist: np.ndarray, elbow_pts: np.ndarray,
                   options: RetargetOptions, iterations: int,
                   volumes: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_polish` for ``m`` independent problems at once: starts ``q`` ``(m, k)``, targets
+    """:func:`_polish` for ``m`` independent problems: starts ``q`` ``(m, k)``, targets
     ``wrist`` and ``elbow_pts`` ``(m, 3)``, keep-out end points ``volumes`` ``(m, V, 3)`` each
     (None: the standing ones); returns ``(m, k)`` postures and ``(m,)`` costs.
 
     Each row runs the same Levenberg-Marquardt iteration (accept/reject, its own damping,
-    its own stop) as :func:`_polish`; the residuals and Jacobians are :func:`_linearize`'s
-    (vectorized over the rows, equal to :meth:`ArmProblem.augmented` to round-off)."""
-    q = np.array(q, dtype=float)
+    its own stop) as :func:`_polish`, compiled (:func:`mscript.retarget._jit.polish_rows`; the
+    kinematics of :class:`_Chain`, equal to Pinocchio's to round-off)."""
+    q = np.array(q, dtype=float, order="C")
     m, k = q.shape
-    if m < _BATCH:
-        out = [_polish(problem, q[i], wrist[i], elbow_pts[i], options, iterations,
-                       *((None, None) if volumes is None else (volumes[0][i], volumes[1][i]))) for i in range(m)]
-        return (np.array([o[0] for o in out]).reshape(m, k), np.array([o[1] for o in out]))
-    lo, hi = problem.lower, problem.upper
-    w = options.elbow_weight
-    R = problem.n_rows
-    r = np.zeros((m, R))
-    J = np.zeros((m, R, k))
-    rows = np.arange(m)
-    _linearize(problem, q, rows, wrist, elbow_pts, w, volumes, r, J)
-    cost = np.einsum("mr,mr->m", r, r)
-    lam = np.full(m, float(options.damping))
-    live = np.ones(m, dtype=bool)
-    eye = np.eye(k)
-    for _ in range(iterations):
-        idx = np.flatnonzero(live)
-        if not idx.size:
-            break
-        Ji, ri = J[idx], r[idx]
-        Jt = Ji.transpose(0, 2, 1)
-        step = np.linalg.solve(Jt @ Ji + lam[idx, None, None] * eye, (Jt @ ri[:, :, None]))[:, :, 0]
-        cand = (q[idx] + step).clip(lo, hi)
-        r2 = np.zeros((len(idx), R))
-        J2 = np.zeros((len(idx), R, k))
-        vols = None if volumes is None else (volumes[0][idx], volumes[1][idx])
-        _linearize(problem, cand, np.arange(len(idx)), wrist[idx], elbow_pts[idx], w, vols, r2, J2)
-        c2 = np.einsum("mr,mr->m", r2, r2)
-        ok = c2 < cost[idx]
-        acc = idx[ok]
-        done = cost[acc] - c2[ok] < 1e-10
-        q[acc], r[acc], J[acc], cost[acc] = cand[ok], r2[ok], J2[ok], c2[ok]
-        lam[acc] = np.maximum(lam[acc] * 0.3, 1e-7)
-        live[acc[done]] = False
-        rej = idx[~ok]
-        lam[rej] *= 10.0
-        live[rej[lam[rej] > 1e3]] = False
-    return q, cost
+    out = np.empty((m, k))
+    cost = np.empty(m)
+    if not m:
+        return out, cost
+    segs, per_frame = problem._segs_of(volumes, None)
+    _jit().polish_rows(problem.chain.arrays, q, np.ascontiguousarray(wrist, dtype=float),
+                       np.ascontiguousarray(elbow_pts, dtype=float), float(problem.length),
+                       float(options.elbow_weight / problem.upper_length), problem._jit_ko, segs, per_frame,
+                       problem.lower, problem.upper, float(options.damping), int(iterations), out, cost)
+    return out, cost
 
 
 def _global(problem: ArmProblem, starts: np.ndarray, wrist: np.ndarray, elbow_point: np.ndarray,
@@ -724,6 +732,21 @@ class _Chain:
         return cols
 
     @functools.cached_property
+    def arrays(self) -> tuple:
+        """The chain as the compiled kernels take it (:mod:`mscript.retarget._jit`):
+        ``(parent, rot0, rot0 K, rot0 K^2, [pos0, rot0 axis], frame_joint, frame_pos, supports)``."""
+        c = self._consts
+        k1 = len(self.parent)
+        rk = np.zeros((k1, 3, 3))
+        rkk = np.zeros((k1, 3, 3))
+        pa = np.zeros((k1, 3, 2))
+        for j in range(1, k1):
+            _, rk[j], rkk[j], pa[j] = c[j]
+        return (np.ascontiguousarray(self.parent, dtype=np.int64), np.ascontiguousarray(self.rot0, dtype=float),
+                rk, rkk, pa, np.ascontiguousarray(self.frame_joint, dtype=np.int64),
+                np.ascontiguousarray(self.frame_pos, dtype=float), np.ascontiguousarray(self.supports))
+
+    @functools.cached_property
     def _frames_by_joint(self) -> list:
         """``(joint, frame indices, (3, n) their positions in the joint)`` per joint with frames."""
         out = []
@@ -783,36 +806,47 @@ def _fk_points(problem: ArmProblem, q: np.ndarray, frames: np.ndarray | None = N
                out: np.ndarray | None = None) -> np.ndarray:
     """``(n, 3 + P, 3)`` shoulder, elbow, wrist and control point positions (base frame, m)
     by forward kinematics of ``q`` ``(n, k)``; only ``frames`` (into ``out``) if given.
-    Vectorized over frames (:class:`_Chain`)."""
+    Compiled (:func:`mscript.retarget._jit.kinematics`), the same as :meth:`_Chain.kinematics`."""
     q = np.asarray(q, dtype=float)
+    q = np.ascontiguousarray(q.reshape(len(q), -1))
+    F = 3 + len(problem.cp_frames)
     if frames is None:
-        pos, _ = problem.chain.kinematics(q.reshape(len(q), -1), jacobians=False)
+        pos = np.empty((len(q), F, 3))
+        _jit().kinematics(problem.chain.arrays, q, pos)
         if out is None:
             return pos
         out[:] = pos
         return out
     frames = np.asarray(frames, dtype=np.intp)
     if out is None:
-        out = np.empty((len(q), 3 + len(problem.cp_frames), 3))
+        out = np.empty((len(q), F, 3))
     if frames.size:
-        out[frames], _ = problem.chain.kinematics(q[frames], jacobians=False)
+        pos = np.empty((len(frames), F, 3))
+        _jit().kinematics(problem.chain.arrays, q[frames], pos)
+        out[frames] = pos
     return out
+
+
+def _jit():
+    """:mod:`mscript.retarget._jit` (numba), imported on first use: a cached run never solves."""
+    from mscript.retarget import _jit as module
+    return module
 
 
 def _min_clearance(problem: ArmProblem, pts: np.ndarray, volumes, frames: np.ndarray | None = None) -> np.ndarray:
     """Per frame the smallest control point clearance (metres, margin subtracted) for points
-    ``pts`` from :func:`_fk_points` (only ``frames`` if given)."""
+    ``pts`` from :func:`_fk_points` (only ``frames`` if given); compiled
+    (:func:`mscript.retarget._jit.min_clearance`), the arithmetic of :meth:`ArmProblem.augmented`."""
     idx = np.arange(len(pts)) if frames is None else np.asarray(frames, dtype=np.intp)
-    return _segment_distances(problem, pts[idx, 3:], volumes, idx)[1].min(axis=(1, 2))
+    out = np.empty(len(idx))
+    segs, per_frame = problem._segs_of(volumes)
+    _jit().min_clearance(np.ascontiguousarray(pts, dtype=float), idx, problem._jit_ko, segs, per_frame, out)
+    return out
 
 
 def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Dot products over a last axis of length 3 (faster than ``(a * b).sum(-1)``)."""
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
-
-
-#: :func:`_fk_points` indices of the elbow and the wrist.
-_ELBOW_WRIST = np.array([1, 2])
 
 
 def _linearize(problem: ArmProblem, q: np.ndarray, frames: np.ndarray, wrist: np.ndarray,
@@ -829,75 +863,18 @@ def _linearize(problem: ArmProblem, q: np.ndarray, frames: np.ndarray, wrist: np
     ``force`` ``(n, P)``.
     """
     frames = np.asarray(frames, dtype=np.intp)
-    nf = len(frames)
-    if not nf:
+    if not len(frames):
         return
-    cps = problem.cp_frames
-    k = q.shape[1]
-    chain = problem.chain
-    pos_q, W, O = chain.placements(q[frames])                       # (nf, F, 3), (3, nf, k) x 2
-    pos = pos_q if known is None else known[frames]
-    if pts is not None:
-        pts[frames] = pos
-    length = problem.length
-    we = weight / problem.upper_length
-    r[frames, :3] = (wrist[frames] - pos[:, 2]) / length
-    r[frames, 3:6] = (elbow_pts[frames] - pos[:, 1]) * we
-    jac = chain.jacobians(W, O, pos_q, _ELBOW_WRIST)                 # (nf, 2, 3, k)
-    J[frames, :3] = jac[:, 1] / length
-    J[frames, 3:6] = jac[:, 0] * we
-    if cps:
-        dist, c, j, diff = _segment_distances(problem, pos[:, 3:], volumes, frames)
-        ci = np.take_along_axis(c, j, axis=2)[:, :, 0]
-        on = ci < within
-        if force is not None:
-            on |= force[frames]
-        wk = KEEPOUT_WEIGHT / length
-        dj = np.stack([np.take_along_axis(diff[i], j, axis=2)[:, :, 0] for i in range(3)], axis=2)  # (nf, P, 3)
-        nj = np.take_along_axis(dist, j, axis=2)[:, :, 0]
-        nrm = dj / np.maximum(nj, 1e-12)[:, :, None]
-        rows = np.where(on, -wk * ci, 0.0)
-        # the control points' Jacobians only on the frames that have a row
-        jrows = np.zeros((nf, len(cps), k))
-        sel = np.flatnonzero(on.any(axis=1))
-        if sel.size:
-            jcp = chain.jacobians(W[:, sel], O[:, sel], pos_q[sel], np.arange(3, 3 + len(cps)))
-            jrows[sel] = wk * np.einsum("fpi,fpik->fpk", nrm[sel], jcp) * on[sel, :, None]
-        r[frames, 6:] = rows
-        J[frames, 6:] = jrows
-
-
-def _segment_distances(problem: ArmProblem, pc: np.ndarray, volumes, frames) -> tuple:
-    """Control points ``pc`` ``(nf, P, 3)`` of ``frames`` against the keep-out segments
-    (``volumes``: per-frame end points, or None for the standing ones): ``(nf, P, V)`` centre
-    to segment distance and clearance (margin subtracted), ``(nf, P, 1)`` the nearest volume,
-    and the three ``(nf, P, V)`` coordinates of segment point -> centre. The same arithmetic
-    as :meth:`ArmProblem.augmented`, vectorized over frames, one coordinate at a time
-    (contiguous ``(nf, P, V)`` arrays instead of strided ``(nf, P, V, 3)`` ones)."""
-    if volumes is None:
-        va, ab, den = problem._segments                         # (V, 3), (V, 3), (V,)
-        vac = [va[:, i] for i in range(3)]
-        abc = [ab[:, i] for i in range(3)]
-    else:
-        va = volumes[0][frames]                                  # (nf, V, 3)
-        ab = volumes[1][frames] - va
-        den = np.maximum(_dot3(ab, ab), 1e-18)[:, None, :]
-        vac = [va[:, None, :, i] for i in range(3)]
-        abc = [ab[:, None, :, i] for i in range(3)]
-    diff = [pc[:, :, i, None] - vac[i] for i in range(3)]                 # centre - segment start
-    sc = diff[0] * abc[0]
-    sc += diff[1] * abc[1]
-    sc += diff[2] * abc[2]
-    sc /= den
-    np.clip(sc, 0.0, 1.0, out=sc)
-    for i in range(3):                                                    # centre - nearest point
-        diff[i] -= sc * abc[i]
-    dist = np.square(diff[0])
-    dist += np.square(diff[1])
-    dist += np.square(diff[2])
-    np.sqrt(dist, out=dist)
-    c = dist - problem._cp_vol_offset
-    return dist, c, c.argmin(axis=2)[:, :, None], diff
+    segs, per_frame = problem._segs_of(volumes)
+    F = 3 + len(problem.cp_frames)
+    use_force = force is not None
+    fo = np.ascontiguousarray(force, dtype=bool) if use_force else np.zeros((1, F - 3), dtype=bool)
+    kn = np.zeros((1, F, 3)) if known is None else known
+    pt = np.zeros((1, F, 3)) if pts is None else pts
+    _jit().linearize_rows(problem.chain.arrays, np.ascontiguousarray(q, dtype=float), frames,
+                          np.ascontiguousarray(wrist, dtype=float), np.ascontiguousarray(elbow_pts, dtype=float),
+                          float(problem.length), float(weight / problem.upper_length), problem._jit_ko, segs,
+                          per_frame, float(within), fo, use_force, r, J, pt, pts is not None, kn, known is not None)
 
 
 def _keepout_fix(problem: ArmProblem, ideal: np.ndarray, Js: np.ndarray, rs: np.ndarray, pts: np.ndarray,
@@ -1355,82 +1332,57 @@ def _ideal_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
     rs = np.zeros((n, problem.n_rows))
     if n == 0:
         return out, Js, rs
-    elbow_pts = problem.elbow_points(elbow)
-    m, d = problem.model, problem.data
-    _, fe, fw = problem.frames
-    lower, upper = problem.lower, problem.upper
+    elbow_pts = np.ascontiguousarray(problem.elbow_points(elbow), dtype=float)
+    wrist = np.ascontiguousarray(wrist, dtype=float)
     w = options.elbow_weight
-    inv_len = 1.0 / problem.length
-    we = w / problem.upper_length
-    rho, sigma = PREVIOUS_WEIGHT, POSTURE_WEIGHT
-    standing = problem.standing
-    lam_eye = np.eye(k) * (options.damping + rho + sigma)
-    iterations = options.iterations
-    tol = options.tolerance
-    LWA = pin.LOCAL_WORLD_ALIGNED
-    cJJ, uf, gFJ = pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian
-    J = np.empty((6, k))
-    r = np.empty(6)
-    scale = np.array([inv_len] * 3 + [we] * 3)             # rows: wrist / L, elbow x w / L_u
-    dot = np.dot
-    dposv = _dposv
-    mn, mx, mul, sub = np.minimum, np.maximum, np.multiply, np.subtract
-    sigma_standing = sigma * standing
-    rho_sigma = rho + sigma
-
     starts = np.vstack([problem.standing[None], _starts(problem, options.first_frame_starts, options.seed)])
     recover_starts = starts[: 1 + min(options.first_frame_starts, 2)]
     ideal, _ = _global(problem, starts, wrist[0], elbow_pts[0], options, options.first_frame_iterations,
                        *_volumes_of(problem, volumes, 0))
     out[0] = ideal
     rs[0], Js[0] = problem.augmented(ideal, wrist[0], elbow_pts[0], w, *_volumes_of(problem, volumes, 0))
-    ideal_prev = ideal
+    # the per-frame damped least-squares steps, compiled (mscript.retarget._jit.ideal_run): damped
+    # toward the constant-velocity prediction, toward the previous frame (PREVIOUS_WEIGHT: a
+    # joint the targets hardly determine, the upper-arm yaw of a straight arm, then stays put
+    # instead of carrying on at the predicted velocity) and toward standing (POSTURE_WEIGHT),
+    # clipped to the limits; Js/rs get the last step's Jacobian and the residual it predicts.
+    # The run stops where the cost calls for a multi-start search, done here.
+    run = _jit().ideal_run
+    arrays = problem.chain.arrays
+    ideal = np.array(ideal, dtype=float)
+    ideal_prev = ideal.copy()
     threshold = 0.05 ** 2        # residual cost that triggers a search: ~5% of arm length or ~10 deg
     cooldown, next_search = 8, 0
-    for t in range(1, n):
-        qi = mn(mx(ideal + ideal - ideal_prev, lower), upper)
+    args = (float(1.0 / problem.length), float(w / problem.upper_length), PREVIOUS_WEIGHT, POSTURE_WEIGHT,
+            float(options.damping), int(options.iterations), float(options.tolerance), threshold)
+    t = 1
+    while t < n:
+        stop = n if progress is None else min(n, (t // 64 + 1) * 64)
+        t, cost = run(arrays, wrist, elbow_pts, problem.lower, problem.upper, problem.standing, *args, t, stop,
+                      next_search, ideal, ideal_prev, out, Js, rs)
+        if t == stop:
+            if progress is not None and not t % 64 and t < n:
+                progress(t)
+            continue
+        # a search from the frame's posture and a few of the first frame's starts
+        qi = out[t].copy()
         pt, et = wrist[t], elbow_pts[t]
-        cost = 0.0
-        q0 = qi
-        # damped toward the prediction, and toward the previous frame (rho) and standing (sigma)
-        pull = rho * ideal + sigma_standing
-        for _ in range(iterations):
-            q0 = qi
-            cJJ(m, d, qi)
-            mul(gFJ(m, d, fw, LWA)[:3], inv_len, out=J[:3])
-            mul(gFJ(m, d, fe, LWA)[:3], we, out=J[3:])
-            sub(pt, uf(m, d, fw).translation, out=r[:3])
-            sub(et, uf(m, d, fe).translation, out=r[3:])
-            r *= scale
-            cost = dot(r, r)
-            Jt = J.T
-            # damped toward the prediction, and (rho) toward the previous frame: a joint the
-            # targets hardly determine (upper-arm yaw of a straight arm) then stays put
-            # instead of carrying on at the predicted velocity
-            rhs = dot(Jt, r) + (pull - rho_sigma * qi)
-            if dposv is not None:
-                dq = dposv(dot(Jt, J) + lam_eye, rhs)[1]
-            else:  # pragma: no cover
-                dq = np.linalg.solve(dot(Jt, J) + lam_eye, rhs)
-            qi = mn(mx(qi + dq, lower), upper)
-            if abs(dq).max() < tol:
-                break
-        Js[t, :6] = J
-        rs[t, :6] = r - dot(J, qi - q0)      # the residual the last (clipped) step predicts at qi
-        if cost > threshold and t >= next_search:
-            vab = _volumes_of(problem, volumes, t)
-            cand, c2 = _global(problem, np.vstack([qi[None], recover_starts]), pt, et, options, 10, *vab)
-            if c2 < 0.5 * cost:
-                qi, ideal = cand, cand       # jump the ideal path; reset its velocity
-                rs[t], Js[t] = problem.augmented(qi, pt, et, w, *vab)
-                cooldown = 8
-            else:
-                cooldown = min(cooldown * 2, 64)
-            next_search = t + cooldown
-        ideal_prev, ideal = ideal, qi
+        vab = _volumes_of(problem, volumes, t)
+        cand, c2 = _global(problem, np.vstack([qi[None], recover_starts]), pt, et, options, 10, *vab)
+        if c2 < 0.5 * cost:
+            qi = cand                    # jump the ideal path; reset its velocity
+            ideal[:] = cand
+            rs[t], Js[t] = problem.augmented(qi, pt, et, w, *vab)
+            cooldown = 8
+        else:
+            cooldown = min(cooldown * 2, 64)
+        next_search = t + cooldown
+        ideal_prev[:] = ideal
+        ideal[:] = qi
         out[t] = qi
         if progress is not None and not t % 64:
             progress(t)
+        t += 1
     return out, Js, rs
 
 
