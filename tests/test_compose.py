@@ -134,3 +134,22 @@ def test_generated_piece_cut_to_length_both_ways() -> None:
     short = Piece(times=times, q=q, driven=np.ones(2, bool), label="walk", keyframes=True, target=200.0)
     seg2, qk2 = _to_length(timed(q, times, None), times, q, short, None, False, timed)
     assert len(qk2) == len(times) and seg2.duration == 100.0
+
+
+def test_edit_warnings_point_at_the_edit_and_survive_a_cache_hit(g1, tmp_path) -> None:
+    """An edit held back from the body, and joints it holds at a limit, are
+    warned about at the edit's line; a second build from the cache says the
+    same, at the edit's line in the script as it is now."""
+    cache = Cache(tmp_path / "cache")
+    text = ('robot g1\naction inf from "demos/infinity.bvh" using left arm\n'
+            'play inf rotate -30deg\n')
+    _, first = pieces_of(text, g1, cache, tmp_path)
+    body = [w for w in first.warnings if "into the body" in w.message]
+    limits = [w for w in first.warnings if "held at its lower limit" in w.message]
+    assert body and limits
+    assert all(w.span.line == 3 and w.span.column == 10 for w in body + limits)
+    assert list(cache.folder.glob("retarget/*.warnings.json"))
+    moved = text.replace("play inf", "\n\nplay inf")
+    _, second = pieces_of(moved, g1, cache, tmp_path)
+    again = [(w.message, w.span.line) for w in second.warnings]
+    assert again == [(w.message, w.span.line + 2) for w in first.warnings]

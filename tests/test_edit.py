@@ -434,3 +434,120 @@ def test_edited_is_a_named_pair():
     t = targets_of("bundled:wave")
     e = mirror(t)
     assert isinstance(e, Edited) and isinstance(e, tuple) and e.targets is e[0] and e.warnings == e[1]
+
+
+# ------------------------------------------------------------------ body clearance
+
+
+def _edit(kind, value, line):
+    from mscript.semantics.lower import Edit
+
+    return Edit(kind, value, "z", Span.point("infinity.motion", line, 14, 6))
+
+
+@lru_cache(maxsize=None)
+def _infinity_runs():
+    """IK of infinity as written and turned by -30 and +30 deg, plain and kept clear (real G1)."""
+    from mscript.edit import apply_edits
+    from mscript.retarget.ik import keepout_clearance
+
+    robot = g1()
+    t = targets_of("bundled:infinity")
+    out = {"plain": solve(t, robot, ("left_arm",))}
+    for deg, line in ((-30, 9), (30, 10)):
+        edits = (_edit("rotate", np.radians(deg), line),)
+        kept, warns = apply_edits(t, edits, robot, ("left_arm",))
+        out[deg] = (rotate(t, np.radians(deg)).targets, kept, warns, solve(kept, robot, ("left_arm",)))
+    out["clearance"] = {k: keepout_clearance(v if k == "plain" else v[3], robot)["left"]
+                        for k, v in out.items()}
+    return out
+
+
+def test_turned_infinity_is_held_back_where_the_hand_would_enter_the_body():
+    """rotate -30deg turns the left-hand infinity into the body: IK alone pushes its control points
+    through the keep-out margin while missing the wrist target by over half the arm length; kept
+    clear, the arm keeps the margin and follows its targets about as well as the unedited motion."""
+    robot = g1()
+    runs = _infinity_runs()
+    margin = robot.keepout.margin
+    _, kept, warns, path = runs[-30]
+    assert runs["clearance"][-30].min() >= margin - 0.001
+    extra = path.wrist_error["left"] - runs["plain"].wrist_error["left"]
+    assert extra.max() < 0.15
+    assert len(warns) == 1
+    w = warns[0]
+    assert w.severity == "warning" and w.span.line == 9
+    assert w.message.startswith("rotate -30deg: the left arm would reach into the body at ")
+    assert "held back" in w.message and " s" in w.message
+    # most of the turn is kept: the held-back share is local, not the whole motion
+    plain_r, *_ = runs[-30]
+    moved = np.linalg.norm(kept.arms["left"].wrist - plain_r.arms["left"].wrist, axis=1)
+    assert np.mean(moved < 1e-9) > 0.2
+
+
+def test_turning_away_from_the_body_is_left_exactly_as_rotate_makes_it():
+    runs = _infinity_runs()
+    plain_r, kept, warns, _ = runs[30]
+    assert warns == ()
+    assert_targets_equal(kept, plain_r)
+
+
+def test_kept_clear_infinity_plays_clear_of_the_torso():
+    """End to end on the real G1 meshes: the key-frame spline the timing stage plays through the
+    turned motion came within 0.5 mm of the torso (--fastest: a collision); kept clear, every
+    arm link stays > 3 mm from the body (the upper arm of the unedited motion comes within 6-9 mm)."""
+    from mscript.compose import Piece
+    from mscript.compose.timed import time_pieces
+    from mscript.validate import check_collisions, collision_model
+
+    robot = g1()
+    path = _infinity_runs()[-30][3]
+    driven = np.zeros(robot.n_joints, bool)
+    driven[list(robot.limbs["left_arm"])] = True
+    piece = Piece(np.asarray(path.times, float), np.asarray(path.q, float), driven, "infinity", None)
+    traj, _ = time_pieces([piece], robot)
+    check = check_collisions(collision_model(robot), robot.model, np.asarray(traj.q, float), traj.rate)
+    assert not check.hits
+    assert check.min_distance > 0.003, (check.min_distance, check.min_bodies)
+
+
+def test_no_edits_and_robots_without_keepout_change_nothing():
+    from mscript.edit import apply_edits, keep_clear
+
+    t = targets_of("bundled:infinity")
+    assert apply_edits(t, (), g1(), ("left_arm",)).targets is t
+    r = rotate(t, np.radians(-30)).targets
+    talos = load_robot("talos")
+    assert talos.keepout is None
+    assert keep_clear(t, r, talos, ("left_arm",)) == (r, ())
+
+
+def test_blend_goes_from_the_reference_to_the_edit():
+    from mscript.edit.clearance import blend
+
+    t = targets_of("bundled:infinity")
+    r = rotate(t, np.radians(40)).targets
+    n = len(t.times)
+    assert_targets_equal(blend(t, r, {"left": np.ones(n)}), r)
+    zero = blend(t, r, {"left": np.zeros(n)})
+    np.testing.assert_allclose(zero.arms["left"].wrist, t.arms["left"].wrist, atol=1e-15)
+    assert zero.arms["right"] is r.arms["right"]
+    half = blend(t, r, {"left": np.full(n, 0.5)}).arms["left"].wrist
+    # a half share of a rotation about z: halfway in azimuth, the distance from the shoulder kept
+    w = t.arms["left"].wrist
+    np.testing.assert_allclose(np.linalg.norm(half, axis=1), np.linalg.norm(w, axis=1))
+    turn = np.angle((half[:, 0] + 1j * half[:, 1]) * np.conj(w[:, 0] + 1j * w[:, 1]))
+    np.testing.assert_allclose(np.degrees(turn), 20.0, atol=1e-9)
+
+
+def test_held_back_share_stays_under_its_cap_and_ramps():
+    from mscript.edit.clearance import _ramped
+
+    times = np.arange(300) / 30.0
+    cap = np.ones(300)
+    cap[100:110] = 0.2
+    cap[200] = 0.5
+    lam = _ramped(cap, times, 0.5)
+    assert np.all(lam <= cap + 1e-12) and np.all(lam >= 0)
+    assert np.max(np.abs(np.diff(lam)) / np.diff(times)) <= 2.0 / 0.5 + 1e-9
+    assert lam[0] == 1.0 and lam[-1] == 1.0 and lam[150] == 1.0

@@ -34,7 +34,7 @@ from mscript.semantics import lower as L
 
 __all__ = ["Piece", "BuildContext", "flatten", "fill", "demonstrated_duration", "learn_stochastic"]
 
-COMPOSE_VERSION = "compose-1"
+COMPOSE_VERSION = "compose-2"
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,21 +149,76 @@ def _trim(demo, window: tuple[float, float], span: Span | None, ctx: BuildContex
     )
 
 
-def _apply_edits(targets, edits: tuple[L.Edit, ...], ctx: BuildContext):
+def _apply_edits(targets, clip: L.Clip, limbs: tuple[str, ...], ctx: BuildContext):
+    """The clip's edits applied to its normalized targets, each ``rotate`` and
+    ``scale`` held back where it would take an arm into the body
+    (:func:`mscript.edit.apply_edits`). Returns the targets and the warnings."""
     from mscript import edit as E
 
-    for e in edits:
-        if e.kind == "rotate":
-            targets, warns = E.rotate(targets, e.value, axis=e.axis, span=e.span)
-        elif e.kind == "scale":
-            targets, warns = E.scale(targets, e.value, span=e.span)
-        elif e.kind == "mirror":
-            targets, warns = E.mirror(targets, span=e.span)
-        else:  # pragma: no cover - lowering makes only these
-            raise MscriptError(f"unknown edit '{e.kind}'", e.span)
-        for w in warns:
-            ctx.warn(w.message, w.span, w.hint)
-    return targets
+    edited = E.apply_edits(targets, clip.edits, ctx.robot, limbs, retarget_options=ctx.options)
+    return edited.targets, list(edited.warnings)
+
+
+# Warnings found while a clip was built are stored beside its cached path, so a
+# second run says the same as the first. A warning's place is stored as the
+# index of the edit it belongs to (-1: the action), not as a line, because the
+# cache key leaves spans out: the script may have moved since.
+
+def _warnings_file(ctx: BuildContext, key: str) -> Path:
+    return ctx.cache.file(key).with_suffix(".warnings.json")
+
+
+def _span_ref(span: Span | None, clip: L.Clip) -> int:
+    for i, e in enumerate(clip.edits):
+        if e.span is not None and span == e.span:
+            return i
+    return -1
+
+
+def _store_warnings(ctx: BuildContext, key: str, clip: L.Clip, warns: list[Diagnostic]) -> None:
+    import json
+
+    from mscript.fileio import write_atomic
+
+    rows = [{"message": w.message, "hint": w.hint, "at": _span_ref(w.span, clip)} for w in warns]
+    try:
+        write_atomic(_warnings_file(ctx, key), json.dumps(rows).encode(), fsync=False)
+    except OSError:
+        pass
+
+
+def _stored_warnings(ctx: BuildContext, key: str, clip: L.Clip) -> list[Diagnostic] | None:
+    """The warnings stored with a cached clip; None when there is no readable record
+    (the path is then built again, so nothing said the first time is lost)."""
+    import json
+
+    try:
+        rows = json.loads(_warnings_file(ctx, key).read_text(encoding="utf-8"))
+        out = []
+        for r in rows:
+            at = int(r["at"])
+            span = clip.edits[at].span if 0 <= at < len(clip.edits) else clip.span
+            out.append(Diagnostic(str(r["message"]), span, r["hint"], "warning"))
+        return out
+    except (OSError, ValueError, KeyError, TypeError, IndexError):
+        return None
+
+
+def _edit_limit_warnings(path, clip: L.Clip, ctx: BuildContext) -> list[Diagnostic]:
+    """Joints the clip's rotate/scale edits newly hold at a position or velocity
+    limit (issue: an edit is clamped at the limit and says so, never silently)."""
+    from mscript import edit as E
+    from mscript.edit.clearance import edit_name
+
+    shaping = [e for e in clip.edits if e.kind in ("rotate", "scale")]
+    if not shaping or path is None:
+        return []
+    base = replace(clip, edits=tuple(e for e in clip.edits if e.kind == "mirror"))
+    base_path, _ = _build_clip(base, ctx)
+    if base_path is None:
+        return []
+    what = " ".join(edit_name(e.kind, e.value) for e in shaping)
+    return E.limit_warnings(base_path, path, shaping[-1].span, what=what, robot=ctx.robot)
 
 
 def _robot_limbs(clip: L.Clip, ctx: BuildContext) -> tuple[str, ...]:
@@ -199,17 +254,19 @@ def _build_clip(clip: L.Clip, ctx: BuildContext) -> "object":
         ctx.progress(clip.name)
     key = None
     path = None
+    warns: list[Diagnostic] | None = None
     if ctx.cache is not None:
         try:
             key = _clip_key(clip, ctx, limbs)
         except OSError as exc:
             raise MscriptError(f"cannot read '{clip.demo}': {exc.strerror or exc}", clip.span) from None
-        path = ctx.cache.get(key)
+        warns = _stored_warnings(ctx, key, clip)
+        path = ctx.cache.get(key) if warns is not None else None
     if path is None:
         demo = read_demo(clip.demo)
         if clip.trim is not None:
             demo = _trim(demo, clip.trim, clip.span, ctx)
-        targets = _apply_edits(normalize(demo), clip.edits, ctx)
+        targets, warns = _apply_edits(normalize(demo), clip, limbs, ctx)
         import warnings
 
         with warnings.catch_warnings(record=True) as caught:
@@ -217,12 +274,16 @@ def _build_clip(clip: L.Clip, ctx: BuildContext) -> "object":
             path = solve(targets, ctx.robot, limbs or ("left_arm",), ctx.options) if limbs else None
         for w in caught:  # the IK's own warnings become diagnostics at the action
             text = str(w.message).split(": ", 1)[-1]
-            ctx.warn(f"'{clip.name}': {text}", clip.span,
-                     "validation checks the real collision geometry; this is the IK's conservative keep-out")
+            warns.append(Diagnostic(f"'{clip.name}': {text}", clip.span,
+                                    "validation checks the real collision geometry; this is the IK's "
+                                    "conservative keep-out", "warning"))
         if path is None:
             raise MscriptError(f"'{clip.name}' drives no joint of {ctx.robot.name}", clip.span)
         if ctx.cache is not None and key is not None:
             ctx.cache.put(key, path)
+            _store_warnings(ctx, key, clip, warns)
+    for w in warns + _edit_limit_warnings(path, clip, ctx):
+        ctx.warn(w.message, w.span, w.hint)
     ctx._memo[memo_key] = (path, limbs)
     return ctx._memo[memo_key]
 
