@@ -3,11 +3,13 @@
 Per clip: dense frames, then
 
 * ``ours``: the default (:class:`KeyframeOptions`): the paper's Lowe + Fuzzy
-  ART, then the error-bounded refinement. Key frames, compression (dense /
+  ART, then the error-bounded refinement with fitted key postures. Key frames, compression (dense /
   key), and the playback error from the key frames against the dense
   motion: the worst joint's RMS and the largest error of any joint at any
   frame (degrees). ``*``: meets all targets, ``!``: breaks an error bound;
-* ``uni@ours``: uniform subsampling with as many key frames as ours (RMS, max);
+* ``uni@ours``: uniform subsampling with as many key frames as ours (RMS, max), with the dense
+  postures at its keys, then (``fitted``) with the least-squares key postures at them
+  (:func:`uniform_fitted_error`: the least RMS any postures give there);
 * ``paper``: Lowe + Fuzzy ART alone (``refine=False``): keys, RMS, max;
 * ``uni@paper`` and ``dp@paper``: uniform subsampling and Douglas-Peucker
   with as many key frames as the paper's method (RMS, max). Douglas-Peucker
@@ -92,6 +94,27 @@ def playback_error(path, keys: np.ndarray, limits) -> tuple[float, float]:
     t = np.asarray(path.times, float)
     d = np.degrees(timing_path(t[keys], path.q[keys], t, *limits) - path.q)
     return float(np.sqrt((d ** 2).mean(axis=0)).max()), float(np.abs(d).max())
+
+
+def uniform_fitted_error(path, k: int, limits) -> tuple[float, float]:
+    """(worst joint RMS, largest error) in degrees of uniform subsampling with ``k`` keys and FITTED key
+    postures: per joint the least-squares key values (the least RMS any values give, no max bound), held to
+    the limits and the demonstrated range, played on the timing path. A fairer comparison with ours than
+    the dense postures at the uniform keys."""
+    from mscript.keyframes.fit import FitBounds, fit_key_values
+
+    t = np.asarray(path.times, float)
+    q = np.asarray(path.q, float)
+    keys = uniform_keys(path.n_frames, k)
+    moving = np.flatnonzero(np.ptp(q, axis=0) > 0)
+    d = np.degrees(q[:, moving])
+    lo, hi = (np.degrees(np.asarray(a, float)[moving]) for a in limits)
+    fb = FitBounds(d, d - 1e9, d + 1e9, np.maximum(lo, d.min(0)), np.minimum(hi, d.max(0)), pin_ends=False)
+    y, _ = fit_key_values(t, keys, fb, rounds=0)
+    Q = q[keys].copy()
+    Q[:, moving] = np.radians(y)
+    e = np.degrees(timing_path(t[keys], Q, t, *limits) - q)
+    return float(np.sqrt((e ** 2).mean(axis=0)).max()), float(np.abs(e).max())
 
 
 def uniform_keys(n: int, k: int) -> np.ndarray:
@@ -819,13 +842,14 @@ def main(argv: list[str] | None = None) -> int:
           f"window {d.window} s (vigilance = 1 - window/duration), alpha {d.alpha}, beta {d.beta}, "
           f"interpolation {d.interpolation}, tolerances {d.rms_tolerance}/{d.max_tolerance} deg")
     head = (f"{'clip':42s} {'frames':>6s} | {'ours: keys':>10s} {'x':>5s} {'rms':>5s} {'max':>5s}  {'ms':>4s}"
-            f" | {'uni@ours':>8s} {'max':>5s} | {'paper':>5s} {'rms':>5s} {'max':>5s} | {'uni@paper':>9s} {'max':>5s}"
+            f" | {'uni@ours':>8s} {'max':>5s} {'fitted':>6s} {'max':>5s}"
+            f" | {'paper':>5s} {'rms':>5s} {'max':>5s} | {'uni@paper':>9s} {'max':>5s}"
             f" | {'dp@paper':>8s} {'max':>5s}")
     if args.bounds:
         head += f" | {'bound':>5s} {'8x?':>4s}"
     print(head)
     rows = meets = within = 0
-    ours_beat_uni = paper_beat_uni = paper_beat_dp = 0
+    ours_beat_uni = ours_beat_unifit = paper_beat_uni = paper_beat_dp = 0
     keys_total = paper_total = 0
     long_path = None
     natural_notes: list[str] = []
@@ -846,7 +870,9 @@ def main(argv: list[str] | None = None) -> int:
         within += ok
         keys_total += m.n_keyframes
         u_rms, u_max = playback_error(path, uniform_keys(path.n_frames, m.n_keyframes), limits)
+        uf_rms, uf_max = uniform_fitted_error(path, m.n_keyframes, limits)
         ours_beat_uni += err.worst_rms_deg < u_rms
+        ours_beat_unifit += err.worst_rms_deg < uf_rms
         p = extract_keyframes(path, paper, source=str(clip))
         paper_total += p.n_keyframes
         p_rms, p_max = playback_error(path, p.indices, limits)
@@ -857,7 +883,8 @@ def main(argv: list[str] | None = None) -> int:
         flag = "*" if good else (" " if ok else "!")
         line = (f"{clip.parent.name + '/' + clip.name:42.42s} {path.n_frames:6d} | {m.n_keyframes:10d} "
                 f"{m.compression:5.1f} {err.worst_rms_deg:5.2f} {err.worst_max_deg:5.1f}{flag} {ms:4.0f}"
-                f" | {u_rms:8.2f} {u_max:5.1f} | {p.n_keyframes:5d} {p_rms:5.2f} {p_max:5.1f}"
+                f" | {u_rms:8.2f} {u_max:5.1f} {uf_rms:6.2f} {uf_max:5.1f}"
+                f" | {p.n_keyframes:5d} {p_rms:5.2f} {p_max:5.1f}"
                 f" | {pu_rms:9.2f} {pu_max:5.1f} | {pd_rms:8.2f} {pd_max:5.1f}")
         if args.bounds:
             lb = lower_bound(path)
@@ -893,7 +920,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"({rows} clips, {time.time() - t0:.1f} s; * = meets all targets (>= {TARGET_COMPRESSION:g}x, "
           f"RMS <= {TARGET_RMS:g}, max <= {TARGET_MAX:g} deg), ! = error bound broken; ms = extraction)")
     print(f"  ours : {keys_total} key frames in all; {meets}/{rows} clips meet all targets; {within}/{rows} "
-          f"within the error bounds; lower RMS than uniform at the same count on {ours_beat_uni}/{rows}")
+          f"within the error bounds; lower RMS than uniform at the same count on {ours_beat_uni}/{rows} (than "
+          f"uniform with fitted least-squares postures on {ours_beat_unifit}/{rows})")
     print(f"  paper: {paper_total} key frames in all; lower RMS than uniform at the same count on "
           f"{paper_beat_uni}/{rows}, than Douglas-Peucker on {paper_beat_dp}/{rows}")
     if args.bounds:

@@ -244,7 +244,12 @@ def test_reconstruction_within_bounds_on_real_clips(clip, paths):
     assert err.worst_max_deg <= opt.max_tolerance + 1e-9
     assert motion.compression >= 3.0
     assert motion.indices[0] == 0 and motion.indices[-1] == path.n_frames - 1
-    np.testing.assert_array_equal(motion.q, path.q[motion.indices])
+    # fitted key postures: inside the range the demonstration covers, joint by joint
+    q = np.asarray(path.q)
+    assert np.all(motion.q >= q.min(axis=0) - 1e-12) and np.all(motion.q <= q.max(axis=0) + 1e-12)
+    dense = extract_keyframes(path, KeyframeOptions(fit_postures=False), source=clip)
+    np.testing.assert_array_equal(dense.q, path.q[dense.indices])
+    assert motion.n_keyframes <= dense.n_keyframes
     # playback passes through every key posture
     np.testing.assert_allclose(motion.reconstruct(motion.times), motion.q, atol=1e-12)
     assert not motion.q.flags.writeable
@@ -293,7 +298,7 @@ def test_timing_path_flattens_at_a_limit_where_the_spline_would_overshoot():
 def test_few_keys_are_left_removable(paths):
     """The batched pruning estimates removals locally; check exactly that it left little to remove."""
     path = paths["bandai2/dataset-2_wave-left-hand_normal_001.bvh"]
-    m = extract_keyframes(path)
+    m = extract_keyframes(path, KeyframeOptions(fit_postures=False))
     t = np.asarray(path.times, float)
     moving = np.ptp(path.q, axis=0) > 0
     y = np.degrees(path.q[:, moving])
@@ -329,6 +334,83 @@ def test_keyframe_motion_validates():
         KeyframeOptions(floor=0.0)
     np.testing.assert_allclose(interpolate(np.array([0.0, 1.0]), np.array([[0.0], [2.0]]), np.array([-1, 0.5, 3])),
                                [[0.0], [1.0], [2.0]])
+
+
+# --------------------------------------------------------------------- fitted key postures
+
+
+def test_spline_basis_is_the_clamped_spline():
+    """The B-spline rows of fit.py reproduce the timing stage's spline through any key values."""
+    from mscript.keyframes.fit import spline_basis
+
+    rng = np.random.default_rng(4)
+    t = np.arange(100) / 30
+    for K in (2, 3, 4, 5, 9, 40):
+        keys = np.r_[0, np.sort(rng.choice(np.arange(1, 99), K - 2, replace=False)), 99]
+        S = _dense_rows(spline_basis(t[keys], t))
+        T = _dense_rows(spline_basis(t[keys], t[keys]))
+        y = rng.normal(size=(K, 3))
+        np.testing.assert_allclose(S @ np.linalg.solve(T, y), interpolate(t[keys], y, t), atol=1e-9)
+
+
+def _dense_rows(basis):
+    out = np.zeros((len(basis.start), basis.K))
+    for r, (s, v) in enumerate(zip(basis.start, basis.vals)):
+        out[r, s:s + len(v)] = v
+    return out
+
+
+def test_fit_is_least_squares_then_least_rms_within_the_max_bound(paths):
+    """Without a binding bound the fit is the least-squares spline; with the max bound it keeps it and its
+    RMS is the constrained optimum (SLSQP on the same convex problem, to 1e-3 deg)."""
+    from scipy.optimize import linprog, minimize
+
+    from mscript.keyframes.fit import FitBounds, fit_key_values, spline_basis
+    from mscript.keyframes.motion import FIT_MARGIN
+
+    path = paths["bandai1/dataset-1_bye_normal_001.bvh"]
+    t = np.asarray(path.times, float)
+    j = int(np.argmax(np.ptp(path.q, axis=0)))
+    d = np.degrees(path.q[:, j:j + 1])
+    keys = np.unique(np.rint(np.linspace(0, len(t) - 1, 7)).astype(int))
+    S = _dense_rows(spline_basis(t[keys], t)) @ np.linalg.inv(_dense_rows(spline_basis(t[keys], t[keys])))
+    free = FitBounds(d, d - 1e6, d + 1e6, np.array([-1e6]), np.array([1e6]), pin_ends=False)
+    y, val = fit_key_values(t, keys, free)
+    np.testing.assert_allclose(y[:, 0], np.linalg.lstsq(S, d[:, 0], rcond=None)[0], atol=1e-8)
+    e_ls = np.abs(S @ y[:, 0] - d[:, 0]).max()
+    # the least max error any key values give (an LP), and a bound between it and least squares' max
+    n, K = S.shape
+    lp = linprog(np.r_[np.zeros(K), 1.0], A_ub=np.block([[S, -np.ones((n, 1))], [-S, -np.ones((n, 1))]]),
+                 b_ub=np.r_[d[:, 0], -d[:, 0]], bounds=[(None, None)] * K + [(0, None)], method="highs")
+    assert lp.success and lp.x[-1] < e_ls - 0.5
+    mx = 0.5 * (lp.x[-1] + e_ls)                                     # feasible and binding
+    fb = FitBounds(d, d - mx, d + mx, np.array([-1e6]), np.array([1e6]), pin_ends=False)
+    y, val = fit_key_values(t, keys, fb)
+    e = S @ y[:, 0] - d[:, 0]
+    assert np.abs(e).max() <= mx + FIT_MARGIN          # the penalty leaves a bound broken by ~v / mu
+    res = minimize(lambda v: float(((S @ v - d[:, 0]) ** 2).sum()), y[:, 0], method="SLSQP",
+                   constraints=[{"type": "ineq", "fun": lambda v: mx - np.abs(S @ v - d[:, 0])}],
+                   options={"ftol": 1e-12, "maxiter": 500})
+    assert res.success
+    assert np.sqrt((e ** 2).mean()) <= np.sqrt(((S @ res.x - d[:, 0]) ** 2).mean()) + 1e-3
+
+
+def test_fitted_postures_need_fewer_keys_and_keep_the_bounds_when_played(robot):
+    """byebye on G1: 18 keys with the dense postures, at most 15 (8x) with fitted ones, both bounds kept on
+    the timing path, key postures within the limits and the demonstrated range."""
+    path = retarget(read_demo(DEMOS / "bandai1/dataset-1_byebye_normal_001.bvh"), robot, cache=Cache.default())
+    limits = (robot.lower, robot.upper)
+    dense = extract_keyframes(path, KeyframeOptions(fit_postures=False), position_limits=limits)
+    fitted = extract_keyframes(path, position_limits=limits)
+    assert fitted.compression >= 8.0 > dense.compression
+    err = fitted.error(path)
+    assert err.worst_rms_deg <= 3.0 + 1e-9 and err.worst_max_deg <= 8.0 + 1e-9
+    q = np.asarray(path.q)
+    assert np.all(fitted.q >= np.maximum(q.min(axis=0), robot.lower) - 1e-12)
+    assert np.all(fitted.q <= np.minimum(q.max(axis=0), robot.upper) + 1e-12)
+    assert not np.allclose(fitted.q, q[fitted.indices])
+    # it starts and ends where the demonstration does (pieces chain)
+    np.testing.assert_array_equal(fitted.q[[0, -1]], q[[0, -1]])
 
 
 # --------------------------------------------------------------------- command

@@ -420,8 +420,10 @@ def _source_keyframes(view, label: str, ctx: BuildContext):
     (``<cache>/keyframes/<key>.npy``: the key frames' indices), keyed by the piece's content
     (times, postures, joint names, robot and its position limits) and the extractor's code.
     The key frames are chosen for the played path, flattened at the robot's position limits
-    (``extract_keyframes(position_limits=...)``), as the timing stage plays it."""
-    from mscript.keyframes.motion import KeyframeMotion, extract_keyframes
+    (``extract_keyframes(position_limits=...)``), as the timing stage plays it. Their postures
+    are the demonstrated ones (``fit_postures=False``): a stochastic model clusters and
+    recombines postures the demonstrator took (paper 5.2), not values fitted for playback."""
+    from mscript.keyframes.motion import KeyframeMotion, KeyframeOptions, extract_keyframes
 
     h = hashlib.sha256()
     h.update(_keyframe_code_digest())
@@ -448,7 +450,7 @@ def _source_keyframes(view, label: str, ctx: BuildContext):
         except (OSError, ValueError):
             keys = None
     if keys is None:
-        kf = extract_keyframes(view, source=label, position_limits=(lower, upper))
+        kf = extract_keyframes(view, KeyframeOptions(fit_postures=False), source=label, position_limits=(lower, upper))
         keys = np.asarray(kf.indices, dtype=np.int64)
         if file is not None:
             try:

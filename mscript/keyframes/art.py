@@ -155,12 +155,12 @@ def fuzzy_art(values: np.ndarray, vigilance: float, alpha: float = 1e-3, beta: f
     W = np.column_stack([np.array(a_w, dtype=float), np.array(b_w, dtype=float)]).reshape(-1, 2)
     labels = np.array(labels, dtype=int)
     # drop categories that lost all their inputs, renumber by first appearance in sorted order
-    used = []
-    for i in order:
-        if labels[i] not in used:
-            used.append(int(labels[i]))
-    remap = {old: new for new, old in enumerate(used)}
-    labels = np.array([remap[int(l)] for l in labels], dtype=int)
+    in_order = labels[order]
+    _, first = np.unique(in_order, return_index=True)
+    used = in_order[np.sort(first)]
+    remap = np.zeros(len(W), dtype=int)
+    remap[used] = np.arange(len(used))
+    labels = remap[labels]
     W = W[used]
     W.setflags(write=False)
     labels.setflags(write=False)

@@ -21,7 +21,18 @@ r"""Key frames of a dense :class:`~mscript.retarget.JointPath` (paper 4.1) and p
    keys merged into one, while both bounds hold
    (:mod:`mscript.keyframes.refine`). ``refine=False`` is the paper's method
    alone.
-5. **Playback.** :meth:`KeyframeMotion.reconstruct` is the curve the timing
+5. **Fitted key postures** (``fit_postures=True``, the default; not in the
+   paper). The key postures are not copied from the dense motion at the key
+   frames: per joint, they are the values of least RMS error within the max
+   bound for the chosen key frames, inside the joint's limits and the range
+   the demonstration covers (:mod:`mscript.keyframes.fit`). The selection
+   uses them: keys are removed, and pairs merged, where the values refitted
+   around the change keep both bounds (stage 5 of
+   :mod:`mscript.keyframes.refine`). Stages 1-4 then run on the plain spline;
+   the result is checked on the played path (keys are inserted where it
+   breaks a bound), and if fitted values cannot be made to keep the bounds
+   there, the dense postures of stages 1-4 on the played path are used.
+6. **Playback.** :meth:`KeyframeMotion.reconstruct` is the curve the timing
    stage (:func:`mscript.timing.time_segment`) runs through the key
    postures: the C2 cubic spline with zero velocity at both ends and, when
    the motion knows the robot's position limits (``position_limits=`` of
@@ -40,7 +51,8 @@ import numpy as np
 
 from mscript.errors import MscriptError
 from mscript.keyframes.art import fuzzy_art
-from mscript.keyframes.refine import refine_spline_keys
+from mscript.keyframes.fit import FitBounds
+from mscript.keyframes.refine import refine_fitted, refine_spline_keys
 from mscript.keyframes.simplify import as_curve, douglas_peucker, lowe_columns
 
 #: Playback interpolants: name -> what the docs call it.
@@ -80,6 +92,10 @@ class KeyframeOptions:
             of keys into one, while both bounds hold (see
             :mod:`mscript.keyframes.refine`).
         rms_tolerance, max_tolerance: deg, the bounds ``refine`` keeps.
+        fit_postures: with ``refine`` and ``"spline"``: the key postures are
+            fitted values, not the dense postures at the key frames, and keys
+            are removed while fitted values keep both bounds (stage 5 of
+            :mod:`mscript.keyframes.refine`; :mod:`mscript.keyframes.fit`).
     """
 
     angular_speed: float = 90.0
@@ -95,6 +111,7 @@ class KeyframeOptions:
     refine: bool = True
     rms_tolerance: float = 3.0
     max_tolerance: float = 8.0
+    fit_postures: bool = True
 
     def __post_init__(self) -> None:
         if not (self.angular_speed > 0 and self.floor > 0 and self.significance > 0 and self.window >= 0
@@ -265,6 +282,31 @@ def timing_path(key_times: np.ndarray, key_q: np.ndarray, times: np.ndarray, low
     return QuinticPath(key_times - key_times[0], q, lower, upper)(s)
 
 
+#: deg: the fit aims this far inside the max bound (the penalty leaves constraints a little broken).
+FIT_MARGIN = 0.05
+#: deg: the fitted curve is kept this far inside the position limits at every frame, so that the timing
+#: stage (which flattens only within 1e-5 rad of a limit) plays it as the plain spline, and the playback
+#: need not build its path (more than :data:`NEAR_LIMIT` inside).
+LIMIT_MARGIN = 1.0
+
+
+def fit_bounds(Y: np.ndarray, max_deg: float, limits_deg: tuple[np.ndarray, np.ndarray] | None) -> FitBounds:
+    """The bounds of the key-value fit (:mod:`mscript.keyframes.fit`) for dense angles ``Y`` ``(n, j)``
+    degrees: every frame within ``max_deg`` of the dense angle and :data:`LIMIT_MARGIN` inside the limits
+    ``(lower, upper)`` ``(j,)`` degrees (if given); every key value within the limits and within the range
+    the demonstration covers (its min and max per joint)."""
+    lo, hi = Y - max_deg, Y + max_deg
+    klo, khi = Y.min(axis=0), Y.max(axis=0)
+    if limits_deg is not None:
+        lower, upper = limits_deg
+        lo = np.maximum(lo, lower + min(LIMIT_MARGIN, max_deg / 2))
+        hi = np.minimum(hi, upper - min(LIMIT_MARGIN, max_deg / 2))
+        klo = np.maximum(klo, lower + min(LIMIT_MARGIN, max_deg / 2))
+        khi = np.minimum(khi, upper - min(LIMIT_MARGIN, max_deg / 2))
+        khi = np.maximum(khi, klo)
+    return FitBounds(Y, lo, hi, klo, khi)
+
+
 #: rad: a joint whose plain spline stays this far inside its limits everywhere is played as the plain
 #: spline by the timing stage (it flattens only where the curve comes within 1e-5 rad of a limit).
 NEAR_LIMIT = 0.01
@@ -295,19 +337,20 @@ def _spline_range(x: np.ndarray, y: np.ndarray, m: np.ndarray) -> tuple[np.ndarr
 
 
 def _timing_playback(times: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray):
-    """``playback(keys) -> (n, j)`` degrees at every frame, for
-    :func:`~mscript.keyframes.refine.refine_spline_keys`: the timing path through ``q[keys]`` (``q``
-    ``(n, j)`` rad; :func:`timing_path`). Joints are independent in it, and a joint whose plain spline
-    stays :data:`NEAR_LIMIT` inside its limits everywhere is the plain spline; only the others are built
-    as :class:`~mscript.timing.pathtime.QuinticPath`."""
+    """``playback(keys, values=None) -> (n, j)`` degrees at every frame, for
+    :func:`~mscript.keyframes.refine.refine_spline_keys` and
+    :func:`~mscript.keyframes.refine.refine_fitted`: the timing path through ``q[keys]`` (``q`` ``(n, j)``
+    rad), or through key values ``(k, j)`` degrees (:func:`timing_path`). Joints are independent in it,
+    and a joint whose plain spline stays :data:`NEAR_LIMIT` inside its limits everywhere is the plain
+    spline; only the others are built as :class:`~mscript.timing.pathtime.QuinticPath`."""
     from mscript.keyframes.refine import spline_slopes, spline_values
     from mscript.timing.pathtime import QuinticPath
 
     t = np.asarray(times, dtype=float)
 
-    def playback(keys: np.ndarray) -> np.ndarray:
+    def playback(keys: np.ndarray, values_deg: np.ndarray | None = None) -> np.ndarray:
         tk = t[keys]
-        qk = np.clip(q[keys], lower, upper)
+        qk = np.clip(q[keys] if values_deg is None else np.radians(values_deg), lower, upper)
         m = spline_slopes(tk, qk)
         out = spline_values(tk, qk, m, t)
         if len(keys) > 1:
@@ -505,6 +548,7 @@ def extract_keyframes(path, options: KeyframeOptions | None = None, *, source: s
             raise MscriptError(f"{source or 'the motion'}: position limits need lower <= upper, "
                                f"both ({q_all.shape[1]},), got {lower.shape} and {upper.shape}")
     cands, _ = candidates(path, options)
+    fitted = None
     keys = select_keyframes(cands, n, options.vigilance_for(path.duration), options.alpha, options.beta)
     if options.refine and n > 2:
         moving = np.flatnonzero(np.ptp(q_all, axis=0) > 0)
@@ -512,10 +556,28 @@ def extract_keyframes(path, options: KeyframeOptions | None = None, *, source: s
         playback = None
         if lower is not None and options.interpolation == "spline":
             playback = _timing_playback(t, q_all[:, moving], lower[moving], upper[moving])
-        keys = refine_keys(t, np.degrees(q_all[:, moving]), keys, options.rms_tolerance,
-                           options.max_tolerance, options.interpolation, playback=playback)
+        Y = np.degrees(q_all[:, moving])
+        fit = options.fit_postures and options.interpolation == "spline" and len(moving) > 0
+        # with fitted postures, stages 1-4 run on the plain spline only; stage 5 checks the playback
+        first = refine_keys(t, Y, keys, options.rms_tolerance, options.max_tolerance, options.interpolation,
+                            playback=None if fit else playback)
+        out = None
+        if fit:
+            fb = fit_bounds(Y, options.max_tolerance - FIT_MARGIN,
+                            None if lower is None else (np.degrees(lower[moving]), np.degrees(upper[moving])))
+            out = refine_fitted(t, Y, first, options.rms_tolerance, options.max_tolerance, fb, playback)
+        if out is not None:
+            keys, fitted = out[0], np.radians(out[1])
+            fitted[[0, -1]] = q_all[keys[[0, -1]]][:, moving]      # pinned to the dense ends (exactly, in rad)
+        elif fit and playback is not None:      # the fitted values could not keep the bounds when played
+            keys = refine_keys(t, Y, first, options.rms_tolerance, options.max_tolerance, options.interpolation,
+                               playback=playback)
+        else:
+            keys = first
     times = np.asarray(path.times, dtype=float)[keys] - float(path.times[0])
     q = np.array(q_all[keys], dtype=float)
+    if fitted is not None:
+        q[:, moving] = fitted
     for a in (times, q, keys) + ((lower, upper) if lower is not None else ()):
         a.setflags(write=False)
     return KeyframeMotion(times=times, q=q, joint_names=tuple(path.joint_names), limbs=tuple(path.limbs),

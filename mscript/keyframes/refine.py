@@ -29,6 +29,16 @@ on every joint. The stages, all batched over the clip:
    keeps both bounds (and, with ``PLAYBACK_PRUNE``, the new keys pruned
    again on it).
 
+5. **fitted values** (:func:`refine_fitted`): the key values become free
+   (:mod:`mscript.keyframes.fit`). From the keys of stages 1-4 (on the plain
+   spline), with the least-squares values as a start: every interior key's
+   removal is scored with the values of the ``FIT_REACH`` keys each side
+   refitted (a tiny least squares per window, all windows and joints at
+   once: :func:`_local_fit`), and the removable ones applied as in stage 2;
+   then merges likewise, the new key's value refitted too; then all values
+   are fitted at once (least RMS within the max bound). The playback is
+   checked last, and keys inserted (values refitted) where it breaks a bound.
+
 **Scoring a change locally.** A spline's response to changing one knot
 decays by a factor ``2 - sqrt(3) ~ 0.27`` per knot. So the effect of
 removing or moving keys is computed on a window of ``WINDOW`` keys each
@@ -263,13 +273,15 @@ def _ok(st: _State, n, rms_tol, max_tol) -> bool:
     return bool(np.abs(st.err).max(initial=0.0) <= max_tol and (st.sse <= n * rms_tol ** 2).all())
 
 
-def _pick(cost: np.ndarray, centre: np.ndarray, dsse: np.ndarray, room: np.ndarray, spacing: int) -> list[int]:
+def _pick(cost: np.ndarray, centre: np.ndarray, dsse: np.ndarray, room: np.ndarray, spacing: int,
+          signed: bool = False) -> list[int]:
     """Candidates (all feasible) to apply at once: cheapest first, centres (key positions) at least
-    ``spacing`` apart, their summed squared-error increases within ``room`` ``(j,)``."""
+    ``spacing`` apart, their summed squared-error increases within ``room`` ``(j,)`` (``signed``: the
+    decreases count too)."""
     chosen: list[int] = []
     taken = np.zeros(int(centre.max(initial=0)) + spacing + 2, dtype=bool)
     used = np.zeros_like(room)
-    grow = np.maximum(dsse, 0.0)
+    grow = dsse if signed else np.maximum(dsse, 0.0)
     for c in np.argsort(cost, kind="stable").tolist():
         k = int(centre[c])
         if taken[max(k - spacing + 1, 0):k + spacing].any() or np.any(used + grow[c] > room):
@@ -298,22 +310,20 @@ def _dirty(new_keys: np.ndarray, changed_frames: np.ndarray, reach: int) -> set[
     return set(new_keys[near].tolist())
 
 
-def _apply(t, Y, st: _State, drop: np.ndarray, add: np.ndarray, w: int, rms_tol, max_tol):
-    """Apply a batch of changes: change ``c`` removes the keys at positions ``drop[c]`` (``(C, d)``) and adds the
-    frames ``add[c]`` (``(C, a)``, possibly ``a = 0``). Checked on the exact spline; a change near a frame that
-    breaks the max bound is reverted (twice at most), then keys are re-inserted if a bound is still broken.
-
-    Returns ``(state, applied)`` (``applied``: ``(C,)`` bool), or ``None`` when no fewer keys result."""
-    keys = st.keys
+def _batch(build, drop: np.ndarray, keys: np.ndarray, reach: int, n: int, rms_tol, max_tol):
+    """Try the changes whose key positions ``drop`` ``(C, d)`` removes, all at once: ``build(applied)``
+    makes the state with the ``applied`` ``(C,)`` ones. A change near a frame that breaks the max bound
+    (within ``reach`` keys of what it drops) is reverted, twice at most. Returns ``(state, applied,
+    trial)``: ``state`` is the trial when both bounds hold (else None); ``trial`` the last one tried,
+    None when every change was reverted."""
     K = len(keys)
-    lo = keys[np.maximum(drop.min(axis=1) - w - 1, 0)]
-    hi = keys[np.minimum(drop.max(axis=1) + w + 1, K - 1)]
+    lo = keys[np.maximum(drop.min(axis=1) - reach - 1, 0)]
+    hi = keys[np.minimum(drop.max(axis=1) + reach + 1, K - 1)]
     applied = np.ones(len(drop), dtype=bool)
     for attempt in range(3):
-        new = np.union1d(np.delete(keys, drop[applied].ravel()), add[applied].ravel())
-        trial = _State(t, Y, new, st.playback)
-        if _ok(trial, len(t), rms_tol, max_tol):
-            return trial, applied
+        trial = build(applied)
+        if _ok(trial, n, rms_tol, max_tol):
+            return trial, applied, trial
         bad = np.flatnonzero(np.abs(trial.err).max(axis=1) > max_tol)
         if attempt == 2 or not len(bad):
             break
@@ -322,7 +332,27 @@ def _apply(t, Y, st: _State, drop: np.ndarray, add: np.ndarray, w: int, rms_tol,
             break
         applied &= ~near
         if not applied.any():
-            return None
+            return None, applied, None
+    return None, applied, trial
+
+
+def _apply(t, Y, st: _State, drop: np.ndarray, add: np.ndarray, w: int, rms_tol, max_tol):
+    """Apply a batch of changes: change ``c`` removes the keys at positions ``drop[c]`` (``(C, d)``) and adds the
+    frames ``add[c]`` (``(C, a)``, possibly ``a = 0``). Checked on the exact spline; a change near a frame that
+    breaks the max bound is reverted (twice at most), then keys are re-inserted if a bound is still broken.
+
+    Returns ``(state, applied)`` (``applied``: ``(C,)`` bool), or ``None`` when no fewer keys result."""
+    keys = st.keys
+    K = len(keys)
+
+    def build(applied):
+        return _State(t, Y, np.union1d(np.delete(keys, drop[applied].ravel()), add[applied].ravel()), st.playback)
+
+    good, applied, trial = _batch(build, drop, keys, w, len(t), rms_tol, max_tol)
+    if good is not None:
+        return good, applied
+    if trial is None:
+        return None
     trial = _insert(t, Y, trial, rms_tol, max_tol)
     if len(trial.keys) >= K:
         return None
@@ -496,3 +526,304 @@ def _refine(t, Y, st: _State, rms_tol, max_tol, prune: bool, merge: bool = True)
             if len(st.keys) >= after_prune or len(st.keys) >= before:
                 break
     return _insert(t, Y, st, rms_tol, max_tol)
+
+
+# ------------------------------------------------------------------ fitted key values (stage 5)
+
+#: Keys each side of a removal (or merge) whose values are refitted when it is scored.
+FIT_REACH = 2
+#: Keys beyond a change's window (each side) whose failed removal or merge is tried again.
+FIT_DIRTY = 1
+#: deg: how far a local refit may leave its frame bounds (the max bound less the fit's margin, the
+#: position limits less theirs) and still be tried.
+FIT_EXCESS = 0.1
+#: Frames tried for the one key that replaces two neighbours, with fitted values.
+FIT_MERGE_TRIALS = 1
+#: Largest number of rounds of the fitted merge.
+FIT_MERGE_ROUNDS = 1
+#: Largest number of rounds of the fitted prune.
+FIT_ROUNDS = 2
+
+#: ``playback(keys, values) -> (n, j)`` degrees: the curve key values ``(k, j)`` (degrees) at the key
+#: frames are played as, at every frame.
+ValuePlayback = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+class _FState:
+    """Keys, their values ``(k, j)`` degrees (fitted, not the dense postures), the spline's knot slopes, and
+    the playback's errors ``(n, j)`` at every frame."""
+
+    def __init__(self, t, Y, keys, values, playback: ValuePlayback | None = None):
+        self.keys = np.asarray(keys, dtype=np.intp)
+        self.values = np.asarray(values, dtype=float)
+        self.playback = playback
+        self.m = spline_slopes(t[self.keys], self.values)
+        if playback is None:
+            self.err = spline_values(t[self.keys], self.values, self.m, t) - Y
+        else:
+            self.err = playback(self.keys, self.values) - Y
+        self.sse = (self.err ** 2).sum(axis=0)
+
+
+def _frames_of(knots: np.ndarray):
+    """The frames strictly inside each window (``knots`` ``(R, P)`` frames, sorted), laid end to end:
+    ``(starts (R,), win (total,), f (total,), seg (total,))``: each frame's window, frame number and
+    interval (index of the knot at or before it)."""
+    R, P = knots.shape
+    lo, hi = knots[:, 0] + 1, knots[:, -1]
+    length = hi - lo
+    starts = np.concatenate([[0], np.cumsum(length)[:-1]])
+    total = int(length.sum())
+    win = np.repeat(np.arange(R), length)
+    f = np.arange(total) - np.repeat(starts - lo, length)
+    seg = (knots[win, 1:-1] <= f[:, None]).sum(axis=1) if P > 2 else np.zeros(total, dtype=np.intp)
+    return starts, win, f, seg
+
+
+def _local_fit(t, Y, st: _FState, windows: np.ndarray, inner: np.ndarray, fb, max_tol):
+    """Local effect of replacing the keys strictly inside each of ``R`` windows (``(R, 2)`` key positions
+    ``[a, b]``) by the frames ``inner`` ``(R, q)`` (sorted, strictly between ``keys[a]`` and ``keys[b]``)
+    with their values refitted: the spline through the window's knots, the current values and slopes at its
+    two ends, and the ``q`` inner values of least squared error over the window's frames (a ``q x q``
+    least squares per window, all joints and windows at once), clipped to the key box.
+
+    Returns ``(max_abs (R, j), sse_change (R, j), values (R, q, j), excess (R,))``: ``excess`` is the
+    largest amount by which a window frame leaves its bounds ``fb.lo .. fb.hi`` (the max bound less the
+    fit's margin, and the position limits less theirs), degrees."""
+    keys = st.keys
+    a, b = windows[:, 0], windows[:, 1]
+    R, q = inner.shape
+    J = Y.shape[1]
+    knots = np.column_stack([keys[a], inner, keys[b]])
+    P = q + 2
+    X = t[knots]
+    C = P + 2                                                  # unit columns: P values, 2 end slopes
+    V = np.zeros((R, P, C))
+    V[:, np.arange(P), np.arange(P)] = 1.0
+    s0 = np.zeros((R, C))
+    s1 = np.zeros((R, C))
+    s0[:, P] = 1.0
+    s1[:, P + 1] = 1.0
+    M = _window_slopes(X, V, s0, s1)                           # (R, P, C)
+    starts, win, f, seg = _frames_of(knots)
+    if not len(f):
+        return np.zeros((R, J)), np.zeros((R, J)), np.zeros((R, q, J)), np.full(R, -np.inf)
+    rs = np.minimum(starts, len(f) - 1)                      # reduceat start indices (an empty window's is masked)
+    h = (X[win, seg + 1] - X[win, seg])[:, None]
+    u = (t[f] - X[win, seg])[:, None] / h
+    B = _hermite(u, h, V[win, seg], V[win, seg + 1], M[win, seg], M[win, seg + 1])     # (total, C)
+    fixed = (B[:, :1] * st.values[a][win] + B[:, P - 1:P] * st.values[b][win]
+             + B[:, P:P + 1] * st.m[a][win] + B[:, P + 1:] * st.m[b][win])            # (total, j)
+    Bf = B[:, 1:P - 1]                                                                  # (total, q)
+    g = Y[f] - fixed
+    ehi, elo = fb.ehi[f], fb.elo[f]                    # bounds on the error e = curve - Y at the frames
+    empty = np.diff(np.append(starts, len(f))) == 0          # no frame inside (reduceat gives a neighbour's)
+    e = -g
+    vals = np.zeros((R, q, J))
+    if q:
+        G = np.add.reduceat(Bf[:, :, None] * Bf[:, None, :], rs, axis=0)           # (R, q, q)
+        rhs = np.add.reduceat(Bf[:, :, None] * g[:, None, :], rs, axis=0)          # (R, q, j)
+        vals = np.clip(np.linalg.solve(G + 1e-9 * np.eye(q), rhs), fb.klo, fb.khi)
+        vals[empty] = 0.0
+        vw = vals[win]
+        for c in range(q):
+            e = e + Bf[:, c:c + 1] * vw[:, c]
+    mx = np.maximum.reduceat(np.abs(e), rs, axis=0)
+    excess = np.maximum.reduceat(np.maximum(e - ehi, elo - e).max(axis=1), rs)
+    dsse = np.add.reduceat(e * e - st.err[f] ** 2, rs, axis=0)
+    if empty.any():
+        mx[empty], dsse[empty], excess[empty] = 0.0, 0.0, -np.inf
+    return mx, dsse, vals, excess
+
+
+def _apply_fitted(t, Y, st: _FState, drop: np.ndarray, add: np.ndarray, inner: np.ndarray, vals: np.ndarray,
+                  rms_tol, max_tol):
+    """Apply a batch of changes: change ``c`` removes the keys at positions ``drop[c]``, adds the frames
+    ``add[c]`` and sets the values of the frames ``inner[c]`` ``(q,)`` (keys after the change) to
+    ``vals[c]`` ``(q, j)``. Checked on the playback; changes near a frame that breaks the max bound are
+    reverted (twice at most). Returns ``(state, applied)`` or ``None`` (nothing kept)."""
+    keys = st.keys
+    K = len(keys)
+
+    def build(applied):
+        new = np.union1d(np.delete(keys, drop[applied].ravel()), add[applied].ravel())
+        values = np.empty((len(new), Y.shape[1]))
+        kept = np.searchsorted(keys, new)
+        old = (kept < K) & (keys[np.minimum(kept, K - 1)] == new)
+        values[old] = st.values[kept[old]]
+        values[~old] = Y[new[~old]]
+        pos = np.searchsorted(new, inner[applied])
+        values[pos.ravel()] = vals[applied].reshape(-1, Y.shape[1])
+        return _FState(t, Y, new, values, st.playback)
+
+    good, applied, _ = _batch(build, drop, keys, FIT_REACH, len(t), rms_tol, max_tol)
+    return None if good is None else (good, applied)
+
+
+def _fit_prune(t, Y, st: _FState, fb, rms_tol, max_tol, hopeless: set[int]) -> _FState:
+    """Remove keys, refitting the values of the ``FIT_REACH`` keys each side, while both bounds hold."""
+    n = len(t)
+    budget = n * rms_tol ** 2
+    for _ in range(FIT_ROUNDS):
+        keys, K, r = _open_keys(st, hopeless, 1)
+        if not len(r):
+            return st
+        windows, w = _windows(r, K, 1, FIT_REACH)
+        pos = windows[:, :1] + np.arange(1, windows[0, 1] - windows[0, 0])[None, :]
+        inner = keys[pos[pos != r[:, None]].reshape(len(r), -1)]
+        fit = _local_fit(t, Y, st, windows, inner, fb, max_tol)
+        feasible = _fit_feasible(st, fit, budget, max_tol)
+        hopeless.update(keys[r[~feasible]].tolist())
+        if not feasible.any():
+            return st
+        nxt = _fit_take(t, Y, st, fit, feasible, r, 2 * w, r[:, None], np.zeros((len(r), 0), dtype=np.intp),
+                        inner, FIT_DIRTY + w, hopeless, budget, rms_tol, max_tol)
+        st = st if nxt is None else nxt
+    return st
+
+
+def _open_keys(st: _FState, hopeless: set[int], width: int) -> tuple[np.ndarray, int, np.ndarray]:
+    """``(keys, K, positions)``: the inner key positions where a change of ``width`` neighbouring keys
+    starts (the ends stay), less those whose frame is ``hopeless``."""
+    keys = st.keys
+    K = len(keys)
+    r = np.arange(1, max(K - width, 1))
+    return keys, K, r[~np.isin(keys[r], np.fromiter(hopeless, dtype=np.intp, count=len(hopeless)))]
+
+
+def _fit_feasible(st: _FState, fit: tuple, budget: float, max_tol: float) -> np.ndarray:
+    """``(C,)`` bool: which local refits (``fit``, from :func:`_local_fit`) keep both bounds, with ``SAFETY``."""
+    mx, dsse, _, excess = fit
+    return ((mx.max(axis=1) <= SAFETY * max_tol) & (st.sse + dsse <= SAFETY ** 2 * budget).all(axis=1)
+            & (excess <= FIT_EXCESS))
+
+
+def _fit_take(t, Y, st: _FState, fit: tuple, feasible: np.ndarray, centre: np.ndarray, spacing: int,
+              drop: np.ndarray, add: np.ndarray, inner: np.ndarray, reach: int, hopeless: set[int],
+              budget: float, rms_tol, max_tol) -> "_FState | None":
+    """Apply the cheapest feasible candidate changes, ``spacing`` key positions apart (:func:`_pick`,
+    :func:`_apply_fitted`): candidate ``c`` centred on key position ``centre[c]`` drops the key positions
+    ``drop[c]``, adds the frames ``add[c]`` and refits ``inner[c]``. The frames of keys whose change
+    did not hold join ``hopeless``; those within ``reach`` of a change leave it. ``None``: nothing kept."""
+    mx, dsse, vals, _ = fit
+    keys = st.keys
+    sel = np.flatnonzero(feasible)
+    chosen = sel[_pick(mx[sel].max(axis=1), centre[sel], dsse[sel], SAFETY ** 2 * budget - st.sse, spacing, True)]
+    out = _apply_fitted(t, Y, st, drop[chosen], add[chosen], inner[chosen], vals[chosen], rms_tol, max_tol)
+    if out is None:
+        hopeless.update(keys[centre[chosen]].tolist())
+        return None
+    nxt, applied = out
+    hopeless.update(keys[centre[chosen][~applied]].tolist())
+    hopeless -= _dirty(nxt.keys, np.setxor1d(nxt.keys, keys), reach)
+    return nxt
+
+
+def _fit_merge(t, Y, st: _FState, fb, rms_tol, max_tol, hopeless: set[int]) -> _FState:
+    """Replace two neighbouring keys by one between them (``FIT_MERGE_TRIALS`` frames), refitting values."""
+    n = len(t)
+    budget = n * rms_tol ** 2
+    for _ in range(FIT_MERGE_ROUNDS):
+        keys, K, p = _open_keys(st, hopeless, 2)
+        p = p[keys[p + 1] - keys[p] >= 2]
+        if not len(p):
+            return st
+        lo, hi = keys[p], keys[p + 1]
+        span = np.minimum(hi - lo - 1, FIT_MERGE_TRIALS)
+        pair = np.repeat(np.arange(len(p)), np.maximum(span, 0))
+        if not len(pair):
+            return st
+        first = np.concatenate([[0], np.cumsum(np.maximum(span, 0))[:-1]])
+        frac = (np.arange(len(pair)) - first[pair] + 1) / (span[pair] + 1)
+        frame = np.clip(np.rint(lo[pair] + frac * (hi - lo)[pair]).astype(np.intp), lo[pair] + 1, hi[pair] - 1)
+        pp = p[pair]
+        windows, w = _windows(pp, K, 2, FIT_REACH)
+        pos = windows[:, :1] + np.arange(1, windows[0, 1] - windows[0, 0])[None, :]
+        keep = (pos != pp[:, None]) & (pos != pp[:, None] + 1)
+        inner = np.sort(np.column_stack([keys[pos[keep].reshape(len(pp), -1)], frame]), axis=1)
+        fit = _local_fit(t, Y, st, windows, inner, fb, max_tol)
+        feasible = _fit_feasible(st, fit, budget, max_tol)
+        can = np.zeros(len(p), dtype=bool)
+        np.logical_or.at(can, pair, feasible)
+        hopeless.update(keys[p[~can]].tolist())
+        if not feasible.any():
+            return st
+        nxt = _fit_take(t, Y, st, fit, feasible, pp, 2 * w + 1, np.column_stack([pp, pp + 1]), frame[:, None],
+                        inner, FIT_DIRTY + w + 1, hopeless, budget, rms_tol, max_tol)
+        st = st if nxt is None else nxt
+    return st
+
+
+def _fit_all(t, Y, st: _FState, fb, rms_tol, max_tol, warm: bool = False, rounds: int | None = None) -> _FState:
+    """All values fitted at once (:func:`mscript.keyframes.fit.fit_key_values`); taken joint by joint where
+    they keep both bounds on the state's playback or do better than the current values (joints are
+    independent in it)."""
+    from mscript.keyframes.fit import fit_key_values
+
+    glob = _FState(t, Y, st.keys, fit_key_values(t, st.keys, fb, st.err + Y if warm else None, rounds)[0], st.playback)
+    n = len(t)
+    over_g = np.maximum(np.abs(glob.err).max(axis=0) / max_tol, np.sqrt(glob.sse / n) / rms_tol)
+    over_s = np.maximum(np.abs(st.err).max(axis=0) / max_tol, np.sqrt(st.sse / n) / rms_tol)
+    ok = (over_g <= 1) | (over_g <= over_s)
+    if ok.all():
+        return glob
+    out = _FState.__new__(_FState)
+    out.keys, out.playback = st.keys, st.playback
+    out.values = np.where(ok, glob.values, st.values)
+    out.m = np.where(ok, glob.m, st.m)
+    out.err = np.where(ok, glob.err, st.err)
+    out.sse = np.where(ok, glob.sse, st.sse)
+    return out
+
+
+def _with_keys(t, Y, st: _FState, keys: np.ndarray, playback) -> _FState:
+    """``st`` with the key frames ``keys`` (a superset): new keys take the current curve's value."""
+    pos = np.searchsorted(st.keys, keys)
+    old = (pos < len(st.keys)) & (st.keys[np.minimum(pos, len(st.keys) - 1)] == keys)
+    values = np.empty((len(keys), Y.shape[1]))
+    values[old] = st.values[pos[old]]
+    values[~old] = (st.err + Y)[keys[~old]]
+    return _FState(t, Y, keys, values, playback)
+
+
+#: Rounds of key insertion (with a refit) when fitted values chosen on the spline break a bound on the
+#: playback; if they are not enough, the dense postures at the keys of stages 1-4 are kept.
+PLAYBACK_ROUNDS = 4
+
+
+def refine_fitted(times: np.ndarray, q_deg: np.ndarray, keys: np.ndarray, rms_tolerance: float,
+                  max_tolerance: float, fb, playback: ValuePlayback | None = None):
+    """Fewer keys with fitted key values (stage 5), from ``keys`` whose dense postures keep both bounds on
+    the plain spline. On the plain spline: the values of least squares (:func:`_fit_all`, no max bound) as
+    a start; then keys removed (``FIT_ROUNDS`` rounds) and pairs merged (``FIT_MERGE_ROUNDS``) where the
+    values refitted around each change keep both bounds (:func:`_local_fit`, checked on the whole clip);
+    then the values of least RMS within the max bound (:func:`mscript.keyframes.fit.fit_key_values`,
+    bounds ``fb``), joint by joint where they keep both bounds. Then ``playback`` is checked; where it
+    breaks a bound, keys are inserted and the values refitted (``PLAYBACK_ROUNDS``).
+
+    Returns ``(keys (k,), values (k, j) degrees)`` that keep both bounds on ``playback`` (checked), or
+    ``None`` if the fitted values could not be made to (the caller then keeps the dense postures)."""
+    t = np.asarray(times, dtype=float)
+    Y = np.asarray(q_deg, dtype=float)
+    n = len(t)
+    keys = np.asarray(keys, dtype=np.intp)
+    if Y.shape[1] == 0 or n <= 2:
+        return None
+    # start: the values of least squares (no max bound), joint by joint where they do no worse
+    st = _fit_all(t, Y, _FState(t, Y, keys, Y[keys]), fb, rms_tolerance, max_tolerance, rounds=0)
+    st = _fit_prune(t, Y, st, fb, rms_tolerance, max_tolerance, set())
+    st = _fit_merge(t, Y, st, fb, rms_tolerance, max_tolerance, set())
+    # the answer: the values of least RMS within the max bound for these keys (:mod:`mscript.keyframes.fit`)
+    st = _fit_all(t, Y, st, fb, rms_tolerance, max_tolerance, warm=True)
+    if playback is not None:
+        st = _FState(t, Y, st.keys, st.values, playback)
+        for _ in range(PLAYBACK_ROUNDS):
+            if _ok(st, n, rms_tolerance, max_tolerance):
+                break
+            new = _insert_round(t, Y, st, rms_tolerance, max_tolerance)
+            if new is None:
+                break
+            st = _fit_all(t, Y, _with_keys(t, Y, st, new, playback), fb, rms_tolerance, max_tolerance)
+    if not _ok(st, n, rms_tolerance, max_tolerance):
+        return None
+    return st.keys, st.values

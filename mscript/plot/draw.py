@@ -142,7 +142,7 @@ def joint_figure(data: MotionData, fmt: str = "png", *, title: str | None = None
             _, yr = _broken(data.times, rec[:, j], data.segments)
             ax.plot(t, y, color=colour, lw=1.4, label=_short(data.joint_names[j]))
             ax.plot(t, yr, color=colour, lw=0.8, ls=(0, (3, 2)), alpha=0.9)
-            ax.plot(data.times[keys], deg[keys, j], ls="none", marker="^", ms=5, mfc=colour, mec="black",
+            ax.plot(data.times[keys], rec[keys, j], ls="none", marker="^", ms=5, mfc=colour, mec="black",
                     mew=0.5, zorder=3)
         _boundaries(ax, data.segments, label=(r == 0), width_in=width * 0.8)
         ax.set_ylabel(f"{_LIMB_TITLES.get(limb, limb)}\nangle (deg)", fontsize=9)
