@@ -30,22 +30,22 @@ Per motion (a synthetic 60 s smooth walk at 30 Hz and as key frames every
   not written (the output is the samples), reported so that a change which
   gains time there shows it.
 
-Measured (docs/timing.md has the table; 2 cores under load, ~1-5 min;
-13 Dec 15:45 UTC, the paths of the committed retargeting): fastest mode
-1.001-1.065x the optimum on the refined grid on the demos (heart 1.065,
-infinity 1.052, raise_left 1.064 miss; introduce 1.038, boxing 1.047; with
-the trailing window of the round before 1.004-1.073x), 1.019-1.081x the
-optimum on that grid split in two (the grid it plans on), 1.030-1.093x the
-converged optimum, 0.92-1.06x toppra's on the default grid; toppra on its
-own grid is 0.6-2.1% above the converged optimum and fails on raise_left;
-the jerk bound alone is 1.007-1.049x the converged optimum; uniform /
-fastest 2.12-3.40x on the demos, 2.77x and 1.35x on the synthetic motions;
-default / demonstrated 1.00-1.09x except boxing and the dances (1.37-1.62x,
-velocity and acceleration bound), unchanged; stage speed 47-64x over four
-runs on the 60 s synthetic path in fastest mode (the slowest case; the
-trailing window 64-68x), 94x and up otherwise; every worst ratio <= 1; path
-deviation <= 3.7e-05 rad; fastest mode's jerk between samples 1.02-1.90x
-the limit (with the trailing window 1.02-2.07x).
+Measured (docs/timing.md has the table; 2 cores, ~1-5 min; 13 Dec 16:18
+UTC, the paths of the committed retargeting, fastest mode's looser first
+caps): fastest mode 1.000-1.056x the optimum on the refined grid on the
+demos (raise_left 1.056 misses; heart 1.048, infinity 1.036, boxing 1.040;
+before those caps 1.001-1.065x, heart, infinity and raise_left over),
+1.018-1.071x the optimum on that grid split in two (the grid it plans on),
+1.029-1.082x the converged optimum, 0.91-1.04x toppra's on the default
+grid; toppra on its own grid fails on raise_left; the jerk bound alone is
+1.007-1.049x the converged optimum; uniform / fastest 2.15-3.43x on the
+demos, 2.75x and 1.35x on the synthetic motions; default / demonstrated
+1.00-1.09x except boxing and the dances (1.37-1.62x, velocity and
+acceleration bound), unchanged; stage speed 54x on the 60 s synthetic path
+in fastest mode (the slowest case; 53x against 58x before those caps, CPU
+min of 5), 66x and up otherwise; every worst ratio <= 1; path deviation
+<= 3.6e-05 rad; fastest mode's jerk between samples 2.4-5.0x the limit
+(before those caps 1.02-1.90x).
 """
 
 from __future__ import annotations

@@ -212,14 +212,15 @@ def test_gentle_lowering_is_shorter_and_inside(g1, limits):
     # (more rounds): on heart shorter than full steps (2% with the retargeting
     # of Dec 12, 0.7% with that of Dec 13, 0.5% since failing samples lower
     # only their own window, with the trailing window; 0.2% with fastest
-    # mode's centred one), every 100 Hz sample still inside
+    # mode's centred one; with its looser first caps, FASTEST_JERK_SHARE and
+    # FASTEST_U_SHARE, 1.0% and 1.3%), every 100 Hz sample still inside
     from pathlib import Path
 
     from mscript.demos import read_demo
     from mscript.retarget import retarget
     from mscript.timing.parameterize import (ACCELERATION_SHARE, END_REFINEMENT, FASTEST_ACCELERATION_SHARE,
-                                             FASTEST_CENTERED, FASTEST_SPLIT, FASTEST_TEMPO_CAP,
-                                             FASTEST_VELOCITY_SHARE,
+                                             FASTEST_CENTERED, FASTEST_JERK_SHARE, FASTEST_SPLIT,
+                                             FASTEST_TEMPO_CAP, FASTEST_U_SHARE, FASTEST_VELOCITY_SHARE,
                                              MAX_GRID_STEP, VELOCITY_SHARE, _grid, _Path, _subdivide,
                                              smoothing_window)
     from mscript.timing.pathtime import PathTimer, refine_grid, split_points
@@ -239,7 +240,8 @@ def test_gentle_lowering_is_shorter_and_inside(g1, limits):
             timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, v_share=FASTEST_VELOCITY_SHARE,
                               a_share=FASTEST_ACCELERATION_SHARE, sd_cap=FASTEST_TEMPO_CAP,
                               window=smoothing_window(limits), cols=cols, gentle=gentle,
-                              points=split_points(FASTEST_SPLIT), centered=centered)
+                              points=split_points(FASTEST_SPLIT), centered=centered,
+                              jerk_share=FASTEST_JERK_SHARE, u_share=FASTEST_U_SHARE)
             timer.refine(0.01)
             r, _ = timer.ratios_at(0.01, np.arange(timer.n_samples(0.01) + 1))
             assert r.max() <= 1.0

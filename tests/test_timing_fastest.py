@@ -98,13 +98,22 @@ def test_fastest_mode_is_shorter_with_the_centred_window_and_stays_inside(demo_p
     for rate in (50.0, 200.0):
         assert_inside(sample([seg], limits, rate), limits)
     # between the samples, in the ramps (first and last 50 ms), the jerk the
-    # samples do not see stays near the trailing window's (the u cap follows
-    # the half-width): measured 1.4-1.6x the limit at 4 kHz on these demos,
-    # 2.1-2.9x without that cap
-    tt = np.linspace(0.0, timing.T, int(timing.T * 4000) + 1)
-    tt = tt[(tt < 0.05) | (tt > timing.T - 0.05)]
-    qddd = seg.evaluate.timer.analytic(tt)[3]
-    assert (np.abs(qddd) / seg.evaluate.timer.j_max[:, None]).max() <= 2.0
+    # samples do not see: with default mode's first caps it stays near the
+    # trailing window's (the u cap follows the half-width): measured 1.4-1.6x
+    # the limit at 4 kHz on these demos, 2.1-2.9x without that cap; fastest
+    # mode's looser first caps (FASTEST_JERK_SHARE, FASTEST_U_SHARE) leave
+    # more to the checks of the samples: 3.2-4.0x (docs/timing.md)
+    def ramp_jerk(segment):
+        tim = segment.evaluate.timer
+        tt = np.linspace(0.0, tim.timing.T, int(tim.timing.T * 4000) + 1)
+        tt = tt[(tt < 0.05) | (tt > tim.timing.T - 0.05)]
+        return (np.abs(tim.analytic(tt)[3]) / tim.j_max[:, None]).max()
+
+    assert ramp_jerk(seg) <= 4.5
+    with monkeypatch.context() as m:
+        m.setattr(parameterize, "FASTEST_JERK_SHARE", 1.0)
+        m.setattr(parameterize, "FASTEST_U_SHARE", 1.0)
+        assert ramp_jerk(time_segment(q, t, limits, fastest=True)) <= 2.0
     # measured (docs/timing.md): 0.7-1.4% shorter than the trailing window on
     # these three demos (it lasts T + w, w = 0.02 s)
     monkeypatch.setattr(parameterize, "FASTEST_CENTERED", False)
@@ -131,3 +140,20 @@ def test_default_mode_keeps_the_trailing_window(demo_paths, limits):
     timer = seg.evaluate.timer
     assert not seg.info["centered_window"] and type(timer.timing) is SmoothTiming
     assert seg.duration == timer.timing.T + timer.w
+
+
+@pytest.mark.parametrize("name", ["heart", "raise_left"])
+def test_fastest_mode_leaves_more_to_the_checks(demo_paths, limits, monkeypatch, name):
+    """Fastest mode's looser first caps (FASTEST_JERK_SHARE, FASTEST_U_SHARE):
+    shorter than with default mode's shares, every sample still inside."""
+    from mscript.timing.pathtime import JERK_SHARE, U_SHARE
+
+    q, t = demo_paths[name]
+    seg = time_segment(q, t, limits, fastest=True)
+    assert_inside(sample([seg], limits, 100.0), limits)
+    assert_inside(sample([seg], limits, 200.0), limits)
+    monkeypatch.setattr(parameterize, "FASTEST_JERK_SHARE", JERK_SHARE)
+    monkeypatch.setattr(parameterize, "FASTEST_U_SHARE", U_SHARE)
+    tight = time_segment(q, t, limits, fastest=True)
+    # measured (docs/timing.md): heart 2.3928 -> 2.3558 s, raise_left 1.2401 -> 1.2350 s
+    assert seg.duration <= tight.duration * 0.998

@@ -38,8 +38,8 @@ import numpy as np
 
 from mscript.errors import Diagnostic, MscriptError, Span
 from mscript.timing.limits import Limits
-from mscript.timing.pathtime import (PathTimer, QuinticPath, const_accel_times, reachability, refine_grid,
-                                     split_points)
+from mscript.timing.pathtime import (FASTEST_JERK_SHARE, FASTEST_U_SHARE, PathTimer, QuinticPath,
+                                     const_accel_times, reachability, refine_grid, split_points)
 from mscript.timing.trajectory import SourceInterval
 
 __all__ = [
@@ -557,6 +557,8 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
             (VELOCITY_SHARE, ACCELERATION_SHARE)
         kw = dict(v_share=shares[0], a_share=shares[1], sd_cap=sd_cap, window=w, cols=cols, gentle=fastest,
                   interior=not fastest, points=split_points(FASTEST_SPLIT) if fastest else None)
+        if fastest:  # looser first caps: the checks decide (default mode keeps its own, byte for byte)
+            kw.update(jerk_share=FASTEST_JERK_SHARE, u_share=FASTEST_U_SHARE)
         centered = fastest and FASTEST_CENTERED
         try:
             timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, centered=centered, **kw)

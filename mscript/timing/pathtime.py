@@ -786,6 +786,15 @@ CENTERED_RAMP = 2.0
 RAMP_U_POWER = 1.0
 RAMP_U_FLOOR = 0.3
 
+#: With fastest mode's looser first caps (:data:`FASTEST_JERK_SHARE`,
+#: :data:`FASTEST_U_SHARE`), ease both shares back to 1 in the ramps (with
+#: the half-width). Off: the samples pass either way, and heart is inside 5%
+#: only without it (1.048 against 1.056 of the refined-grid optimum), but
+#: the jerk *between* the samples in the first and last 50 ms reaches
+#: 3.2-5.0x the limit on the demos (4 kHz; with it 1.4-2.3x, default shares
+#: 1.4-1.5x); in the body 1.5-2.4x either way (default shares 1.3-1.9x).
+RAMP_SHARE_BLEND = False
+
 #: Points per ramp at which :class:`CenteredTiming` verifies that ``ds/dt``
 #: does not go negative (in the ramps only: elsewhere it is a mean of the
 #: reference's, which is not negative).
@@ -934,6 +943,22 @@ JERK_SHARE = 1.0
 #: that a full swing of it over the window stays within it.
 U_SHARE = 1.0
 
+#: Fastest mode's :data:`JERK_SHARE` and :data:`U_SHARE`: both caps are
+#: estimates made before any check, each as if its term alone took the jerk
+#: limit (and over the worst of the two intervals beside a grid point), and
+#: the loop only lowers, so a cap too low stays too low. Looser, they leave
+#: more to the checks of the samples: on the demos 0.1-1.5% shorter (of the
+#: refined-grid optimum, unrounded: heart 1.062 -> 1.046, infinity 1.051 ->
+#: 1.035, handshake 1.033 -> 1.020, raise_left 1.056 -> 1.051); each alone
+#: gains less (1.1-2 / 1: heart 1.054-1.059; 1 / 1.2-1.5: 1.061); without
+#: the jerk cap (100 / 1) raise_left and introduce come out 0.5% longer (the
+#: loop starts too far off); 1.3-3 / 1.5-4: within about 1%, not monotone.
+#: Costs: the jerk between the samples (not checked, not written) goes to
+#: 2.4-5.0x the limit (from 1.02-1.90x; :data:`RAMP_SHARE_BLEND`), and the
+#: 60 s synthetic path comes out 1% longer, in 47 rounds instead of 38.
+FASTEST_JERK_SHARE = 2.0
+FASTEST_U_SHARE = 3.0
+
 #: The speed caps are spread over this times half a window of path.
 REACH_FACTOR = 0.3
 
@@ -1030,11 +1055,16 @@ class PathTimer:
         centered: average over :class:`CenteredTiming`'s centred window, whose
             width ramps from 0 at the ends (the segment lasts ``T`` instead of
             ``T + w``; fastest mode), instead of :class:`SmoothTiming`'s.
+        jerk_share, u_share: shares of the jerk limit for the first caps on
+            the path's own jerk and on ``|d2s/dt2|`` (default
+            :data:`JERK_SHARE`, :data:`U_SHARE`; fastest mode
+            :data:`FASTEST_JERK_SHARE`, :data:`FASTEST_U_SHARE`).
     """
 
     def __init__(self, path: QuinticPath, grid, v_max, a_max, j_max, *, v_share: float, a_share: float,
                  sd_cap: float, window: float, cols=None, gentle: bool = False, interior: bool = False,
-                 points: np.ndarray | None = None, centered: bool = False):
+                 points: np.ndarray | None = None, centered: bool = False,
+                 jerk_share: float = JERK_SHARE, u_share: float = U_SHARE):
         self.path = path
         self.gentle = bool(gentle)
         self.centered = bool(centered)
@@ -1051,7 +1081,7 @@ class PathTimer:
         self.v_lim = np.tile(self.v_max * v_share, (n1, 1))
         self.a_lim = np.tile(self.a_max * a_share, (n1, 1))
         # speed caps: tempo, velocity limits, the path's own jerk (q3 sd^3 within
-        # JERK_SHARE of the limit), each from the path at INTERIOR_POINTS of the
+        # jerk_share of the limit), each from the path at INTERIOR_POINTS of the
         # intervals on both sides of a point (x is linear in s between grid
         # points, so caps at both ends hold the velocity on the whole interval)
         g0, g1 = self.grid[:-1], self.grid[1:]
@@ -1070,12 +1100,12 @@ class PathTimer:
         with np.errstate(divide="ignore", over="ignore"):
             sd_v = np.where(dv > 0, v_share / dv, np.inf)
             d3p = both_sides(d3r)
-            sd_j = np.where(d3p > 0, np.cbrt(JERK_SHARE / d3p), np.inf)
+            sd_j = np.where(d3p > 0, np.cbrt(float(jerk_share) / d3p), np.inf)
         cap0 = np.minimum(np.minimum(sd_v, sd_j), float(sd_cap))
-        # |q' sddd| ~ |q'| |delta u| / w: |u| <= U_SHARE j w / (2 |q'|)
+        # |q' sddd| ~ |q'| |delta u| / w: |u| <= u_share j w / (2 |q'|)
         with np.errstate(divide="ignore"):
             r = np.max(np.abs(d1) / self.j_max, axis=1)
-            u0 = np.where(r > 0, U_SHARE * 0.5 * self.w / r, np.inf)
+            u0 = np.where(r > 0, float(u_share) * 0.5 * self.w / r, np.inf)
         # the window averages the profile over about sd * w of path around each
         # point: every point gets the smallest cap within that reach (its
         # edges sweep a ramp over twice that: the u cap likewise). The reach
@@ -1090,8 +1120,13 @@ class PathTimer:
             # (RAMP_U_POWER, at least RAMP_U_FLOOR of it)
             f = self.timing.half_width(np.clip(self.t, 0.0, self.timing.T))[0] / (0.5 * self.w)
             u0 = u0 * np.maximum(f, RAMP_U_FLOOR) ** RAMP_U_POWER
-            self._touched = u0 != self.u_cap  # only lowered: incremental
-            self.u_cap = u0
+            fc = np.clip(f, 0.0, 1.0)
+            if RAMP_SHARE_BLEND and u_share > 1.0:  # the shares ease to 1 towards the ends
+                u0 = u0 * (1.0 + (float(u_share) - 1.0) * fc) / float(u_share)
+            if RAMP_SHARE_BLEND and jerk_share > 1.0:
+                cap0 = np.minimum(cap0, sd_j * np.cbrt((1.0 + (float(jerk_share) - 1.0) * fc) / float(jerk_share)))
+            self._touched = (u0 != self.u_cap) | (cap0 != self.sd_cap)  # only lowered: incremental
+            self.sd_cap, self.u_cap = cap0, u0
             self.solve()
         # the acceleration inside the intervals (the passes hold it at the grid
         # points only): q'' x + q' u at the interior points, x linear in s; where
