@@ -83,6 +83,12 @@ decisions). CPU time of the dance solve (OMP_NUM_THREADS=1, median of 5, interle
 retarget-9): G1 0.98-1.03 -> 0.43-0.45 s (~145x real time; 300x not met), Talos 0.42 -> 0.19 s
 (~330x). The xRT column of short clips rises 2-7x. The first solve after an install compiles
 the kernels (~17 s, once: numba's cache).
+
+retarget-11 (2026-12-13, docs/retargeting.md "Speed, retarget-11"): the same algorithm, the QP's
+band factorization written out for bandwidth 8 and the rounds' numpy glue compiled. Every figure
+of the --quick table the same as retarget-10's as printed (42 clip-robot pairs). CPU time of the
+dance solve (OMP_NUM_THREADS=1, median of 5, three processes interleaved with retarget-10): G1
+0.438-0.442 -> 0.294-0.312 s (~210x real time; 300x not met), Talos 0.19-0.20 -> 0.15 s (~415x).
 """
 
 from __future__ import annotations

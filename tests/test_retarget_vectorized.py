@@ -110,3 +110,62 @@ def test_bounded_qp_stops_on_a_converged_iterate():
     x = y + d
     assert np.abs(d - tight).max() < 1e-5
     assert np.all(np.abs(np.diff(x, axis=0)) <= step + 1e-7) and np.all(x >= lo - 1e-7) and np.all(x <= hi + 1e-7)
+
+
+@pytest.mark.parametrize("N", (5, 9, 200))
+def test_band_factor_written_out_for_bandwidth_8_matches_the_general_one(N):
+    """The bandwidth-8 factorization (a 4-joint arm with the smoothing: every G1 and Talos QP)
+    gives the general loop's factors exactly, and its solve solves the system, also on
+    matrices too short for the written-out columns."""
+    from mscript.retarget import _jit
+
+    rng = np.random.default_rng(11)
+    bw = 8
+    A = np.zeros((N, N))
+    for o in range(min(bw, N - 1) + 1):
+        v = rng.normal(size=N - o) if o else rng.random(N) + 2.0 * bw
+        A += np.diag(v, -o) + (np.diag(v, o) if o else 0.0)
+    band = np.zeros((N, bw + 1))                      # band[j, o] = A[j + o, j]
+    for o in range(min(bw, N - 1) + 1):
+        band[: N - o, o] = np.diagonal(A, -o)
+    fast, slow = band.copy(), band.copy()
+    u = np.empty(bw + 1)
+    assert _jit._band_ldl(fast, bw, u) and _jit._band_ldl_any(slow, bw, u)
+    assert np.array_equal(fast, slow)
+    b = rng.normal(size=N)
+    x = b.copy()
+    _jit._band_solve(fast, bw, x)
+    assert np.abs(A @ x - b).max() < 1e-10
+    not_pd = band.copy()
+    not_pd[N // 2, 0] = -1.0
+    assert not _jit._band_ldl(not_pd, bw, u)
+
+
+def test_round_gradient_and_hessian_kernels_match_the_formula():
+    """The compiled Gauss-Newton terms of the bounded path's rounds: ``Ja^T (ra + Ja delta) +
+    lam delta`` and ``Ja^T Ja + (reg + lam) I``, with keep-out rows counted only where active."""
+    from mscript.retarget import _jit
+
+    rng = np.random.default_rng(4)
+    n, P, k = 30, 5, 4
+    J = rng.normal(size=(n, 6 + P, k))
+    r = rng.normal(size=(n, 6 + P))
+    delta = rng.normal(size=(n, k))
+    lam = rng.random(n)
+    active = rng.random((n, P)) < 0.3
+    Ja, ra = J.copy(), r.copy()
+    Ja[:, 6:] *= active[:, :, None]
+    ra[:, 6:] *= active
+    grad = np.empty((n, k))
+    _jit.gn_gradient(J, r, delta, lam, active, True, grad)
+    ref = np.einsum("tri,tr->ti", Ja, ra + np.einsum("tri,ti->tr", Ja, delta)) + lam[:, None] * delta
+    assert np.abs(grad - ref).max() < 1e-12
+    frames = np.array([0, 7, 29], dtype=np.intp)
+    H = np.empty((3, k, k))
+    _jit.gn_hessian(J, active, True, 1e-3 + lam, frames, H)
+    refH = np.einsum("tri,trj->tij", Ja[frames], Ja[frames]) + (1e-3 + lam[frames])[:, None, None] * np.eye(k)
+    assert np.abs(H - refH).max() < 1e-12
+    on = np.empty((n, P), dtype=bool)
+    J[3, 6 + 2] = 0.0
+    _jit.rows_on(J, on)
+    assert np.array_equal(on, J[:, 6:].any(axis=2)) and not on[3, 2]

@@ -7,8 +7,12 @@
 * Levenberg-Marquardt polishing from many starts (:func:`polish_rows`: the multi-start
   searches and the keep-out re-solve) and the ideal path's sequential per-frame loop
   (:func:`ideal_run`);
+* the bounded path's rounds: their gradient and Gauss-Newton blocks (:func:`gn_gradient`,
+  :func:`gn_hessian`), the windows' objective (:func:`run_objective`), the keep-out
+  volumes' end points per frame (:func:`volume_points`);
 * the interior-point iterations of :func:`mscript.retarget.bounded.bounded_qp`
-  (:func:`interior_point`), each Newton step a banded ``L D L^T`` solve.
+  (:func:`interior_point`), each Newton step a banded ``L D L^T`` solve (written out for
+  bandwidth 8, every 4-joint arm's: :func:`_band_ldl`).
 
 The same algorithms as the numpy / Pinocchio / LAPACK code they replace, equal to round-off
 (sums in another order, an ``L D L^T`` instead of a Cholesky factor): the work per frame is
@@ -16,7 +20,8 @@ a few hundred flops on 4-7 joint chains, far below what one numpy call costs, th
 is sequential over frames, and LAPACK's band factorization calls BLAS once per column. The
 rounding differences are not bit-identical to retarget-9 (hence retarget-10): on long clips
 they are amplified by the solver's discrete decisions (accept / reject, stopping tests) to
-~1e-5 rad (docs/retargeting.md, "Speed, retarget-10").
+~1e-5 rad (docs/retargeting.md, "Speed, retarget-10"); retarget-11 rearranged the QP's
+arithmetic again (docs/retargeting.md, "Speed, retarget-11").
 
 Imported only when something is solved (a cached run never imports numba); ``cache=True``
 keeps the machine code in numba's cache (``__pycache__`` beside this file, or
@@ -50,7 +55,9 @@ if sys.stderr is not None and sys.stderr.isatty() and not _compiled_before():
 
 from numba import njit  # noqa: E402 - after the notice, which must come before the wait
 
-__all__ = ["ideal_run", "polish_rows", "linearize_rows", "kinematics", "min_clearance", "interior_point", "apply_g"]
+__all__ = ["ideal_run", "polish_rows", "linearize_rows", "kinematics", "min_clearance", "gn_gradient",
+           "gn_hessian", "rows_on", "volume_points",
+           "run_objective", "interior_point", "apply_g"]
 
 
 @njit(cache=True, nogil=True)
@@ -149,12 +156,17 @@ def _chol_solve(A, b, x):
 
 
 @njit(cache=True, nogil=True)
-def _rows(ch, q, pt, et, length, we, ko, va, ab, den, within, force, use_force, r, J, pos, R, P, W, known, pq, jc):
+def _rows(ch, q, pt, et, length, we, ko, va, ab, den, within, force, use_force, r, J, pos, R, P, W, known, pq, jc,
+          hv):
     """One frame's residual ``r`` ``(R,)`` and Jacobian ``J`` ``(R, k)`` (wrist, elbow and, where
     ``ko`` holds control points, the one-sided keep-out rows), and its points ``pos``
     ``(F, 3)`` (unless ``known``: then ``pos`` holds them already and the kinematics only
     serve the Jacobians): :meth:`~mscript.retarget.ik.ArmProblem.augmented`. ``pq`` ``(F, 3)``,
-    ``jc`` ``(3, k)``: workspaces."""
+    ``jc`` ``(3, k)``, ``hv`` ``(V,)``: workspaces.
+
+    A volume is skipped, before its projection, where the bound ``|p - centre| - half length``
+    on its distance shows it can neither beat the nearest so far nor bring the point within
+    ``within`` (a row that stays off needs no exact distance): the same rows, fewer flops."""
     cp_off, vrad, wk = ko
     npts = cp_off.shape[0]
     F = 3 + npts
@@ -174,12 +186,22 @@ def _rows(ch, q, pt, et, length, we, ko, va, ab, den, within, force, use_force, 
     if npts == 0:
         return
     V = va.shape[0]
+    for v in range(V):
+        hv[v] = 0.5 * np.sqrt(den[v])
     for p in range(npts):
         best = np.inf
         bj = 0
         bd = 0.0
         b0 = b1 = b2 = 0.0
+        cut = np.inf if (use_force and force[p]) else within
         for v in range(V):
+            lim = min(best, cut) + (vrad[v] + cp_off[p]) + hv[v]
+            if lim > 0.0:
+                c0 = pos[3 + p, 0] - (va[v, 0] + 0.5 * ab[v, 0])
+                c1 = pos[3 + p, 1] - (va[v, 1] + 0.5 * ab[v, 1])
+                c2 = pos[3 + p, 2] - (va[v, 2] + 0.5 * ab[v, 2])
+                if c0 * c0 + c1 * c1 + c2 * c2 > lim * lim * (1.0 + 1e-9):
+                    continue                             # (farther than both: the rows are the same)
             d0 = pos[3 + p, 0] - va[v, 0]
             d1 = pos[3 + p, 1] - va[v, 1]
             d2 = pos[3 + p, 2] - va[v, 2]
@@ -226,6 +248,7 @@ def linearize_rows(ch, q, frames, wrist, elbow_pts, length, we, ko, segs, per_fr
     pos = np.empty((F, 3))
     pq = np.empty((F, 3))
     jc = np.empty((3, k))
+    hv = np.empty(segs[0].shape[1])
     for i in range(frames.shape[0]):
         t = frames[i]
         if use_known:
@@ -234,7 +257,7 @@ def linearize_rows(ch, q, frames, wrist, elbow_pts, length, we, ko, segs, per_fr
                     pos[f, a] = known[t, f, a]
         v = t if per_frame else 0
         _rows(ch, q[t], wrist[t], elbow_pts[t], length, we, ko, va[v], ab[v], den[v], within,
-              force[t if use_force else 0], use_force, r[t], J[t], pos, R, P, W, use_known, pq, jc)
+              force[t if use_force else 0], use_force, r[t], J[t], pos, R, P, W, use_known, pq, jc, hv)
         if want_pts:
             for f in range(F):
                 for a in range(3):
@@ -282,6 +305,7 @@ def _polish_one(ch, q0, pt, et, length, we, ko, va, ab, den, lo, hi, lam0, itera
     force = np.zeros(ko[0].shape[0], dtype=np.bool_)
     pq = np.empty((3 + ko[0].shape[0], 3))
     jc = np.empty((3, k))
+    hv = np.empty(va.shape[0])
     r = np.empty(nr)
     J = np.empty((nr, k))
     r2 = np.empty(nr)
@@ -291,7 +315,7 @@ def _polish_one(ch, q0, pt, et, length, we, ko, va, ab, den, lo, hi, lam0, itera
     A = np.empty((k, k))
     g = np.empty(k)
     step = np.empty(k)
-    _rows(ch, q, pt, et, length, we, ko, va, ab, den, 0.0, force, False, r, J, pos, R, P, W, False, pq, jc)
+    _rows(ch, q, pt, et, length, we, ko, va, ab, den, 0.0, force, False, r, J, pos, R, P, W, False, pq, jc, hv)
     cost = 0.0
     for i in range(nr):
         cost += r[i] * r[i]
@@ -311,7 +335,8 @@ def _polish_one(ch, q0, pt, et, length, we, ko, va, ab, den, lo, hi, lam0, itera
             break
         for a in range(k):
             cand[a] = min(max(q[a] + step[a], lo[a]), hi[a])
-        _rows(ch, cand, pt, et, length, we, ko, va, ab, den, 0.0, force, False, r2, J2, pos, R, P, W, False, pq, jc)
+        _rows(ch, cand, pt, et, length, we, ko, va, ab, den, 0.0, force, False, r2, J2, pos, R, P, W, False, pq, jc,
+              hv)
         c2 = 0.0
         for i in range(nr):
             c2 += r2[i] * r2[i]
@@ -425,11 +450,128 @@ def ideal_run(ch, wrist, elbow_pts, lower, upper, standing, inv_len, we, rho, si
     return t1, 0.0
 
 
+@njit(cache=True, nogil=True)
+def gn_gradient(J, r, delta, lam, active, use_active, out):
+    """The bounded path's round gradient ``out[t] = Ja_t^T (ra_t + Ja_t delta_t) + lam_t
+    delta_t`` for every frame (``J`` ``(n, R, k)``, ``r`` ``(n, R)``, ``delta`` ``(n, k)``,
+    ``lam`` ``(n,)``): ``Ja``, ``ra`` are ``J``, ``r`` with the keep-out row ``6 + p`` of
+    frame t kept only where ``active[t, p]`` (``use_active``; else all rows count)."""
+    n, R, k = J.shape
+    e = np.empty(R)
+    for t in range(n):
+        for a in range(R):
+            on = a < 6 or not use_active or active[t, a - 6]
+            if on:
+                v = r[t, a]
+                for j in range(k):
+                    v += J[t, a, j] * delta[t, j]
+                e[a] = v
+            else:
+                e[a] = 0.0
+        for i in range(k):
+            v = 0.0
+            for a in range(R):
+                v += J[t, a, i] * e[a]
+            out[t, i] = v + lam[t] * delta[t, i]
+
+
+@njit(cache=True, nogil=True)
+def gn_hessian(J, active, use_active, diag, frames, out):
+    """``out[m] = Ja_t^T Ja_t + diag_t I`` for ``t = frames[m]`` (``Ja`` as in
+    :func:`gn_gradient`, ``diag`` ``(n,)``): the round's Gauss-Newton blocks."""
+    R = J.shape[1]
+    k = J.shape[2]
+    for m in range(frames.shape[0]):
+        t = frames[m]
+        for i in range(k):
+            for j in range(i, k):
+                v = 0.0
+                for a in range(R):
+                    if a < 6 or not use_active or active[t, a - 6]:
+                        v += J[t, a, i] * J[t, a, j]
+                out[m, i, j] = v
+                out[m, j, i] = v
+            out[m, i, i] += diag[t]
+
+
+@njit(cache=True, nogil=True)
+def rows_on(J, out):
+    """``out[t, p]``: row ``6 + p`` of ``J[t]`` ``(R, k)`` is not all zero."""
+    for t in range(J.shape[0]):
+        for p in range(J.shape[1] - 6):
+            on = False
+            for j in range(J.shape[2]):
+                if J[t, 6 + p, j] != 0.0:
+                    on = True
+            out[t, p] = on
+
+
+@njit(cache=True, nogil=True)
+def volume_points(R0, t0, Rr, tr, Rj, tj, vj, local_a, local_b, a_out, b_out):
+    """:func:`~mscript.retarget.ik.keepout_volumes`' end points: ``a_out[n, v] = R0 Rr_n^T
+    (Rj[n, vj[v]] local_a[v] + tj[n, vj[v]] - tr_n) + t0`` (and ``b`` alike) for the
+    standing root placement ``R0``, ``t0``, the root's ``Rr``, ``tr`` ``(n, 3, 3)``, ``(n, 3)``
+    and the volumes' joints ``Rj``, ``tj`` ``(n, J, 3, 3)``, ``(n, J, 3)``."""
+    n = Rr.shape[0]
+    M = np.empty((3, 3))
+    w = np.empty(3)
+    for i in range(n):
+        for a in range(3):
+            for b in range(3):
+                M[a, b] = R0[a, 0] * Rr[i, b, 0] + R0[a, 1] * Rr[i, b, 1] + R0[a, 2] * Rr[i, b, 2]
+        for v in range(vj.shape[0]):
+            j = vj[v]
+            for e in range(2):
+                loc = local_a[v] if e == 0 else local_b[v]
+                out = a_out if e == 0 else b_out
+                for a in range(3):
+                    w[a] = (Rj[i, j, a, 0] * loc[0] + Rj[i, j, a, 1] * loc[1] + Rj[i, j, a, 2] * loc[2]
+                            + tj[i, j, a] - tr[i, a])
+                for a in range(3):
+                    out[i, v, a] = M[a, 0] * w[0] + M[a, 1] * w[1] + M[a, 2] * w[2] + t0[a]
+
+
+@njit(cache=True, nogil=True)
+def run_objective(x, r, ideal, frames, run_of, mid, smooth, n_rows, reg, out):
+    """``out`` ``(n_runs,)``: each window's objective, ``1/2 sum`` over its frames of
+    ``|r_t[:6]|^2 + |max(r_t[6:n_rows], 0)|^2 + reg |x_t - ideal_t|^2`` and over the
+    second differences of ``x`` that belong to it (``mid[t]`` for the triple
+    ``t, t+1, t+2``; -1: none) of ``sum_j smooth_j e_j^2``
+    (:func:`~mscript.retarget.ik._solve_arm`'s ``run_objective``)."""
+    k = x.shape[1]
+    for i in range(out.shape[0]):
+        out[i] = 0.0
+    for i in range(frames.shape[0]):
+        t = frames[i]
+        c = 0.0
+        for a in range(6):
+            c += r[t, a] * r[t, a]
+        v = 0.0
+        for j in range(k):
+            e = x[t, j] - ideal[t, j]
+            v += e * e
+        c += reg * v
+        for a in range(6, n_rows):
+            e = max(r[t, a], 0.0)
+            c += e * e
+        out[run_of[t]] += c
+    for t in range(x.shape[0] - 2):
+        m = mid[t]
+        if m >= 0:
+            v = 0.0
+            for j in range(k):
+                e = x[t, j] - 2.0 * x[t + 1, j] + x[t + 2, j]
+                v += smooth[j] * e * e
+            out[m] += v
+    for i in range(out.shape[0]):
+        out[i] *= 0.5
+
+
 # --------------------------------------------------------------------------- the bounded QP
 
 
 @njit(cache=True, nogil=True)
-def _band_ldl(B, bw, u):
+def _band_ldl_any(B, bw, u):
     """In place: ``A = L D L^T`` of the symmetric band matrix ``B`` ``(N, bw + 1)``
     (``B[j, o] = A[j + o, j]``, LAPACK's lower band storage transposed): ``B[j, o]`` becomes
     ``L[j + o, j]`` (unit diagonal) and ``B[j, 0]`` ``1 / D[j]``; False if ``A`` is not
@@ -455,8 +597,8 @@ def _band_ldl(B, bw, u):
 
 
 @njit(cache=True, nogil=True)
-def _band_solve(L, bw, x):
-    """In place ``x <- A^-1 x`` for :func:`_band_ldl`'s factors."""
+def _band_solve_any(L, bw, x):
+    """In place ``x <- A^-1 x`` for :func:`_band_ldl`'s factors (any bandwidth)."""
     N = L.shape[0]
     for j in range(N):
         v = x[j]
@@ -470,6 +612,130 @@ def _band_solve(L, bw, x):
         kn = min(bw, N - 1 - j)
         for o in range(1, kn + 1):
             v -= L[j, o] * x[j + o]
+        x[j] = v
+
+
+@njit(cache=True, nogil=True)
+def _band_ldl(B, bw, u):
+    """:func:`_band_ldl_any`, its columns written out for bandwidth 8 (a 4-joint arm with the
+    smoothing: the common case), where the rank-one update of each column stays in
+    registers (~3x faster); the same arithmetic in the same order, so the same factors."""
+    N = B.shape[0]
+    if bw != 8:
+        return _band_ldl_any(B, bw, u)
+    last = N - 1 - 8
+    for j in range(N):
+        dj = B[j, 0]
+        if not dj > 0.0:
+            return False
+        inv = 1.0 / dj
+        B[j, 0] = inv
+        if j <= last:
+            u1 = B[j, 1]
+            u2 = B[j, 2]
+            u3 = B[j, 3]
+            u4 = B[j, 4]
+            u5 = B[j, 5]
+            u6 = B[j, 6]
+            u7 = B[j, 7]
+            u8 = B[j, 8]
+            l1 = u1 * inv
+            l2 = u2 * inv
+            l3 = u3 * inv
+            l4 = u4 * inv
+            l5 = u5 * inv
+            l6 = u6 * inv
+            l7 = u7 * inv
+            l8 = u8 * inv
+            B[j, 1] = l1
+            B[j, 2] = l2
+            B[j, 3] = l3
+            B[j, 4] = l4
+            B[j, 5] = l5
+            B[j, 6] = l6
+            B[j, 7] = l7
+            B[j, 8] = l8
+            B[j + 1, 0] -= l1 * u1
+            B[j + 1, 1] -= l1 * u2
+            B[j + 1, 2] -= l1 * u3
+            B[j + 1, 3] -= l1 * u4
+            B[j + 1, 4] -= l1 * u5
+            B[j + 1, 5] -= l1 * u6
+            B[j + 1, 6] -= l1 * u7
+            B[j + 1, 7] -= l1 * u8
+            B[j + 2, 0] -= l2 * u2
+            B[j + 2, 1] -= l2 * u3
+            B[j + 2, 2] -= l2 * u4
+            B[j + 2, 3] -= l2 * u5
+            B[j + 2, 4] -= l2 * u6
+            B[j + 2, 5] -= l2 * u7
+            B[j + 2, 6] -= l2 * u8
+            B[j + 3, 0] -= l3 * u3
+            B[j + 3, 1] -= l3 * u4
+            B[j + 3, 2] -= l3 * u5
+            B[j + 3, 3] -= l3 * u6
+            B[j + 3, 4] -= l3 * u7
+            B[j + 3, 5] -= l3 * u8
+            B[j + 4, 0] -= l4 * u4
+            B[j + 4, 1] -= l4 * u5
+            B[j + 4, 2] -= l4 * u6
+            B[j + 4, 3] -= l4 * u7
+            B[j + 4, 4] -= l4 * u8
+            B[j + 5, 0] -= l5 * u5
+            B[j + 5, 1] -= l5 * u6
+            B[j + 5, 2] -= l5 * u7
+            B[j + 5, 3] -= l5 * u8
+            B[j + 6, 0] -= l6 * u6
+            B[j + 6, 1] -= l6 * u7
+            B[j + 6, 2] -= l6 * u8
+            B[j + 7, 0] -= l7 * u7
+            B[j + 7, 1] -= l7 * u8
+            B[j + 8, 0] -= l8 * u8
+        else:
+            kn = N - 1 - j
+            for o in range(1, kn + 1):
+                u[o] = B[j, o]
+                B[j, o] = u[o] * inv
+            for a in range(1, kn + 1):
+                la = B[j, a]
+                for b in range(a, kn + 1):
+                    B[j + a, b - a] -= la * u[b]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _band_solve(L, bw, x):
+    """:func:`_band_solve_any`, written out for bandwidth 8 (the back substitution's row sums
+    in pairs: round-off apart)."""
+    N = L.shape[0]
+    if bw != 8:
+        _band_solve_any(L, bw, x)
+        return
+    last = N - 1 - 8
+    for j in range(N):
+        v = x[j]
+        if j <= last:
+            x[j + 1] -= L[j, 1] * v
+            x[j + 2] -= L[j, 2] * v
+            x[j + 3] -= L[j, 3] * v
+            x[j + 4] -= L[j, 4] * v
+            x[j + 5] -= L[j, 5] * v
+            x[j + 6] -= L[j, 6] * v
+            x[j + 7] -= L[j, 7] * v
+            x[j + 8] -= L[j, 8] * v
+        else:
+            for o in range(1, N - j):
+                x[j + o] -= L[j, o] * v
+    for j in range(N):
+        x[j] *= L[j, 0]
+    for j in range(N - 1, -1, -1):
+        v = x[j]
+        if j <= last:
+            v -= (L[j, 1] * x[j + 1] + L[j, 2] * x[j + 2]) + (L[j, 3] * x[j + 3] + L[j, 4] * x[j + 4]) + \
+                 ((L[j, 5] * x[j + 5] + L[j, 6] * x[j + 6]) + (L[j, 7] * x[j + 7] + L[j, 8] * x[j + 8]))
+        else:
+            for o in range(1, N - j):
+                v -= L[j, o] * x[j + o]
         x[j] = v
 
 
@@ -521,36 +787,6 @@ def _gt(t_, n, k, A, act, out):
 
 
 @njit(cache=True, nogil=True)
-def _ratio(s, ds):
-    """``max(0, max(-ds / s))`` (``s > 0``), four running maxima. A NaN in ``ds`` is skipped
-    here: the caller's finiteness test of ``ds . dz`` catches it."""
-    m0 = m1 = m2 = m3 = 0.0
-    n4 = s.shape[0] - s.shape[0] % 4
-    for i in range(0, n4, 4):
-        q0 = -ds[i] / s[i]
-        q1 = -ds[i + 1] / s[i + 1]
-        q2 = -ds[i + 2] / s[i + 2]
-        q3 = -ds[i + 3] / s[i + 3]
-        m0 = q0 if q0 > m0 else m0
-        m1 = q1 if q1 > m1 else m1
-        m2 = q2 if q2 > m2 else m2
-        m3 = q3 if q3 > m3 else m3
-    for i in range(n4, s.shape[0]):
-        q0 = -ds[i] / s[i]
-        m0 = q0 if q0 > m0 else m0
-    return max(max(m0, m1), max(m2, m3))
-
-
-@njit(cache=True, nogil=True, fastmath={"reassoc"})
-def _dotv(a, b):
-    """``a . b`` (summed in any order: vectorized)."""
-    acc = 0.0
-    for i in range(a.shape[0]):
-        acc += a[i] * b[i]
-    return acc
-
-
-@njit(cache=True, nogil=True)
 def _absmax(a):
     """``max |a|`` (0 for an empty ``a``), four running maxima (no loop-carried select chain)."""
     m0 = m1 = m2 = m3 = 0.0
@@ -569,50 +805,69 @@ def _absmax(a):
 
 @njit(cache=True, nogil=True)
 def _step_of(r):
-    """The largest ``a <= 1`` with ``s + a ds >= 0`` for ``r`` = :func:`_ratio` (NaN stays NaN)."""
+    """The largest ``a <= 1`` with ``s + a ds >= 0`` for ``r = max(0, max(-ds / s))`` (NaN stays NaN)."""
     return 1.0 if r <= 1.0 else 1.0 / r
 
 
 @njit(cache=True, nogil=True)
-def _newton_tail(dx, n, k, A, act, nrp, nrc, wv, ds, dz):
-    """``ds = nrp - G dx``, ``dz = nrc - W ds`` (into ``ds``, ``dz``), ``G dx`` formed on the fly."""
+def _newton_tail(dx, n, k, A, act, nrp, nrc, predictor, wv, inv_s, s, z, ds, dz, acc):
+    """``ds = nrp - G dx``, ``dz = nrc - W ds`` (into ``ds``, ``dz``; ``nrc = -z`` for the
+    ``predictor``, then not read), and in the same pass ``acc`` ``(5,)`` = ``[max(0, max(-ds /
+    s)), max(0, max(-dz / z)), s . dz, ds . z, ds . dz]`` (a NaN is skipped by the maxima, not
+    by the products: the caller tests them)."""
+    _g(dx, n, k, A, act, ds)
+    r0 = r1 = 0.0
+    a2 = a3 = a4 = 0.0
+    for i in range(ds.shape[0]):
+        zi = z[i]
+        v = nrp[i] - ds[i]
+        w = (-zi if predictor else nrc[i]) - wv[i] * v
+        ds[i] = v
+        dz[i] = w
+        q = -v * inv_s[i]
+        r0 = q if q > r0 else r0
+        if w < 0.0:
+            q = -w / zi
+            r1 = q if q > r1 else r1
+        a2 += s[i] * w
+        a3 += v * zi
+        a4 += v * w
+    acc[0] = r0
+    acc[1] = r1
+    acc[2] = a2
+    acc[3] = a3
+    acc[4] = a4
+
+
+@njit(cache=True, nogil=True)
+def _residual_p(d, h, s, n, k, A, act, out):
+    """``out = h - s - G d`` (the negated primal residual), ``G d`` formed on the fly."""
     P = (n - 1) * k
     N = n * k
     for i in range(P):
-        e = dx[i + k] - dx[i]
-        v = nrp[i] - e
-        ds[i] = v
-        dz[i] = nrc[i] - wv[i] * v
-        v = nrp[P + i] + e
-        ds[P + i] = v
-        dz[P + i] = nrc[P + i] - wv[P + i] * v
+        e = d[i + k] - d[i]
+        out[i] = (h[i] - s[i]) - e
+        out[P + i] = (h[P + i] - s[P + i]) + e
     o = 2 * P
     for i in range(N):
-        e = dx[i]
-        v = nrp[o + i] - e
-        ds[o + i] = v
-        dz[o + i] = nrc[o + i] - wv[o + i] * v
-        v = nrp[o + N + i] + e
-        ds[o + N + i] = v
-        dz[o + N + i] = nrc[o + N + i] - wv[o + N + i] * v
+        out[o + i] = (h[o + i] - s[o + i]) - d[i]
+        out[o + N + i] = (h[o + N + i] - s[o + N + i]) + d[i]
     o = 2 * P + 2 * N
     mr = A.shape[1]
     for a in range(act.shape[0]):
         t = act[a]
         for m in range(mr):
-            acc = 0.0
+            e = 0.0
             for j in range(k):
-                acc += A[a, m, j] * dx[t * k + j]
+                e += A[a, m, j] * d[t * k + j]
             r = o + a * mr + m
-            v = nrp[r] - acc
-            ds[r] = v
-            dz[r] = nrc[r] - wv[r] * v
+            out[r] = (h[r] - s[r]) - e
 
 
 @njit(cache=True, nogil=True)
 def _gt_rhs(n, k, A, act, wv, nrp, nrc, rd, out):
     """``out = G^T (W nrp - nrc) - rd``, the Newton right-hand side, without forming the
-    ``(M,)`` vector."""
+    ``(M,)`` vector (the predictor's, ``nrc = -z``: :func:`_gt_rhs_p`)."""
     P = (n - 1) * k
     N = n * k
     o = 2 * P
@@ -637,14 +892,41 @@ def _gt_rhs(n, k, A, act, wv, nrp, nrc, rd, out):
 
 
 @njit(cache=True, nogil=True)
+def _gt_rhs_p(n, k, A, act, wv, nrp, z, rd, out):
+    """:func:`_gt_rhs` for the predictor, ``nrc = -z``: ``G^T (W nrp + z) - rd``."""
+    P = (n - 1) * k
+    N = n * k
+    o = 2 * P
+    for i in range(N):
+        out[i] = ((wv[o + i] * nrp[o + i] + z[o + i]) - (wv[o + N + i] * nrp[o + N + i] + z[o + N + i]))
+    for i in range(P):
+        w = (wv[i] * nrp[i] + z[i]) - (wv[P + i] * nrp[P + i] + z[P + i])
+        out[i + k] += w
+        out[i] -= w
+    o = 2 * P + 2 * N
+    mr = A.shape[1]
+    for a in range(act.shape[0]):
+        t = act[a]
+        for j in range(k):
+            acc = 0.0
+            for m in range(mr):
+                r = o + a * mr + m
+                acc += A[a, m, j] * (wv[r] * nrp[r] + z[r])
+            out[t * k + j] += acc
+    for i in range(N):
+        out[i] -= rd[i]
+
+
+@njit(cache=True, nogil=True)
 def interior_point(base, bw, n, k, g, h, A, act, d, s, z, tol, max_iter, step_tol):
     """The Mehrotra predictor-corrector iterations of
     :func:`mscript.retarget.bounded.bounded_qp` (flat ``d`` ``(n k,)``, slacks ``s`` and
     multipliers ``z`` ``(M,)``, updated in place): ``base`` ``(n k, bw + 1)`` is ``H`` (+ the
     smoothing) in transposed lower band storage, ``g`` the linear term, ``h`` the constraints'
     right-hand sides ``[step+, step-, upper, lower, rows]``, ``A`` ``(na, m, k)`` the rows of
-    frames ``act`` ``(na,)``. Each Newton step is one banded ``L D L^T`` solve. Returns the
-    number of iterations."""
+    frames ``act`` ``(na,)``. Each Newton step is one banded ``L D L^T`` solve; the
+    elementwise work on the ``(M,)`` vectors is fused into few passes (the step ratios in the
+    tails: :func:`_newton_tail`). Returns the number of iterations."""
     N = n * k
     M = h.shape[0]
     P = (n - 1) * k
@@ -660,26 +942,28 @@ def interior_point(base, bw, n, k, g, h, A, act, d, s, z, tol, max_iter, step_to
     ds = np.empty(M)
     dz = np.empty(M)
     nrc = np.empty(M)
+    acc = np.empty(5)
     L = np.empty_like(base)
     u = np.empty(bw + 1)
     moved = np.inf
+    sz = 0.0
+    for i in range(M):
+        sz += s[i] * z[i]
     it = 0
     while it < max_iter:
         it += 1
         # rd = H d - g + G^T z
         _gt(z, n, k, A, act, gz)
         for j in range(N):                           # row j of the band: a gather, no stores between
-            acc = base[j, 0] * d[j]
+            a_ = base[j, 0] * d[j]
             for o in range(1, min(bw, N - 1 - j) + 1):
-                acc += base[j, o] * d[j + o]
+                a_ += base[j, o] * d[j + o]
             for o in range(1, min(bw, j) + 1):
-                acc += base[j - o, o] * d[j - o]
-            rd[j] = acc - g[j] + gz[j]
+                a_ += base[j - o, o] * d[j - o]
+            rd[j] = a_ - g[j] + gz[j]
         # -rp = h - s - G d
-        _g(d, n, k, A, act, nrp)
-        for i in range(M):
-            nrp[i] = (h[i] - s[i]) - nrp[i]
-        mu = _dotv(s, z) / M
+        _residual_p(d, h, s, n, k, A, act, nrp)
+        mu = sz / M
         if mu < tol * 1e-2 and _absmax(nrp) < tol and (moved < step_tol or _absmax(rd) < tol):
             break
         for i in range(M):
@@ -687,9 +971,7 @@ def interior_point(base, bw, n, k, g, h, A, act, d, s, z, tol, max_iter, step_to
             inv_s[i] = v
             wv[i] = z[i] * v
         # the Newton matrix: H + G^T W G, banded
-        for j in range(N):
-            for o in range(bw + 1):
-                L[j, o] = base[j, o]
+        L[:, :] = base
         for i in range(N):
             L[i, 0] += wv[o_q + i] + wv[o_q + N + i]
         for i in range(P):
@@ -707,33 +989,35 @@ def interior_point(base, bw, n, k, g, h, A, act, d, s, z, tol, max_iter, step_to
                     L[t * k + j, i - j] += v
         if not _band_ldl(L, bw, u):
             break
-        # predictor (affine scaling: -rc / s = -z), then Mehrotra's corrector; each
+        # predictor, then Mehrotra's corrector; each
         # dx = K^-1 (G^T (W nrp - nrc) - rd), ds = nrp - G dx, dz = nrc - W ds
-        for i in range(M):
-            nrc[i] = -z[i]
-        _gt_rhs(n, k, A, act, wv, nrp, nrc, rd, dx)
+        _gt_rhs_p(n, k, A, act, wv, nrp, z, rd, dx)   # the predictor's nrc = -rc / s = -z
         _band_solve(L, bw, dx)
-        _newton_tail(dx, n, k, A, act, nrp, nrc, wv, ds, dz)
-        ap = _step_of(_ratio(s, ds))
-        ad = _step_of(_ratio(z, dz))
-        mu_aff = (mu * M + ad * _dotv(s, dz) + ap * _dotv(ds, z) + ap * ad * _dotv(ds, dz)) / M
+        _newton_tail(dx, n, k, A, act, nrp, nrc, True, wv, inv_s, s, z, ds, dz, acc)
+        ap = _step_of(acc[0])
+        ad = _step_of(acc[1])
+        mu_aff = (mu * M + ad * acc[2] + ap * acc[3] + ap * ad * acc[4]) / M
         sm = (mu_aff / mu) ** 3 * mu
         for i in range(M):
             nrc[i] = (sm - ds[i] * dz[i]) * inv_s[i] - z[i]
         _gt_rhs(n, k, A, act, wv, nrp, nrc, rd, dx)
         _band_solve(L, bw, dx)
-        _newton_tail(dx, n, k, A, act, nrp, nrc, wv, ds, dz)
-        ap = min(1.0, 0.995 * _step_of(_ratio(s, ds)))
-        ad = min(1.0, 0.995 * _step_of(_ratio(z, dz)))
-        dd = _dotv(ds, dz)
-        if not (np.isfinite(ap) and np.isfinite(ad) and np.isfinite(dd)):
+        _newton_tail(dx, n, k, A, act, nrp, nrc, False, wv, inv_s, s, z, ds, dz, acc)
+        ap = min(1.0, 0.995 * _step_of(acc[0]))
+        ad = min(1.0, 0.995 * _step_of(acc[1]))
+        if not (np.isfinite(ap) and np.isfinite(ad) and np.isfinite(acc[4])):
             break                                    # numerical breakdown: keep the last iterate
+        big = 0.0
         for j in range(N):
-            d[j] += ap * dx[j]
-        moved = ap * _absmax(dx)                     # (= max |ap dx|: rounding is monotonic)
+            v = ap * dx[j]
+            d[j] += v
+            big = max(big, abs(v))
+        moved = big
+        sz = 0.0
         for i in range(M):
             s[i] += ap * ds[i]
             z[i] += ad * dz[i]
+            sz += s[i] * z[i]
     return it
 
 

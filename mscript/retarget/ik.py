@@ -492,14 +492,12 @@ def keepout_volumes(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray
             for c, j in enumerate(js):
                 M = oMi[j]
                 R[i, c], t[i, c] = M.rotation, M.translation
-    # T0 T_root^-1 T_j, vectorized over frames
-    Rr, tr = R[:, 0], t[:, 0]
-    Rrel = np.einsum("ij,nkj->nik", T0.rotation, Rr)                   # R0 Rr^T
-    trel = T0.translation - np.einsum("nij,nj->ni", Rrel, tr)
-    Rv = np.einsum("nij,nvjk->nvik", Rrel, R[:, 1:][:, vj])
-    tv = np.einsum("nij,nvj->nvi", Rrel, t[:, 1:][:, vj]) + trel[:, None]
-    a = np.einsum("nvij,vj->nvi", Rv, local_a) + tv
-    b = np.einsum("nvij,vj->nvi", Rv, local_b) + tv
+    # T0 T_root^-1 T_j per frame (compiled: a few 3x3 products per frame and volume)
+    a = np.empty((n, len(vj), 3))
+    b = np.empty((n, len(vj), 3))
+    c = np.ascontiguousarray
+    _jit().volume_points(c(T0.rotation), c(T0.translation), c(R[:, 0]), c(t[:, 0]), c(R[:, 1:]), c(t[:, 1:]),
+                         vj.astype(np.intp), c(local_a, dtype=float), c(local_b, dtype=float), a, b)
     return a, b
 
 
@@ -877,6 +875,14 @@ def _linearize(problem: ArmProblem, q: np.ndarray, frames: np.ndarray, wrist: np
                           per_frame, float(within), fo, use_force, r, J, pt, pts is not None, kn, known is not None)
 
 
+def _has_row(J: np.ndarray) -> np.ndarray:
+    """``(n, P)`` bool: which keep-out rows of ``J`` ``(n, 6 + P, k)`` are not all zero
+    (``J[:, 6:].any(axis=2)``, compiled: numpy's reduction over a 4-long axis is slow)."""
+    out = np.empty((J.shape[0], J.shape[1] - 6), dtype=bool)
+    _jit().rows_on(np.ascontiguousarray(J), out)
+    return out
+
+
 def _keepout_fix(problem: ArmProblem, ideal: np.ndarray, Js: np.ndarray, rs: np.ndarray, pts: np.ndarray,
                  wrist: np.ndarray, elbow_pts: np.ndarray, volumes, options: RetargetOptions,
                  clear: np.ndarray | None = None) -> np.ndarray:
@@ -983,7 +989,6 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
     keepout = bool(problem.cp_frames)
     steps = np.outer(np.diff(times), problem.velocity * options.velocity_scale)
     smooth = smoothing_weights(times, k)
-    eye = np.eye(k)
     lower, upper = problem.lower, problem.upper
     pts = _fk_points(problem, ideal)
     if keepout:
@@ -1028,30 +1033,26 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
             # where the solution is predicted inside (constraints from far linearizations
             # and the step bound can conflict)
             Jr = J_lin[:, 6:]
-            on = Jr.any(axis=2)
+            on = has_row = _has_row(J_lin)
             if mask is None:
                 on = on & (r_lin[:, 6:] > -KEEPOUT_WEIGHT / problem.length * KEEPOUT_NEAR)
                 Jr = Jr * on[:, :, None]
             b = np.where(on, np.maximum(-r_lin[:, 6:], 0.0) - np.einsum("tpi,ti->tp", Jr, delta), 1.0)
             cons = (-Jr, b)
         resolve = None
+        lam_t = np.ascontiguousarray(np.broadcast_to(np.asarray(lam, dtype=float), (n,)))
+        diag = BOUND_REGULARIZATION + lam_t
+        J_c = np.ascontiguousarray(J_lin)
         for _ in range(KEEPOUT_ACTIVE if keepout_ else 1):
-            Ja, ra = J_lin, r_lin
-            if keepout:
-                Ja = J_lin.copy()
-                ra = r_lin.copy()
-                if keepout_:
-                    Ja[:, 6:] *= active[:, :, None]
-                    ra[:, 6:] *= active
-                else:
-                    Ja[:, 6:] = 0.0
-                    ra[:, 6:] = 0.0
-            lam_t = np.broadcast_to(np.asarray(lam, dtype=float).reshape(-1, 1), (n, 1))
-            grad = np.einsum("tri,tr->ti", Ja, ra + np.einsum("tri,ti->tr", Ja, delta)) + lam_t * delta
+            # the keep-out rows count where active (the compiled kernels skip the others)
+            act_rows = active if keepout_ else np.zeros((n, 1), dtype=bool)
+            grad = np.empty((n, k))
+            _jit().gn_gradient(J_c, r_lin, delta, lam_t, act_rows, keepout_, grad)
 
-            def hessian(idx, Ja=Ja, lam_t=lam_t):
-                Ji = Ja[idx]
-                return np.einsum("tri,trj->tij", Ji, Ji) + (BOUND_REGULARIZATION + lam_t[idx, :, None]) * eye
+            def hessian(idx, act_rows=act_rows):
+                out = np.empty((len(idx), k, k))
+                _jit().gn_hessian(J_c, act_rows, keepout_, diag, np.asarray(idx, dtype=np.intp), out)
+                return out
 
             if mask is None:
                 x, mask = bounded_windows(ideal, lower, upper, steps, hessian, grad, also=also, smooth=smooth,
@@ -1068,7 +1069,7 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
                 break
             # hinge rows: on where the solution is predicted inside the margin
             pred = r_lin[:, 6:] - np.einsum("tpi,ti->tp", J_lin[:, 6:], x - q_lin)
-            now = active | ((pred > 0.0) & (J_lin[:, 6:].any(axis=2)))
+            now = active | ((pred > 0.0) & has_row)
             changed = np.any(now != active, axis=1)
             if not changed.any():
                 break
@@ -1095,19 +1096,12 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
 
     def run_objective(x, r_x):
         """``(n_runs,)`` each window's true objective (with the smoothing across its ends)."""
-        rf = r_x[frames]
-        c = np.einsum("tr,tr->t", rf[:, :6], rf[:, :6]) + BOUND_REGULARIZATION * np.sum(
-            (x[frames] - ideal[frames]) ** 2, axis=1)
-        if keepout:
-            ko = np.maximum(rf[:, 6:], 0.0)                  # one-sided
-            c += np.einsum("tp,tp->t", ko, ko)
-        out = np.bincount(run_of[frames], weights=c, minlength=n_runs)
-        e = x[:-2] - 2.0 * x[1:-1] + x[2:]
-        tri = (smooth * e * e).sum(axis=1)
-        on = mid >= 0
-        out += np.bincount(mid[on], weights=tri[on], minlength=n_runs)
-        return 0.5 * out
+        out = np.empty(n_runs)
+        _jit().run_objective(x, r_x, ideal, frames, run_of, mid, smooth_c, r_x.shape[1] if keepout else 6,
+                             BOUND_REGULARIZATION, out)
+        return out
 
+    smooth_c = np.ascontiguousarray(smooth, dtype=float)
     # the first QP's path is feasible: from here on, a window's round must lower its objective
     rq, Jq = r.copy(), J.copy()
     _linearize(problem, q, frames, wrist, elbow_pts, w, volumes, rq, Jq, within=KEEPOUT_NEAR, pts=pts)
