@@ -89,6 +89,13 @@ band factorization written out for bandwidth 8 and the rounds' numpy glue compil
 of the --quick table the same as retarget-10's as printed (42 clip-robot pairs). CPU time of the
 dance solve (OMP_NUM_THREADS=1, median of 5, three processes interleaved with retarget-10): G1
 0.438-0.442 -> 0.294-0.312 s (~210x real time; 300x not met), Talos 0.19-0.20 -> 0.15 s (~415x).
+
+retarget-12 (2026-12-13, docs/retargeting.md "Speed, retarget-12"): the same algorithm, the
+interior point's per-iteration passes rearranged (~0.52 -> ~0.37 ms an iteration on the G1
+dance). Every figure of the --quick table the same as retarget-11's as printed (42 clip-robot
+pairs). CPU time of the dance solve (OMP_NUM_THREADS=1, median of 5, three processes
+interleaved with retarget-11): G1 0.293-0.299 -> 0.265-0.268 s (~237x real time; 300x not met),
+Talos 0.149-0.154 -> 0.130-0.134 s (~480x).
 """
 
 from __future__ import annotations

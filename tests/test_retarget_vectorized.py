@@ -112,7 +112,7 @@ def test_bounded_qp_stops_on_a_converged_iterate():
     assert np.all(np.abs(np.diff(x, axis=0)) <= step + 1e-7) and np.all(x >= lo - 1e-7) and np.all(x <= hi + 1e-7)
 
 
-@pytest.mark.parametrize("N", (5, 9, 200))
+@pytest.mark.parametrize("N", (5, 9, 10, 17, 200))
 def test_band_factor_written_out_for_bandwidth_8_matches_the_general_one(N):
     """The bandwidth-8 factorization (a 4-joint arm with the smoothing: every G1 and Talos QP)
     gives the general loop's factors exactly, and its solve solves the system, also on
@@ -139,6 +139,41 @@ def test_band_factor_written_out_for_bandwidth_8_matches_the_general_one(N):
     not_pd = band.copy()
     not_pd[N // 2, 0] = -1.0
     assert not _jit._band_ldl(not_pd, bw, u)
+
+
+@pytest.mark.parametrize("n", (2, 3, 5, 60))
+def test_newton_band_and_band_product_match_the_dense_matrices(n):
+    """The interior point's Newton matrix ``H + G^T W G`` (step and box rows, built row by row
+    into band storage) and its band product ``H d - g + gz`` equal the dense formulas, for
+    bandwidth 8 (written out) and 4 (the general loop)."""
+    from mscript.retarget import _jit
+
+    rng = np.random.default_rng(5)
+    k = 4
+    N = n * k
+    P = (n - 1) * k
+    D = np.zeros((P, N))                              # (D v)_i = v_{i + k} - v_i
+    D[np.arange(P), np.arange(P) + k] = 1.0
+    D[np.arange(P), np.arange(P)] = -1.0
+    G = np.vstack((D, -D, np.eye(N), -np.eye(N)))
+    wv = rng.random(G.shape[0]) + 0.1
+    for bw in (8, 4):
+        Hd = np.zeros((N, N))
+        for o in range(min(bw, N - 1) + 1):
+            v = rng.normal(size=N - o) if o else rng.random(N) + 2.0 * bw
+            Hd += np.diag(v, -o) + (np.diag(v, o) if o else 0.0)
+        base = np.zeros((N, bw + 1))
+        for o in range(min(bw, N - 1) + 1):
+            base[: N - o, o] = np.diagonal(Hd, -o)
+        L = np.empty_like(base)
+        _jit._newton_band(base, bw, n, k, wv, L)
+        K = Hd + G.T @ (wv[:, None] * G)
+        for o in range(min(bw, N - 1) + 1):
+            assert np.allclose(L[: N - o, o], np.diagonal(K, -o), rtol=0, atol=1e-12)
+        d, g, gz = rng.normal(size=(3, N))
+        rd = np.empty(N)
+        _jit._band_gather(base, bw, d, g, gz, rd)
+        assert np.allclose(rd, Hd @ d - g + gz, rtol=0, atol=1e-12)
 
 
 def test_round_gradient_and_hessian_kernels_match_the_formula():

@@ -619,124 +619,174 @@ def _band_solve_any(L, bw, x):
 def _band_ldl(B, bw, u):
     """:func:`_band_ldl_any`, its columns written out for bandwidth 8 (a 4-joint arm with the
     smoothing: the common case), where the rank-one update of each column stays in
-    registers (~3x faster); the same arithmetic in the same order, so the same factors."""
+    registers, and so does the next row (the next column's pivot and multipliers, also
+    stored: no store-to-load round trip on the chain from one pivot to the next); the same
+    arithmetic in the same order, so the same factors, bit for bit."""
     N = B.shape[0]
-    if bw != 8:
+    if bw != 8 or N < 10:
         return _band_ldl_any(B, bw, u)
     last = N - 1 - 8
-    for j in range(N):
+    dj = B[0, 0]
+    u1 = B[0, 1]
+    u2 = B[0, 2]
+    u3 = B[0, 3]
+    u4 = B[0, 4]
+    u5 = B[0, 5]
+    u6 = B[0, 6]
+    u7 = B[0, 7]
+    u8 = B[0, 8]
+    for j in range(last + 1):
+        if not dj > 0.0:
+            return False
+        inv = 1.0 / dj
+        B[j, 0] = inv
+        l1 = u1 * inv
+        l2 = u2 * inv
+        l3 = u3 * inv
+        l4 = u4 * inv
+        l5 = u5 * inv
+        l6 = u6 * inv
+        l7 = u7 * inv
+        l8 = u8 * inv
+        B[j, 1] = l1
+        B[j, 2] = l2
+        B[j, 3] = l3
+        B[j, 4] = l4
+        B[j, 5] = l5
+        B[j, 6] = l6
+        B[j, 7] = l7
+        B[j, 8] = l8
+        n0 = B[j + 1, 0] - l1 * u1
+        n1 = B[j + 1, 1] - l1 * u2
+        n2 = B[j + 1, 2] - l1 * u3
+        n3 = B[j + 1, 3] - l1 * u4
+        n4 = B[j + 1, 4] - l1 * u5
+        n5 = B[j + 1, 5] - l1 * u6
+        n6 = B[j + 1, 6] - l1 * u7
+        n7 = B[j + 1, 7] - l1 * u8
+        n8 = B[j + 1, 8]
+        B[j + 1, 0] = n0
+        B[j + 1, 1] = n1
+        B[j + 1, 2] = n2
+        B[j + 1, 3] = n3
+        B[j + 1, 4] = n4
+        B[j + 1, 5] = n5
+        B[j + 1, 6] = n6
+        B[j + 1, 7] = n7
+        B[j + 2, 0] -= l2 * u2
+        B[j + 2, 1] -= l2 * u3
+        B[j + 2, 2] -= l2 * u4
+        B[j + 2, 3] -= l2 * u5
+        B[j + 2, 4] -= l2 * u6
+        B[j + 2, 5] -= l2 * u7
+        B[j + 2, 6] -= l2 * u8
+        B[j + 3, 0] -= l3 * u3
+        B[j + 3, 1] -= l3 * u4
+        B[j + 3, 2] -= l3 * u5
+        B[j + 3, 3] -= l3 * u6
+        B[j + 3, 4] -= l3 * u7
+        B[j + 3, 5] -= l3 * u8
+        B[j + 4, 0] -= l4 * u4
+        B[j + 4, 1] -= l4 * u5
+        B[j + 4, 2] -= l4 * u6
+        B[j + 4, 3] -= l4 * u7
+        B[j + 4, 4] -= l4 * u8
+        B[j + 5, 0] -= l5 * u5
+        B[j + 5, 1] -= l5 * u6
+        B[j + 5, 2] -= l5 * u7
+        B[j + 5, 3] -= l5 * u8
+        B[j + 6, 0] -= l6 * u6
+        B[j + 6, 1] -= l6 * u7
+        B[j + 6, 2] -= l6 * u8
+        B[j + 7, 0] -= l7 * u7
+        B[j + 7, 1] -= l7 * u8
+        B[j + 8, 0] -= l8 * u8
+        dj = n0
+        u1 = n1
+        u2 = n2
+        u3 = n3
+        u4 = n4
+        u5 = n5
+        u6 = n6
+        u7 = n7
+        u8 = n8
+    for j in range(last + 1, N):
         dj = B[j, 0]
         if not dj > 0.0:
             return False
         inv = 1.0 / dj
         B[j, 0] = inv
-        if j <= last:
-            u1 = B[j, 1]
-            u2 = B[j, 2]
-            u3 = B[j, 3]
-            u4 = B[j, 4]
-            u5 = B[j, 5]
-            u6 = B[j, 6]
-            u7 = B[j, 7]
-            u8 = B[j, 8]
-            l1 = u1 * inv
-            l2 = u2 * inv
-            l3 = u3 * inv
-            l4 = u4 * inv
-            l5 = u5 * inv
-            l6 = u6 * inv
-            l7 = u7 * inv
-            l8 = u8 * inv
-            B[j, 1] = l1
-            B[j, 2] = l2
-            B[j, 3] = l3
-            B[j, 4] = l4
-            B[j, 5] = l5
-            B[j, 6] = l6
-            B[j, 7] = l7
-            B[j, 8] = l8
-            B[j + 1, 0] -= l1 * u1
-            B[j + 1, 1] -= l1 * u2
-            B[j + 1, 2] -= l1 * u3
-            B[j + 1, 3] -= l1 * u4
-            B[j + 1, 4] -= l1 * u5
-            B[j + 1, 5] -= l1 * u6
-            B[j + 1, 6] -= l1 * u7
-            B[j + 1, 7] -= l1 * u8
-            B[j + 2, 0] -= l2 * u2
-            B[j + 2, 1] -= l2 * u3
-            B[j + 2, 2] -= l2 * u4
-            B[j + 2, 3] -= l2 * u5
-            B[j + 2, 4] -= l2 * u6
-            B[j + 2, 5] -= l2 * u7
-            B[j + 2, 6] -= l2 * u8
-            B[j + 3, 0] -= l3 * u3
-            B[j + 3, 1] -= l3 * u4
-            B[j + 3, 2] -= l3 * u5
-            B[j + 3, 3] -= l3 * u6
-            B[j + 3, 4] -= l3 * u7
-            B[j + 3, 5] -= l3 * u8
-            B[j + 4, 0] -= l4 * u4
-            B[j + 4, 1] -= l4 * u5
-            B[j + 4, 2] -= l4 * u6
-            B[j + 4, 3] -= l4 * u7
-            B[j + 4, 4] -= l4 * u8
-            B[j + 5, 0] -= l5 * u5
-            B[j + 5, 1] -= l5 * u6
-            B[j + 5, 2] -= l5 * u7
-            B[j + 5, 3] -= l5 * u8
-            B[j + 6, 0] -= l6 * u6
-            B[j + 6, 1] -= l6 * u7
-            B[j + 6, 2] -= l6 * u8
-            B[j + 7, 0] -= l7 * u7
-            B[j + 7, 1] -= l7 * u8
-            B[j + 8, 0] -= l8 * u8
-        else:
-            kn = N - 1 - j
-            for o in range(1, kn + 1):
-                u[o] = B[j, o]
-                B[j, o] = u[o] * inv
-            for a in range(1, kn + 1):
-                la = B[j, a]
-                for b in range(a, kn + 1):
-                    B[j + a, b - a] -= la * u[b]
+        kn = N - 1 - j
+        for o in range(1, kn + 1):
+            u[o] = B[j, o]
+            B[j, o] = u[o] * inv
+        for a in range(1, kn + 1):
+            la = B[j, a]
+            for b in range(a, kn + 1):
+                B[j + a, b - a] -= la * u[b]
     return True
 
 
 @njit(cache=True, nogil=True)
 def _band_solve(L, bw, x):
-    """:func:`_band_solve_any`, written out for bandwidth 8 (the back substitution's row sums
-    in pairs: round-off apart)."""
+    """:func:`_band_solve_any`, written out for bandwidth 8: the forward substitution as a
+    gather over the 8 previous rows, their unscaled values kept in registers (the same
+    subtractions in the same order as the scatter form, no store-to-load chain), scaled by
+    ``1 / D`` in the same pass; the back substitution's row sum in pairs with the newest
+    term ``L[j, 1] x[j + 1]`` subtracted last, the 8 later values also in registers (the
+    chain between rows is one multiply and one subtraction; round-off apart from the plain
+    loop)."""
     N = L.shape[0]
-    if bw != 8:
+    if bw != 8 or N < 9:
         _band_solve_any(L, bw, x)
         return
+    # forward: y_j = x_j - sum_{o=8..1} L[j-o, o] y_{j-o}; x_j <- y_j / D_j
+    y1 = y2 = y3 = y4 = y5 = y6 = y7 = y8 = 0.0    # y_{j-1} .. y_{j-8}
+    for j in range(N):
+        v = x[j]
+        if j >= 8:
+            v -= L[j - 8, 8] * y8
+            v -= L[j - 7, 7] * y7
+            v -= L[j - 6, 6] * y6
+            v -= L[j - 5, 5] * y5
+            v -= L[j - 4, 4] * y4
+            v -= L[j - 3, 3] * y3
+            v -= L[j - 2, 2] * y2
+            v -= L[j - 1, 1] * y1
+        else:
+            for o in range(j, 0, -1):
+                yo = y1 if o == 1 else y2 if o == 2 else y3 if o == 3 else y4 if o == 4 else \
+                    y5 if o == 5 else y6 if o == 6 else y7
+                v -= L[j - o, o] * yo
+        y8 = y7
+        y7 = y6
+        y6 = y5
+        y5 = y4
+        y4 = y3
+        y3 = y2
+        y2 = y1
+        y1 = v
+        x[j] = v * L[j, 0]
     last = N - 1 - 8
-    for j in range(N):
+    for j in range(N - 1, last, -1):
         v = x[j]
-        if j <= last:
-            x[j + 1] -= L[j, 1] * v
-            x[j + 2] -= L[j, 2] * v
-            x[j + 3] -= L[j, 3] * v
-            x[j + 4] -= L[j, 4] * v
-            x[j + 5] -= L[j, 5] * v
-            x[j + 6] -= L[j, 6] * v
-            x[j + 7] -= L[j, 7] * v
-            x[j + 8] -= L[j, 8] * v
-        else:
-            for o in range(1, N - j):
-                x[j + o] -= L[j, o] * v
-    for j in range(N):
-        x[j] *= L[j, 0]
-    for j in range(N - 1, -1, -1):
-        v = x[j]
-        if j <= last:
-            v -= (L[j, 1] * x[j + 1] + L[j, 2] * x[j + 2]) + (L[j, 3] * x[j + 3] + L[j, 4] * x[j + 4]) + \
-                 ((L[j, 5] * x[j + 5] + L[j, 6] * x[j + 6]) + (L[j, 7] * x[j + 7] + L[j, 8] * x[j + 8]))
-        else:
-            for o in range(1, N - j):
-                v -= L[j, o] * x[j + o]
+        for o in range(1, N - j):
+            v -= L[j, o] * x[j + o]
         x[j] = v
+    x1, x2, x3, x4, x5, x6, x7, x8 = x[last + 1], x[last + 2], x[last + 3], x[last + 4], x[last + 5], \
+        x[last + 6], x[last + 7], x[last + 8]                  # x[j + 1] .. x[j + 8], in registers
+    for j in range(last, -1, -1):
+        v = (x[j] - ((L[j, 2] * x2 + L[j, 3] * x3) + (L[j, 4] * x4 + L[j, 5] * x5) +
+                     ((L[j, 6] * x6 + L[j, 7] * x7) + L[j, 8] * x8))) - L[j, 1] * x1
+        x[j] = v
+        x8 = x7
+        x7 = x6
+        x6 = x5
+        x5 = x4
+        x4 = x3
+        x3 = x2
+        x2 = x1
+        x1 = v
 
 
 @njit(cache=True, nogil=True)
@@ -809,16 +859,29 @@ def _step_of(r):
     return 1.0 if r <= 1.0 else 1.0 / r
 
 
-@njit(cache=True, nogil=True)
+#: numba's fast-math flags for the reductions of :func:`_newton_tail`: reassociation (its sums
+#: in any order, so that they vectorize), no signed zeros, reciprocals and fused multiply-add,
+#: but NaN and infinity kept (the caller detects a breakdown by them).
+_REASSOC = {"reassoc", "nsz", "arcp", "contract"}
+
+
+@njit(cache=True, nogil=True, fastmath=_REASSOC)
 def _newton_tail(dx, n, k, A, act, nrp, nrc, predictor, wv, inv_s, s, z, ds, dz, acc):
     """``ds = nrp - G dx``, ``dz = nrc - W ds`` (into ``ds``, ``dz``; ``nrc = -z`` for the
     ``predictor``, then not read), and in the same pass ``acc`` ``(5,)`` = ``[max(0, max(-ds /
     s)), max(0, max(-dz / z)), s . dz, ds . z, ds . dz]`` (a NaN is skipped by the maxima, not
-    by the products: the caller tests them)."""
+    by the products: the caller tests them). ``-dz / z`` is divided out only where it beats the
+    running maximum (``-dz > r z``, ``z > 0``: a rarely taken branch, where ``dz < 0`` was
+    tested for every slack before), and the products are summed over even and odd indices
+    apart (two independent chains of additions instead of one), which the compiler may
+    reorder further (:data:`_REASSOC`)."""
     _g(dx, n, k, A, act, ds)
     r0 = r1 = 0.0
     a2 = a3 = a4 = 0.0
-    for i in range(ds.shape[0]):
+    b2 = b3 = b4 = 0.0
+    M = ds.shape[0]
+    M2 = M - M % 2
+    for i in range(0, M2, 2):
         zi = z[i]
         v = nrp[i] - ds[i]
         w = (-zi if predictor else nrc[i]) - wv[i] * v
@@ -826,17 +889,42 @@ def _newton_tail(dx, n, k, A, act, nrp, nrc, predictor, wv, inv_s, s, z, ds, dz,
         dz[i] = w
         q = -v * inv_s[i]
         r0 = q if q > r0 else r0
-        if w < 0.0:
-            q = -w / zi
-            r1 = q if q > r1 else r1
+        if -w > r1 * zi:
+            r1 = -w / zi
+        a2 += s[i] * w
+        a3 += v * zi
+        a4 += v * w
+        i1 = i + 1
+        zi = z[i1]
+        v = nrp[i1] - ds[i1]
+        w = (-zi if predictor else nrc[i1]) - wv[i1] * v
+        ds[i1] = v
+        dz[i1] = w
+        q = -v * inv_s[i1]
+        r0 = q if q > r0 else r0
+        if -w > r1 * zi:
+            r1 = -w / zi
+        b2 += s[i1] * w
+        b3 += v * zi
+        b4 += v * w
+    for i in range(M2, M):
+        zi = z[i]
+        v = nrp[i] - ds[i]
+        w = (-zi if predictor else nrc[i]) - wv[i] * v
+        ds[i] = v
+        dz[i] = w
+        q = -v * inv_s[i]
+        r0 = q if q > r0 else r0
+        if -w > r1 * zi:
+            r1 = -w / zi
         a2 += s[i] * w
         a3 += v * zi
         a4 += v * w
     acc[0] = r0
     acc[1] = r1
-    acc[2] = a2
-    acc[3] = a3
-    acc[4] = a4
+    acc[2] = a2 + b2
+    acc[3] = a3 + b3
+    acc[4] = a4 + b4
 
 
 @njit(cache=True, nogil=True)
@@ -918,6 +1006,71 @@ def _gt_rhs_p(n, k, A, act, wv, nrp, z, rd, out):
 
 
 @njit(cache=True, nogil=True)
+def _band_gather_rows(base, bw, d, g, gz, rd, j0, j1):
+    """Rows ``j0 .. j1 - 1`` of :func:`_band_gather`, any bandwidth."""
+    N = base.shape[0]
+    for j in range(j0, j1):
+        a_ = base[j, 0] * d[j]
+        for o in range(1, min(bw, N - 1 - j) + 1):
+            a_ += base[j, o] * d[j + o]
+        for o in range(1, min(bw, j) + 1):
+            a_ += base[j - o, o] * d[j - o]
+        rd[j] = a_ - g[j] + gz[j]
+
+
+@njit(cache=True, nogil=True)
+def _band_gather(base, bw, d, g, gz, rd):
+    """``rd = B d - g + gz`` for the symmetric band ``B`` in ``base`` (transposed lower band
+    storage): row by row, a gather (no stores between rows); for bandwidth 8 the inner rows
+    written out, their 17 products summed as a tree (three partial sums)."""
+    N = base.shape[0]
+    if bw != 8 or N < 17:
+        _band_gather_rows(base, bw, d, g, gz, rd, 0, N)
+        return
+    _band_gather_rows(base, bw, d, g, gz, rd, 0, 8)
+    for j in range(8, N - 8):
+        a_ = (base[j, 0] * d[j] + (base[j, 1] * d[j + 1] + base[j, 2] * d[j + 2])) + \
+             ((base[j, 3] * d[j + 3] + base[j, 4] * d[j + 4]) + (base[j, 5] * d[j + 5] + base[j, 6] * d[j + 6]))
+        b_ = (base[j, 7] * d[j + 7] + base[j, 8] * d[j + 8]) + \
+             ((base[j - 1, 1] * d[j - 1] + base[j - 2, 2] * d[j - 2]) +
+              (base[j - 3, 3] * d[j - 3] + base[j - 4, 4] * d[j - 4]))
+        c_ = (base[j - 5, 5] * d[j - 5] + base[j - 6, 6] * d[j - 6]) + \
+             (base[j - 7, 7] * d[j - 7] + base[j - 8, 8] * d[j - 8])
+        rd[j] = (a_ + (b_ + c_)) - g[j] + gz[j]
+    _band_gather_rows(base, bw, d, g, gz, rd, N - 8, N)
+
+
+@njit(cache=True, nogil=True)
+def _newton_band(base, bw, n, k, wv, L):
+    """``L = base + G^T W G`` for the step and box rows (the keep-out rows' blocks are added by
+    the caller), row by row (a gather: no stores between rows); bandwidth 8 written out."""
+    N = n * k
+    P = (n - 1) * k
+    o_q = 2 * P
+    for i in range(N):
+        if bw == 8:
+            L[i, 1] = base[i, 1]
+            L[i, 2] = base[i, 2]
+            L[i, 3] = base[i, 3]
+            L[i, 4] = base[i, 4]
+            L[i, 5] = base[i, 5]
+            L[i, 6] = base[i, 6]
+            L[i, 7] = base[i, 7]
+            L[i, 8] = base[i, 8]
+        else:
+            for o in range(1, bw + 1):
+                L[i, o] = base[i, o]
+        v = base[i, 0] + (wv[o_q + i] + wv[o_q + N + i])
+        if i >= k:
+            v += wv[i - k] + wv[P + i - k]
+        if i < P:
+            a = wv[i] + wv[P + i]
+            v += a
+            L[i, k] = base[i, k] - a
+        L[i, 0] = v
+
+
+@njit(cache=True, nogil=True)
 def interior_point(base, bw, n, k, g, h, A, act, d, s, z, tol, max_iter, step_tol):
     """The Mehrotra predictor-corrector iterations of
     :func:`mscript.retarget.bounded.bounded_qp` (flat ``d`` ``(n k,)``, slacks ``s`` and
@@ -930,7 +1083,6 @@ def interior_point(base, bw, n, k, g, h, A, act, d, s, z, tol, max_iter, step_to
     N = n * k
     M = h.shape[0]
     P = (n - 1) * k
-    o_q = 2 * P
     o_a = 2 * P + 2 * N
     mr = A.shape[1]
     rd = np.empty(N)
@@ -952,15 +1104,8 @@ def interior_point(base, bw, n, k, g, h, A, act, d, s, z, tol, max_iter, step_to
     it = 0
     while it < max_iter:
         it += 1
-        # rd = H d - g + G^T z
         _gt(z, n, k, A, act, gz)
-        for j in range(N):                           # row j of the band: a gather, no stores between
-            a_ = base[j, 0] * d[j]
-            for o in range(1, min(bw, N - 1 - j) + 1):
-                a_ += base[j, o] * d[j + o]
-            for o in range(1, min(bw, j) + 1):
-                a_ += base[j - o, o] * d[j - o]
-            rd[j] = a_ - g[j] + gz[j]
+        _band_gather(base, bw, d, g, gz, rd)          # rd = H d - g + G^T z
         # -rp = h - s - G d
         _residual_p(d, h, s, n, k, A, act, nrp)
         mu = sz / M
@@ -971,14 +1116,7 @@ def interior_point(base, bw, n, k, g, h, A, act, d, s, z, tol, max_iter, step_to
             inv_s[i] = v
             wv[i] = z[i] * v
         # the Newton matrix: H + G^T W G, banded
-        L[:, :] = base
-        for i in range(N):
-            L[i, 0] += wv[o_q + i] + wv[o_q + N + i]
-        for i in range(P):
-            a = wv[i] + wv[P + i]
-            L[i, 0] += a
-            L[i + k, 0] += a
-            L[i, k] -= a
+        _newton_band(base, bw, n, k, wv, L)
         for aa in range(act.shape[0]):
             t = act[aa]
             for j in range(k):
@@ -1013,11 +1151,25 @@ def interior_point(base, bw, n, k, g, h, A, act, d, s, z, tol, max_iter, step_to
             d[j] += v
             big = max(big, abs(v))
         moved = big
-        sz = 0.0
-        for i in range(M):
+        sz = 0.0                                     # s . z, even and odd indices apart
+        sz1 = 0.0
+        M2 = M - M % 2
+        for i in range(0, M2, 2):
+            a_ = s[i] + ap * ds[i]
+            b_ = z[i] + ad * dz[i]
+            s[i] = a_
+            z[i] = b_
+            sz += a_ * b_
+            a_ = s[i + 1] + ap * ds[i + 1]
+            b_ = z[i + 1] + ad * dz[i + 1]
+            s[i + 1] = a_
+            z[i + 1] = b_
+            sz1 += a_ * b_
+        for i in range(M2, M):
             s[i] += ap * ds[i]
             z[i] += ad * dz[i]
             sz += s[i] * z[i]
+        sz += sz1
     return it
 
 
