@@ -102,17 +102,19 @@ def test_fastest_mode_is_shorter_with_the_centred_window_and_stays_inside(demo_p
     # trailing window's (the u cap follows the half-width): measured 1.4-1.6x
     # the limit at 4 kHz on these demos, 2.1-2.9x without that cap; fastest
     # mode's looser first caps (FASTEST_JERK_SHARE, FASTEST_U_SHARE) leave
-    # more to the checks of the samples: 3.2-4.0x (docs/timing.md)
+    # more to the checks of the samples: 3.2-4.0x, and 5.7x on raise_left,
+    # where the shorter ramp of FASTEST_ALTERNATIVE_RAMPS wins (docs/timing.md)
     def ramp_jerk(segment):
         tim = segment.evaluate.timer
         tt = np.linspace(0.0, tim.timing.T, int(tim.timing.T * 4000) + 1)
         tt = tt[(tt < 0.05) | (tt > tim.timing.T - 0.05)]
         return (np.abs(tim.analytic(tt)[3]) / tim.j_max[:, None]).max()
 
-    assert ramp_jerk(seg) <= 4.5
+    assert ramp_jerk(seg) <= 6.0
     with monkeypatch.context() as m:
         m.setattr(parameterize, "FASTEST_JERK_SHARE", 1.0)
         m.setattr(parameterize, "FASTEST_U_SHARE", 1.0)
+        m.setattr(parameterize, "FASTEST_ALTERNATIVE_RAMPS", ())
         assert ramp_jerk(time_segment(q, t, limits, fastest=True)) <= 2.0
     # measured (docs/timing.md): 0.7-1.4% shorter than the trailing window on
     # these three demos (it lasts T + w, w = 0.02 s)
@@ -157,3 +159,25 @@ def test_fastest_mode_leaves_more_to_the_checks(demo_paths, limits, monkeypatch,
     tight = time_segment(q, t, limits, fastest=True)
     # measured (docs/timing.md): heart 2.3928 -> 2.3558 s, raise_left 1.2401 -> 1.2350 s
     assert seg.duration <= tight.duration * 0.998
+
+
+@pytest.mark.parametrize("name", ["heart", "raise_left"])
+def test_fastest_mode_keeps_the_shortest_of_its_ramps(demo_paths, limits, monkeypatch, name):
+    """On a short segment fastest mode also plans with FASTEST_ALTERNATIVE_RAMPS
+    and keeps the shortest whole plan, every sample inside; on raise_left
+    the shorter ramp wins (1.2350 -> 1.2237 s, measured), on heart the default."""
+    q, t = demo_paths[name]
+    seg = time_segment(q, t, limits, fastest=True)
+    assert_inside(sample([seg], limits, 100.0), limits)
+    durations = {}
+    for ramp in (CENTERED_RAMP,) + parameterize.FASTEST_ALTERNATIVE_RAMPS:
+        with monkeypatch.context() as m:
+            m.setattr(parameterize, "FASTEST_ALTERNATIVE_RAMPS", ())
+            import mscript.timing.pathtime as pathtime
+
+            m.setattr(pathtime, "CENTERED_RAMP", ramp)
+            durations[ramp] = time_segment(q, t, limits, fastest=True).duration
+    assert seg.duration == pytest.approx(min(durations.values()), abs=1e-12)
+    assert seg.evaluate.timer.timing.ramp == pytest.approx(min(durations, key=durations.get) * seg.evaluate.timer.w)
+    if name == "raise_left":
+        assert durations[1.5] < durations[CENTERED_RAMP]

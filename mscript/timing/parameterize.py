@@ -106,6 +106,16 @@ FASTEST_SPLIT = 2
 #: compared byte for byte elsewhere).
 FASTEST_CENTERED = True
 
+#: Fastest mode on a short segment (at most :data:`FASTEST_ALTERNATIVES_UP_TO`
+#: seconds demonstrated, where one plan costs a few tens of ms) also plans with
+#: these other ramp lengths of the centred window (in windows; the default is
+#: :data:`mscript.timing.pathtime.CENTERED_RAMP`) and keeps the shortest plan.
+#: Each plan is a whole one, checked at the samples like any other. The best
+#: ramp differs from path to path and is not predictable from it (on the
+#: demos 1.5 makes raise_left 1.4% shorter and heart 0.6% longer).
+FASTEST_ALTERNATIVE_RAMPS: tuple[float, ...] = (1.5,)
+FASTEST_ALTERNATIVES_UP_TO = 10.0
+
 #: A stretch is reported as slowed down when it needs this much more time
 #: than demonstrated (ratio), and at least :data:`SLOWDOWN_MIN_EXTRA` seconds.
 SLOWDOWN_RATIO = 1.05
@@ -570,6 +580,16 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
             centered = False
             timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, **kw)
             timer.refine(1.0 / check_rate)
+        if centered and timer.centered and s_knots[-1] / speed <= FASTEST_ALTERNATIVES_UP_TO:
+            for ramp in FASTEST_ALTERNATIVE_RAMPS:   # the shortest of whole, checked plans
+                try:
+                    other = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, centered=True,
+                                      ramp=ramp, **kw)
+                    other.refine(1.0 / check_rate)
+                except (ValueError, ArithmeticError, FloatingPointError):
+                    continue
+                if other.timing.duration < timer.timing.duration:
+                    timer = other
     except (ValueError, ArithmeticError, FloatingPointError) as exc:
         raise MscriptError(f"cannot time {what}: no jerk-limited timing found ({exc})"
                            f"{_culprit(path, grid, None, limits, 0)}", span,

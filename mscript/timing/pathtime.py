@@ -1059,15 +1059,18 @@ class PathTimer:
             the path's own jerk and on ``|d2s/dt2|`` (default
             :data:`JERK_SHARE`, :data:`U_SHARE`; fastest mode
             :data:`FASTEST_JERK_SHARE`, :data:`FASTEST_U_SHARE`).
+        ramp: with ``centered``, the ramp's length in windows (default
+            :data:`CENTERED_RAMP`).
     """
 
     def __init__(self, path: QuinticPath, grid, v_max, a_max, j_max, *, v_share: float, a_share: float,
                  sd_cap: float, window: float, cols=None, gentle: bool = False, interior: bool = False,
                  points: np.ndarray | None = None, centered: bool = False,
-                 jerk_share: float = JERK_SHARE, u_share: float = U_SHARE):
+                 jerk_share: float = JERK_SHARE, u_share: float = U_SHARE, ramp: float | None = None):
         self.path = path
         self.gentle = bool(gentle)
         self.centered = bool(centered)
+        self.ramp = ramp
         self.grid = np.asarray(grid, float)
         cols = np.arange(path.dof) if cols is None else np.asarray(cols, dtype=np.int64)
         self.cols = cols
@@ -1222,7 +1225,7 @@ class PathTimer:
             raise ArithmeticError("the profile stops on the path")
         self.x, self.sd, self.t, self.u = x, sd, t, u
         if self.centered:
-            self.timing = CenteredTiming(self.grid, sd, t, u, self.w)
+            self.timing = CenteredTiming(self.grid, sd, t, u, self.w, self.ramp)
         else:
             self.timing = SmoothTiming(self.grid, sd, t, u, self.w)
         return self.timing
