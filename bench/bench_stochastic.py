@@ -56,16 +56,13 @@ from mscript.compose import BuildContext, Piece, _PathView, _source_keyframes  #
 from mscript.compose.timed import time_pieces  # noqa: E402
 from mscript.demos import read_demo  # noqa: E402
 from mscript.errors import MscriptError  # noqa: E402
-from mscript.keyframes.motion import KeyframeOptions, extract_keyframes  # noqa: E402
+from mscript.keyframes.motion import DEMONSTRATED_POSTURES, extract_keyframes  # noqa: E402
 from mscript.models import DEFAULT_GAMMA, DEFAULT_VIGILANCE, generate_motion, learn, verbatim_run  # noqa: E402
 from mscript.models.safety import Clearance  # noqa: E402
 from mscript.timing import Limits, sample, time_segment  # noqa: E402
 from mscript.retarget import Cache, retarget  # noqa: E402
 from mscript.robots import load_robot  # noqa: E402
 from mscript.validate import validate  # noqa: E402
-
-#: as the interpreter takes a stochastic source's key frames (mscript.compose._source_keyframes)
-SOURCE_OPTIONS = KeyframeOptions(fit_postures=False)
 
 DEMOS = Path(__file__).resolve().parents[2] / "shared" / "demos" / "bandai1"
 CLIPS = {"punch": "dataset-1_punch_normal_001.bvh", "dance": "dataset-1_dance-short_normal_001.bvh"}
@@ -155,7 +152,7 @@ def timing(path, robot, vigilance: float, gamma: float, cache) -> dict:
     limits = Limits.from_robot(robot)
     for seed in range(5):
         t0 = time.perf_counter()
-        extract_keyframes(path, SOURCE_OPTIONS, position_limits=(robot.lower, robot.upper))
+        extract_keyframes(path, DEMONSTRATED_POSTURES, position_limits=(robot.lower, robot.upper))
         t1 = time.perf_counter()
         keys = _source_keyframes(view, "dance", ctx)
         t2 = time.perf_counter()
@@ -237,7 +234,7 @@ def main() -> int:
     data = {}
     for name, file in CLIPS.items():
         path = retarget(read_demo(DEMOS / file), robot, cache=cache)
-        keys = extract_keyframes(path, SOURCE_OPTIONS, position_limits=(robot.lower, robot.upper))
+        keys = extract_keyframes(path, DEMONSTRATED_POSTURES, position_limits=(robot.lower, robot.upper))
         data[name] = (keys, path)
         print(f"\n{name} ({file}, {path.duration:.1f} s, {path.n_frames} frames)")
         evaluate(name, keys, robot, vigilance[name], args.gamma)

@@ -50,3 +50,18 @@ def language_md_scripts() -> list[tuple[str, str]]:
     for m in re.finditer(r"`([a-z_]+\.motion)`[^`]*?```\n(.*?)```", examples, re.S):
         out.append((m.group(1), m.group(2)))
     return out
+
+
+def assert_inside(traj, limits) -> None:
+    """Every sample of a timed trajectory within the position, velocity,
+    acceleration and jerk limits, at rest at both ends (the timing tests)."""
+    import numpy as np
+
+    from mscript.timing import check_limits, worst_ratios
+
+    bad = check_limits(traj, limits)
+    assert not bad, [str(v) for v in bad[:5]]
+    r = worst_ratios(traj, limits)
+    assert all(v <= 1 + 1e-6 for v in r.values()), r
+    for a in (traj.qd[0], traj.qdd[0], traj.qd[-1], traj.qdd[-1]):
+        assert np.all(a == 0)

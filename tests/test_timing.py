@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from mscript.errors import MscriptError, Span
-from mscript.timing import Limits, check_limits, path_deviation, sample, time_segment, transition, worst_ratios
+from conftest import assert_inside
+from mscript.timing import Limits, path_deviation, sample, time_segment, transition
 from mscript.timing.parameterize import (jerk_bound_duration, toppra_optimal_duration,
                                          uniform_scaling_duration)
 
@@ -42,15 +43,6 @@ def jump_path(g1, limits):
     x = np.clip((t - 2.0) / 0.1, 0, 1)
     q[:, j] = 1.3 - 1.2 * (x * x * (3 - 2 * x))
     return q, t, j
-
-
-def assert_inside(traj, limits):
-    bad = check_limits(traj, limits)
-    assert not bad, [str(v) for v in bad[:5]]
-    r = worst_ratios(traj, limits)
-    assert all(v <= 1 + 1e-6 for v in r.values()), r
-    for a in (traj.qd[0], traj.qdd[0], traj.qd[-1], traj.qdd[-1]):
-        assert np.all(a == 0)
 
 
 def test_import_is_light():

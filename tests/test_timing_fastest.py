@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import mscript.timing.parameterize as parameterize
-from mscript.timing import check_limits, sample, time_segment, worst_ratios
+from conftest import assert_inside
+from mscript.timing import sample, time_segment
 from mscript.timing.pathtime import CENTERED_RAMP, CenteredTiming, SmoothTiming
 
 DEMOS = Path(__file__).resolve().parents[1] / "library" / "demos"
@@ -24,15 +25,6 @@ def demo_paths(g1):
         jp = retarget(read_demo(DEMOS / f"{name}.bvh"), g1)
         out[name] = (jp.q, jp.times)
     return out
-
-
-def assert_inside(traj, limits):
-    bad = check_limits(traj, limits)
-    assert not bad, [str(v) for v in bad[:5]]
-    r = worst_ratios(traj, limits)
-    assert all(v <= 1 + 1e-6 for v in r.values()), r
-    for a in (traj.qd[0], traj.qdd[0], traj.qd[-1], traj.qdd[-1]):
-        assert np.all(a == 0)
 
 
 def test_centred_state_derivatives_match_finite_differences(demo_paths, limits):

@@ -149,16 +149,6 @@ def _trim(demo, window: tuple[float, float], span: Span | None, ctx: BuildContex
     )
 
 
-def _apply_edits(targets, clip: L.Clip, limbs: tuple[str, ...], ctx: BuildContext):
-    """The clip's edits applied to its normalized targets, each ``rotate`` and
-    ``scale`` held back where it would take an arm into the body
-    (:func:`mscript.edit.apply_edits`). Returns the targets and the warnings."""
-    from mscript import edit as E
-
-    edited = E.apply_edits(targets, clip.edits, ctx.robot, limbs, retarget_options=ctx.options)
-    return edited.targets, list(edited.warnings)
-
-
 # Warnings found while a clip was built are stored beside its cached path, so a
 # second run says the same as the first. A warning's place is stored as the
 # index of the edit it belongs to (-1: the action), not as a line, because the
@@ -242,6 +232,7 @@ def _robot_limbs(clip: L.Clip, ctx: BuildContext) -> tuple[str, ...]:
 
 def _build_clip(clip: L.Clip, ctx: BuildContext) -> "object":
     """The retarget JointPath of a clip (cached in memory and on disk)."""
+    from mscript import edit
     from mscript.demos import read_demo
     from mscript.retarget import RetargetOptions, normalize, solve
 
@@ -266,7 +257,9 @@ def _build_clip(clip: L.Clip, ctx: BuildContext) -> "object":
         demo = read_demo(clip.demo)
         if clip.trim is not None:
             demo = _trim(demo, clip.trim, clip.span, ctx)
-        targets, warns = _apply_edits(normalize(demo), clip, limbs, ctx)
+        # each rotate and scale held back where it would take an arm into the body
+        edited = edit.apply_edits(normalize(demo), clip.edits, ctx.robot, limbs, retarget_options=ctx.options)
+        targets, warns = edited.targets, list(edited.warnings)
         import warnings
 
         with warnings.catch_warnings(record=True) as caught:
@@ -421,9 +414,9 @@ def _source_keyframes(view, label: str, ctx: BuildContext):
     (times, postures, joint names, robot and its position limits) and the extractor's code.
     The key frames are chosen for the played path, flattened at the robot's position limits
     (``extract_keyframes(position_limits=...)``), as the timing stage plays it. Their postures
-    are the demonstrated ones (``fit_postures=False``): a stochastic model clusters and
+    are the demonstrated ones (``DEMONSTRATED_POSTURES``): a stochastic model clusters and
     recombines postures the demonstrator took (paper 5.2), not values fitted for playback."""
-    from mscript.keyframes.motion import KeyframeMotion, KeyframeOptions, extract_keyframes
+    from mscript.keyframes.motion import DEMONSTRATED_POSTURES, KeyframeMotion, extract_keyframes
 
     h = hashlib.sha256()
     h.update(_keyframe_code_digest())
@@ -450,7 +443,7 @@ def _source_keyframes(view, label: str, ctx: BuildContext):
         except (OSError, ValueError):
             keys = None
     if keys is None:
-        kf = extract_keyframes(view, KeyframeOptions(fit_postures=False), source=label, position_limits=(lower, upper))
+        kf = extract_keyframes(view, DEMONSTRATED_POSTURES, source=label, position_limits=(lower, upper))
         keys = np.asarray(kf.indices, dtype=np.int64)
         if file is not None:
             try:

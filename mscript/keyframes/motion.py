@@ -59,6 +59,7 @@ from mscript.keyframes.simplify import as_curve, douglas_peucker, lowe_columns
 INTERPOLATIONS = {"spline": "clamped C2 cubic spline", "pchip": "shape-preserving cubic (PCHIP)"}
 
 __all__ = ["INTERPOLATIONS", "refine_keys", "interpolate", "timing_path", "KeyframeOptions", "KeyframeMotion",
+           "DEMONSTRATED_POSTURES",
            "ReconstructionError", "candidates", "extract_keyframes", "select_keyframes"]
 
 
@@ -128,6 +129,12 @@ class KeyframeOptions:
         if duration <= 0:
             return 1.0
         return float(np.clip(1.0 - self.window / duration, 0.0, 1.0))
+
+
+#: The options of a stochastic model's sources (mscript.compose, ``mscript graph``): the
+#: demonstrated postures at the key frames, not fitted ones: the model clusters and recombines
+#: postures the demonstrator took (paper 5.2; docs/keyframes.md 3b).
+DEMONSTRATED_POSTURES = KeyframeOptions(fit_postures=False)
 
 
 @dataclass(frozen=True)

@@ -127,13 +127,13 @@ def model_from_demo(demo_path: str | Path, robot_name: str, using: str = "upper 
     from mscript.robots import load_robot
 
     try:
-        from mscript.keyframes.motion import KeyframeOptions, extract_keyframes
+        from mscript.keyframes.motion import DEMONSTRATED_POSTURES, extract_keyframes
     except ImportError:  # pragma: no cover - the key-frame stage is part of the package
         raise MscriptError("key-frame extraction (mscript.keyframes) is not available") from None
     robot = load_robot(robot_name)
     path = retarget(read_demo(demo_path), robot, limbs_for(using), cache=Cache.default() if cache else None)
     # the demonstrated postures at the key frames, as for a script's stochastic sources
-    keys = extract_keyframes(path, KeyframeOptions(fit_postures=False), source=str(demo_path),
+    keys = extract_keyframes(path, DEMONSTRATED_POSTURES, source=str(demo_path),
                              position_limits=(robot.lower, robot.upper))
     return learn([keys], vigilance, gamma=gamma, lower=robot.lower, upper=robot.upper)
 

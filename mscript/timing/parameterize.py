@@ -570,22 +570,24 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
         if fastest:  # looser first caps: the checks decide (default mode keeps its own, byte for byte)
             kw.update(jerk_share=FASTEST_JERK_SHARE, u_share=FASTEST_U_SHARE)
         centered = fastest and FASTEST_CENTERED
-        try:
-            timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, centered=centered, **kw)
+
+        def plan(**extra) -> PathTimer:
+            timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, **kw, **extra)
             timer.refine(1.0 / check_rate)
+            return timer
+
+        try:
+            timer = plan(centered=centered)
         except (ValueError, ArithmeticError, FloatingPointError):
             if not centered:
                 raise
             # the centred window found none (not seen on the demos): the trailing one
             centered = False
-            timer = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, **kw)
-            timer.refine(1.0 / check_rate)
-        if centered and timer.centered and s_knots[-1] / speed <= FASTEST_ALTERNATIVES_UP_TO:
+            timer = plan()
+        if centered and s_knots[-1] / speed <= FASTEST_ALTERNATIVES_UP_TO:
             for ramp in FASTEST_ALTERNATIVE_RAMPS:   # the shortest of whole, checked plans
                 try:
-                    other = PathTimer(path, grid, limits.v_max, limits.a_max, limits.j_max, centered=True,
-                                      ramp=ramp, **kw)
-                    other.refine(1.0 / check_rate)
+                    other = plan(centered=True, ramp=ramp)
                 except (ValueError, ArithmeticError, FloatingPointError):
                     continue
                 if other.timing.duration < timer.timing.duration:
