@@ -3,7 +3,8 @@
 Per clip: dense frames, then
 
 * ``ours``: the default (:class:`KeyframeOptions`): the paper's Lowe + Fuzzy
-  ART, then the error-bounded refinement with fitted key postures. Key frames, compression (dense /
+  ART, then the error-bounded refinement with fitted key postures (and, on clips of at most 600 frames,
+  the exact search of ``refine._exact_prune``). Key frames, compression (dense /
   key), and the playback error from the key frames against the dense
   motion: the worst joint's RMS and the largest error of any joint at any
   frame (degrees). ``*``: meets all targets, ``!``: breaks an error bound;
@@ -52,9 +53,14 @@ the 51-frame clip and about ten minutes on the 59-frame one; ``timing``
 about ten minutes on the 51-frame clip and is not run on clips with more
 than ``--free-timing-frames`` frames (default 55: hours).
 
+``--pinned-ends`` asks the same on the plain spline with the first and last key values pinned to the
+dense postures, as the extraction has them (:func:`pinned_ends_search`: least squares on the interior
+values, certified; the key sets it cannot rule out fitted and played as the extraction does). About three
+minutes on the 59-frame clip.
+
     python bench/bench_keyframes.py [--robot g1] [--cache DIR] [--bounds] [--exhaustive 60] [--natural-ends]
                                     [--free-postures spline|timing|both] [--free-timing-frames 55]
-                                    [--free-greedy 400]
+                                    [--free-greedy 400] [--pinned-ends]
 """
 
 from __future__ import annotations
@@ -209,6 +215,17 @@ def lower_bound(path, rms: float = TARGET_RMS, mx: float = TARGET_MAX, max_frame
     return int(first.max())
 
 
+def key_sets(n: int, k: int, batch: int):
+    """Every choice of ``k`` key frames of ``n`` with the first and the last, ``(B, k)`` at a time
+    (at most ``batch`` rows), in lexicographic order."""
+    combos = itertools.combinations(range(1, n - 1), k - 2)
+    while True:
+        chunk = np.array(list(itertools.islice(combos, batch)), dtype=np.intp).reshape(-1, k - 2)
+        if not len(chunk):
+            return
+        yield np.column_stack([np.zeros(len(chunk), np.intp), chunk, np.full(len(chunk), n - 1)])
+
+
 def exhaustive_feasible(path, k: int, rms: float = TARGET_RMS, mx: float = TARGET_MAX,
                         batch: int = 4000, ends: str = "clamped") -> tuple[bool, float]:
     """Whether some choice of ``k`` key frames (ends included) keeps both bounds with the plain spline,
@@ -221,17 +238,13 @@ def exhaustive_feasible(path, k: int, rms: float = TARGET_RMS, mx: float = TARGE
     y = y[:, np.ptp(y, axis=0) > 0]
     n = len(t)
     best = np.inf
-    combos = itertools.combinations(range(1, n - 1), k - 2)
-    while True:
-        chunk = np.array(list(itertools.islice(combos, batch)), dtype=np.intp).reshape(-1, k - 2)
-        if not len(chunk):
-            return bool(best <= 1.0), float(best)
-        keys = np.column_stack([np.zeros(len(chunk), np.intp), chunk, np.full(len(chunk), n - 1)])
+    for keys in key_sets(n, k, batch):
         err = _batch_spline_error(t, y, keys, ends)
         score = np.maximum(err.max(axis=(1, 2)) / mx, np.sqrt((err ** 2).mean(axis=1)).max(axis=1) / rms)
         best = min(best, float(score.min()))
         if best <= 1.0:
             return True, best
+    return bool(best <= 1.0), float(best)
 
 
 def _batch_spline_error(t, y, keys, ends: str = "clamped"):
@@ -611,12 +624,7 @@ def free_postures_search(path, k: int, limits, rms: float = TARGET_RMS, mx: floa
     out = {"choices": 0, "proved": dict.fromkeys(stages, 0), "feasible": [], "undecided": [], "max_feasible": 0,
            "joints": dict.fromkeys(names, 0), "checked": 0}
     best: list[tuple[float, tuple[int, ...], str]] = []
-    combos = itertools.combinations(range(1, n - 1), k - 2)
-    while True:
-        chunk = np.array(list(itertools.islice(combos, batch)), dtype=np.intp).reshape(-1, k - 2)
-        if not len(chunk):
-            break
-        keys = np.column_stack([np.zeros(len(chunk), np.intp), chunk, np.full(len(chunk), n - 1)])
+    for keys in key_sets(n, k, batch):
         B = len(keys)
         out["choices"] += B
         S, M = spline_bases(t, keys)
@@ -811,6 +819,77 @@ def free_greedy(path, keys: np.ndarray, limits, rms: float = TARGET_RMS, mx: flo
     return np.array(keys)
 
 
+def pinned_ends_search(path, k: int, limits, rms: float = TARGET_RMS, mx: float = TARGET_MAX,
+                       batch: int = 4000) -> dict:
+    """As :func:`free_postures_search` on the plain spline, but with the first and last key values pinned
+    to the dense postures, as the extraction has them (``FitBounds.pin_ends``): every choice of ``k`` key
+    frames (the ends always keys). Per key set and joint the spline is ``S_int y_int + S_0 d_0 + S_last
+    d_last``, so the pinned ends move to the right-hand side and the rest is least squares on the interior
+    columns: the least RMS any interior values give (exact), and the certified lower bound on the max error
+    of its residual (:func:`_certified`). A key set that neither proves impossible is fitted by the
+    extraction's own fit (:func:`mscript.keyframes.fit.fit_key_values`, least RMS within the max bound, the
+    key values held to the limits and the demonstrated range) and played on the timing path.
+
+    Returns a dict: ``choices``, ``by_rms``, ``by_max`` (key sets proved impossible by each), ``left``,
+    ``feasible`` (key sets that keep both bounds with our fit, played), ``best_left`` (the five least ratios
+    to the bounds of the sets left, with our fit), ``best_relaxed`` (the least ratio of the relaxation and
+    its key set), ``seconds`` (CPU)."""
+    from mscript.keyframes.fit import fit_key_values
+    from mscript.keyframes.motion import FIT_MARGIN, _timing_playback, fit_bounds
+
+    start = time.process_time()
+    rng = np.random.default_rng(0)
+    t = np.asarray(path.times, float)
+    q = np.asarray(path.q, float)
+    moving = np.flatnonzero(np.ptp(q, axis=0) > 0)
+    Y = np.degrees(q[:, moving])
+    n = len(t)
+    lo, hi = (np.asarray(a, float)[moving] for a in limits)
+    fb = fit_bounds(Y, mx - FIT_MARGIN, (np.degrees(lo), np.degrees(hi)))
+    played = _timing_playback(t, q[:, moving], lo, hi)
+    yabs = np.abs(Y).max(0) + mx + 1.0
+    out = {"choices": 0, "by_rms": 0, "by_max": 0, "left": 0, "feasible": [], "best_left": [],
+           "best_relaxed": (np.inf, None)}
+    left = []
+    for keys in key_sets(n, k, batch):
+        out["choices"] += len(keys)
+        S, _ = spline_bases(t, keys)
+        if out["choices"] == len(keys):
+            check_bases(t, keys[:2], S[:2], rng)
+        Si = S[:, :, 1:-1]
+        dp = Y[None] - S[:, :, :1] * Y[0][None, None] - S[:, :, -1:] * Y[-1][None, None]      # (B, n, J)
+        St = Si.transpose(0, 2, 1)
+        r = dp - Si @ np.linalg.solve(St @ Si, St @ dp)
+        rmin = np.sqrt((r ** 2).mean(1))                                                 # (B, J), exact
+        lower = _pinned_certified(Si, dp, r, yabs)
+        bad_rms = (rmin > rms + FREE_SLACK).any(1)
+        bad_max = ~bad_rms & (lower > mx + FREE_SLACK).any(1)
+        out["by_rms"] += int(bad_rms.sum())
+        out["by_max"] += int(bad_max.sum())
+        score = np.maximum(rmin.max(1) / rms, lower.max(1) / mx)
+        i = int(np.argmin(score))
+        if score[i] < out["best_relaxed"][0]:
+            out["best_relaxed"] = (float(score[i]), keys[i].tolist())
+        for b in np.flatnonzero(~bad_rms & ~bad_max):
+            e = played(keys[b], fit_key_values(t, keys[b], fb)[0]) - Y
+            ratio = max(np.abs(e).max() / mx, np.sqrt((e ** 2).mean(0)).max() / rms)
+            left.append((float(ratio), keys[b].tolist()))
+            if ratio <= 1.0:
+                out["feasible"].append(keys[b].tolist())
+    out["left"] = len(left)
+    out["best_left"] = sorted(left)[:5]
+    out["seconds"] = time.process_time() - start
+    return out
+
+
+def _pinned_certified(S: np.ndarray, d: np.ndarray, u: np.ndarray, yabs: np.ndarray) -> np.ndarray:
+    """:func:`_certified` with a right-hand side per key set (``d`` ``(B, n, J)``, pinned ends moved over)."""
+    res = np.abs(np.einsum("bnk,bnj->bjk", S, u)).sum(-1)
+    num = (u * d).sum(1)
+    den = np.maximum(np.abs(u).sum(1), 1e-300)
+    return (np.abs(num) - res * yabs) / den
+
+
 # ------------------------------------------------------------------ main
 
 
@@ -832,6 +911,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--free-greedy", type=int, default=0, metavar="N",
                     help="on clips of at most N frames that miss 8x: drop keys from ours while fitted key "
                          "postures keep both bounds on the timing path (a heuristic; see free_greedy)")
+    ap.add_argument("--pinned-ends", action="store_true",
+                    help="on clips of at most --exhaustive frames that miss 8x: whether any n // 8 key frames "
+                         "keep both bounds with the end values pinned, as the extraction (see pinned_ends_search)")
     args = ap.parse_args(argv)
     robot = load_robot(args.robot)
     cache = Cache(Path(args.cache)) if args.cache else Cache.default()
@@ -906,6 +988,14 @@ def main(argv: list[str] | None = None) -> int:
                               f"{path.n_frames // int(TARGET_COMPRESSION)} allowed for 8x, ours {m.n_keyframes}): "
                               f"RMS {f_rms:.2f}, max {f_max:.2f} deg on the timing path; keys {fk.tolist()}; "
                               f"{time.process_time() - s:.0f} s CPU")
+        if args.pinned_ends and not good and path.n_frames <= args.exhaustive:
+            res = pinned_ends_search(path, max(path.n_frames // int(TARGET_COMPRESSION), 2), limits)
+            free_notes.append(f"{clip.name}, pinned ends: {res['choices']} key sets of "
+                              f"{path.n_frames // int(TARGET_COMPRESSION)}; impossible by least RMS {res['by_rms']}, "
+                              f"by the certified max {res['by_max']}; {res['left']} left, {len(res['feasible'])} "
+                              f"keep both bounds with our fit on the timing path (best left: {res['best_left'][:3]}); "
+                              f"least ratio of the relaxation {res['best_relaxed'][0]:.3f} at "
+                              f"{res['best_relaxed'][1]}; {res['seconds']:.0f} s CPU")
         if args.free_postures and not good and path.n_frames <= args.exhaustive:
             modes = ("spline", "timing") if args.free_postures == "both" else (args.free_postures,)
             for mode in modes:

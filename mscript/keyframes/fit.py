@@ -140,9 +140,9 @@ def _band_add(band: np.ndarray, basis: SplineBasis, diag, off, prod, rows: np.nd
     (row, col) pair, in place."""
     if not len(rows):
         return
-    di = np.broadcast_to(diag, (len(rows), len(diag)))
-    ci = basis.start[rows][:, None] + off[None, :]
-    np.add.at(band, (di, ci, np.broadcast_to(cols[:, None], di.shape)), weight[:, None] * prod[rows])
+    w, K, c = band.shape
+    flat = (diag[None, :] * K + basis.start[rows][:, None] + off[None, :]) * c + cols[:, None]
+    band += np.bincount(flat.ravel(), (weight[:, None] * prod[rows]).ravel(), minlength=band.size).reshape(band.shape)
 
 
 def _rhs_add(rhs: np.ndarray, basis: SplineBasis, rows: np.ndarray, cols: np.ndarray, g: np.ndarray) -> None:
@@ -150,8 +150,8 @@ def _rhs_add(rhs: np.ndarray, basis: SplineBasis, rows: np.ndarray, cols: np.nda
     if not len(rows):
         return
     w = basis.vals.shape[1]
-    ci = basis.start[rows][:, None] + np.arange(w)[None, :]
-    np.add.at(rhs, (ci, np.broadcast_to(cols[:, None], ci.shape)), g[:, None] * basis.vals[rows])
+    flat = (basis.start[rows][:, None] + np.arange(w)[None, :]) * rhs.shape[1] + cols[:, None]
+    rhs += np.bincount(flat.ravel(), (g[:, None] * basis.vals[rows]).ravel(), minlength=rhs.size).reshape(rhs.shape)
 
 
 def _objective(val: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray, n: int, mu: float) -> np.ndarray:

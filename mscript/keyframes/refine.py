@@ -37,7 +37,14 @@ on every joint. The stages, all batched over the clip:
    once: :func:`_local_fit`), and the removable ones applied as in stage 2;
    then merges likewise, the new key's value refitted too; then all values
    are fitted at once (least RMS within the max bound). The playback is
-   checked last, and keys inserted (values refitted) where it breaks a bound.
+   checked, and keys inserted (values refitted) where it breaks a bound.
+6. **exact search** (:func:`_exact_prune`, on clips of at most
+   ``EXACT_FRAMES`` frames, ``EXACT_BUDGET // frames`` tries): one key fewer
+   at a time, each try with every value refitted on the whole clip and
+   checked on the playback; the changes tried are the best locally scored
+   removals and merges (a penalized local refit that sees the max bound);
+   when none holds, keys near the worst frame of the nearest misses are
+   slid a frame or two (:func:`_slide`) until one does.
 
 **Scoring a change locally.** A spline's response to changing one knot
 decays by a factor ``2 - sqrt(3) ~ 0.27`` per knot. So the effect of
@@ -543,6 +550,32 @@ FIT_MERGE_TRIALS = 1
 FIT_MERGE_ROUNDS = 1
 #: Largest number of rounds of the fitted prune.
 FIT_ROUNDS = 2
+#: The exact search (:func:`_exact_prune`, after the batched stages) tries changes with every value refitted
+#: on the whole clip, so a try costs about the clip's length: it gets ``EXACT_BUDGET // max(frames,
+#: EXACT_MIN_COST)`` tries (53 on a 224-frame clip, 120 on a 59-frame one), and none on clips of more than
+#: ``EXACT_FRAMES`` frames (the 63 s clip: its 100 ms go to the batched stages).
+EXACT_BUDGET = 12000
+EXACT_MIN_COST = 100
+EXACT_FRAMES = 600
+#: Newton rounds of each exact try's refit (:func:`mscript.keyframes.fit.fit_key_values`, warm-started
+#: from the current curve; a refit that has not converged may fail a try, never break a bound).
+EXACT_ROUNDS = 4
+#: Changes tried exactly per step (the best-scored by the local estimate; the best that holds is kept).
+EXACT_TRIES = 2
+#: A change is tried exactly only when its local estimate is within this multiple of the bounds.
+EXACT_SCREEN = 1.2
+#: Frames tried for the key replacing two neighbours in the exact search.
+EXACT_MERGE_TRIALS = 3
+#: Penalized (max-bound) Newton rounds of the exact search's local estimates (0: plain least squares).
+EXACT_LOCAL_NEWTON = 3
+#: Penalty weight on a frame over its bound in those local estimates (a frame's own weight is 1).
+LOCAL_PENALTY = 1e3
+#: A change the exact search tried that breaks the bounds by at most this ratio is repaired by sliding
+#: keys (:func:`_slide`) when no change of the step holds as it is.
+SLIDE_SCREEN = 1.1
+#: Keys each side of the worst frame's interval that :func:`_slide` moves, and by how many frames each way.
+SLIDE_REACH = 1
+SLIDE_SHIFT = 2
 
 #: ``playback(keys, values) -> (n, j)`` degrees: the curve key values ``(k, j)`` (degrees) at the key
 #: frames are played as, at every frame.
@@ -580,7 +613,7 @@ def _frames_of(knots: np.ndarray):
     return starts, win, f, seg
 
 
-def _local_fit(t, Y, st: _FState, windows: np.ndarray, inner: np.ndarray, fb, max_tol):
+def _local_fit(t, Y, st: _FState, windows: np.ndarray, inner: np.ndarray, fb, max_tol, newton: int = 0):
     """Local effect of replacing the keys strictly inside each of ``R`` windows (``(R, 2)`` key positions
     ``[a, b]``) by the frames ``inner`` ``(R, q)`` (sorted, strictly between ``keys[a]`` and ``keys[b]``)
     with their values refitted: the spline through the window's knots, the current values and slopes at its
@@ -623,7 +656,29 @@ def _local_fit(t, Y, st: _FState, windows: np.ndarray, inner: np.ndarray, fb, ma
     if q:
         G = np.add.reduceat(Bf[:, :, None] * Bf[:, None, :], rs, axis=0)           # (R, q, q)
         rhs = np.add.reduceat(Bf[:, :, None] * g[:, None, :], rs, axis=0)          # (R, q, j)
-        vals = np.clip(np.linalg.solve(G + 1e-9 * np.eye(q), rhs), fb.klo, fb.khi)
+        G = G + 1e-9 * np.eye(q)
+        vals = np.linalg.solve(G, rhs)                                               # (R, q, j)
+        a_hi = a_lo = None
+        for _ in range(newton):
+            # penalty (LOCAL_PENALTY) on the frames over their bounds, pulled to the bound they broke: a
+            # weighted q x q least squares per window and joint; a frame stays in the set once in
+            ev = -g + np.einsum("fc,fcj->fj", Bf, vals[win])
+            o_hi, o_lo = ev > ehi, ev < elo
+            if a_hi is None:
+                a_hi, a_lo = o_hi, o_lo
+            else:
+                if not (o_hi & ~a_hi).any() and not (o_lo & ~a_lo).any():
+                    break
+                a_hi, a_lo = a_hi | (o_hi & ~a_lo), a_lo | (o_lo & ~a_hi)
+            if not (a_hi.any() or a_lo.any()):
+                break
+            wgt = LOCAL_PENALTY * (a_hi | a_lo)                                       # (total, j)
+            tgt = g + np.where(a_hi, ehi, elo)
+            Gw = np.add.reduceat((Bf[:, :, None] * Bf[:, None, :])[..., None] * wgt[:, None, None, :], rs, axis=0)
+            rw = np.add.reduceat(Bf[:, :, None] * (wgt * tgt)[:, None, :], rs, axis=0)   # (R, q, j)
+            Gj = np.moveaxis(G[..., None] + Gw, -1, 1)                                 # (R, j, q, q)
+            vals = np.moveaxis(np.linalg.solve(Gj, np.moveaxis(rhs + rw, -1, 1)[..., None])[..., 0], 1, -1)
+        vals = np.clip(vals, fb.klo, fb.khi)
         vals[empty] = 0.0
         vw = vals[win]
         for c in range(q):
@@ -776,6 +831,180 @@ def _fit_all(t, Y, st: _FState, fb, rms_tol, max_tol, warm: bool = False, rounds
     return out
 
 
+def _ratio(err: np.ndarray, sse: np.ndarray, n: int, rms_tol, max_tol) -> float:
+    """How far errors ``(n, j)`` (with their squared sums ``(j,)``) are from the bounds: the worst joint's
+    ``max(max / max_tol, rms / rms_tol)`` (<= 1: both bounds hold)."""
+    return float(max(np.abs(err).max(initial=0.0) / max_tol, np.sqrt(sse.max(initial=0.0) / n) / rms_tol))
+
+
+def _exact_candidates(keys: np.ndarray, trials: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every one-key-fewer change of the key frames ``keys``: the removal of each interior key, and the
+    replacement of each pair of neighbouring interior keys ``p, p + 1`` by one key at ``trials`` evenly
+    spaced frames strictly between keys ``p - 1`` and ``p + 2`` (a merge that may also slide the key).
+
+    Returns ``(drop (C, 2), add (C,))``: the key positions dropped (``-1``: none) and the frame added
+    (``-1``: none)."""
+    K = len(keys)
+    r = np.arange(1, K - 1)
+    drops = [np.column_stack([r, np.full(len(r), -1)])]
+    adds = [np.full(len(r), -1)]
+    p = np.arange(2, K - 3)                  # both neighbours interior, and room for a window each side
+    if len(p) and trials:
+        lo, hi = keys[p - 1], keys[p + 2]
+        span = np.minimum(hi - lo - 1, trials)
+        pair = np.repeat(np.arange(len(p)), span)
+        first = np.concatenate([[0], np.cumsum(span)[:-1]])
+        frac = (np.arange(len(pair)) - first[pair] + 1) / (span[pair] + 1)
+        frame = np.clip(np.rint(lo[pair] + frac * (hi - lo)[pair]).astype(np.intp), lo[pair] + 1, hi[pair] - 1)
+        drops.append(np.column_stack([p[pair], p[pair] + 1]))
+        adds.append(frame)
+    return np.concatenate(drops).astype(np.intp), np.concatenate(adds).astype(np.intp)
+
+
+def _exact_scores(t, Y, st: _FState, fb, rms_tol, max_tol, drop: np.ndarray, add: np.ndarray) -> np.ndarray:
+    """``(C,)`` local estimates (:func:`_local_fit`, :data:`EXACT_LOCAL_NEWTON` penalized rounds) of the
+    ratio to the bounds (:func:`_ratio`'s measure) after the changes ``drop``, ``add``
+    (:func:`_exact_candidates`)."""
+    keys = st.keys
+    K = len(keys)
+    n = len(t)
+    est = np.full(len(drop), np.inf)
+    for merge in (False, True):
+        sel = np.flatnonzero((drop[:, 1] >= 0) == merge)
+        if not len(sel):
+            continue
+        c = drop[sel, 0]
+        windows, _ = _windows(c, K, 2 if merge else 1, FIT_REACH)
+        pos = windows[:, :1] + np.arange(1, windows[0, 1] - windows[0, 0])[None, :]
+        keep = (pos != c[:, None]) & ((pos != c[:, None] + 1) if merge else True)
+        inner = keys[pos[keep].reshape(len(c), -1)]
+        if merge:
+            ok = (windows[:, 0] <= c - 1) & (windows[:, 1] >= c + 2)        # the new frame lies inside
+            inner = np.sort(np.column_stack([inner, add[sel]]), axis=1)
+            sel, windows, inner = sel[ok], windows[ok], inner[ok]
+            if not len(sel):
+                continue
+        mx, dsse, _, _ = _local_fit(t, Y, st, windows, inner, fb, max_tol, EXACT_LOCAL_NEWTON)
+        est[sel] = np.maximum(mx.max(axis=1) / max_tol,
+                              np.sqrt(np.maximum(st.sse + dsse, 0).max(axis=1) / n) / rms_tol)
+    return est
+
+
+def _slide(t, Y, st: _FState, ratio: float, fb, rms_tol, max_tol, tries: int,
+           playback: ValuePlayback | None = None) -> tuple["_FState | None", int]:
+    """Make ``st`` (one key fewer, its values refitted, ``ratio`` > 1 of the bounds) keep both bounds by
+    moving keys: each round finds the worst frame (of the joint furthest over a bound: its largest error,
+    or, when its RMS is what breaks, its largest squared error), and tries every interior key within
+    :data:`SLIDE_REACH` keys of it at every frame up to :data:`SLIDE_SHIFT` away (between its neighbours),
+    all values refitted (exact, as :func:`_exact_prune`); the best move is kept while it lowers the ratio.
+
+    Returns ``(state or None, tries left)``: the state once both bounds hold, None when no move lowers the
+    ratio or the tries run out."""
+    from mscript.keyframes.fit import fit_key_values
+
+    n = len(t)
+    while tries > 0:
+        keys = st.keys
+        K = len(keys)
+        over_max = np.abs(st.err).max(axis=0) / max_tol
+        over_rms = np.sqrt(st.sse / n) / rms_tol
+        j = int(np.argmax(np.maximum(over_max, over_rms)))
+        f = int(np.argmax(np.abs(st.err[:, j])))
+        g = int(np.clip(np.searchsorted(keys, f, side="right") - 1, 0, K - 2))
+        moves = []
+        for i in range(max(g - SLIDE_REACH + 1, 1), min(g + SLIDE_REACH + 1, K - 1)):
+            for dlt in range(1, SLIDE_SHIFT + 1):
+                for fr in (keys[i] - dlt, keys[i] + dlt):
+                    if keys[i - 1] < fr < keys[i + 1]:
+                        moves.append((i, int(fr)))
+        moves = moves[:tries]
+        if not moves:
+            return None, tries
+        best = None
+        for i, fr in moves:
+            trial = keys.copy()
+            trial[i] = fr
+            cand = _FState(t, Y, trial, fit_key_values(t, trial, fb, st.err + Y, EXACT_ROUNDS)[0], playback)
+            r = _ratio(cand.err, cand.sse, n, rms_tol, max_tol)
+            if best is None or r < best[0]:
+                best = (r, cand)
+        tries -= len(moves)
+        if best[0] >= ratio - 1e-9:
+            return None, tries
+        ratio, st = best
+        if ratio <= 1.0:
+            return st, tries
+    return None, tries
+
+
+def _exact_prune(t, Y, st: _FState, fb, rms_tol, max_tol, playback: ValuePlayback | None = None) -> _FState:
+    """One key fewer at a time, each try checked with all values refitted (least RMS within the max
+    bound, :func:`mscript.keyframes.fit.fit_key_values`, on the whole clip), while the effort budget
+    (:data:`EXACT_BUDGET` frames x tries, on clips of at most :data:`EXACT_FRAMES` frames) lasts.
+
+    Each step scores every removal and every replacement of two neighbours by one key
+    (:func:`_exact_candidates`, :data:`EXACT_MERGE_TRIALS` frames per pair) locally, tries the
+    :data:`EXACT_TRIES` best-scored (estimated within :data:`EXACT_SCREEN` of the bounds) exactly, and
+    keeps the one of least error whose refit keeps both bounds (the change a greedy search with whole
+    refits would make, when the local score ranks it among the first). A change whose exact try failed is
+    not tried again until a change comes within ``FIT_REACH + 1`` keys of what it drops. Stops when no try
+    holds. Deterministic: stable orders, ties to the first candidate."""
+    from mscript.keyframes.fit import fit_key_values
+
+    n = len(t)
+    tries_left = EXACT_BUDGET // max(n, EXACT_MIN_COST) if n <= EXACT_FRAMES else 0
+    failed: set[tuple[int, int, int]] = set()
+    scores: dict[tuple[int, int, int], float] = {}          # local estimates, kept until a change comes near
+    while tries_left > 0 and len(st.keys) > 2:
+        keys = st.keys
+        drop, add = _exact_candidates(keys, EXACT_MERGE_TRIALS)
+        fr = np.where(drop >= 0, keys[np.maximum(drop, 0)], -1)
+        sig = [(int(a), int(b), int(c)) for (a, b), c in zip(fr.tolist(), add.tolist())]
+        open_ = np.array([x not in failed for x in sig], dtype=bool)
+        new = np.flatnonzero(open_ & np.array([x not in scores for x in sig], dtype=bool))
+        if len(new):
+            for c, e in zip(new.tolist(), _exact_scores(t, Y, st, fb, rms_tol, max_tol, drop[new], add[new]).tolist()):
+                scores[sig[c]] = e
+        est = np.array([scores.get(x, np.inf) for x in sig])
+        order = np.flatnonzero(open_ & (est <= EXACT_SCREEN))
+        order = order[np.argsort(est[order], kind="stable")][:min(EXACT_TRIES, tries_left)]
+        if not len(order):
+            break
+        best = None
+        near_miss = []
+        for c in order.tolist():
+            trial = np.delete(keys, drop[c][drop[c] >= 0])
+            if add[c] >= 0:
+                trial = np.union1d(trial, [add[c]])
+            cand = _FState(t, Y, trial, fit_key_values(t, trial, fb, st.err + Y, EXACT_ROUNDS)[0], playback)
+            ratio = _ratio(cand.err, cand.sse, n, rms_tol, max_tol)
+            if ratio <= 1.0:
+                if best is None or ratio < best[0]:
+                    best = (ratio, cand)
+            else:
+                failed.add(sig[c])
+                if ratio <= SLIDE_SCREEN:
+                    near_miss.append((ratio, c, cand))
+        tries_left -= len(order)
+        if best is None:
+            # no change holds as it is: slide the keys around the worst frame of the nearest misses
+            for ratio, _, cand in sorted(near_miss, key=lambda x: (x[0], x[1])):
+                fixed, tries_left = _slide(t, Y, cand, ratio, fb, rms_tol, max_tol, tries_left, playback)
+                if fixed is not None:
+                    best = (0.0, fixed)
+                    break
+                if tries_left <= 0:
+                    break
+        if best is None:
+            continue
+        nxt = best[1]
+        dirty = _dirty(nxt.keys, np.setxor1d(nxt.keys, keys), FIT_REACH + 1)
+        failed = {x for x in failed if x[0] not in dirty and x[1] not in dirty}
+        scores = {x: e for x, e in scores.items() if x[0] not in dirty and x[1] not in dirty}
+        st = nxt
+    return st
+
+
 def _with_keys(t, Y, st: _FState, keys: np.ndarray, playback) -> _FState:
     """``st`` with the key frames ``keys`` (a superset): new keys take the current curve's value."""
     pos = np.searchsorted(st.keys, keys)
@@ -799,7 +1028,9 @@ def refine_fitted(times: np.ndarray, q_deg: np.ndarray, keys: np.ndarray, rms_to
     values refitted around each change keep both bounds (:func:`_local_fit`, checked on the whole clip);
     then the values of least RMS within the max bound (:func:`mscript.keyframes.fit.fit_key_values`,
     bounds ``fb``), joint by joint where they keep both bounds. Then ``playback`` is checked; where it
-    breaks a bound, keys are inserted and the values refitted (``PLAYBACK_ROUNDS``).
+    breaks a bound, keys are inserted and the values refitted (``PLAYBACK_ROUNDS``). Last, on clips short
+    enough, the exact search (:func:`_exact_prune`: one key fewer at a time, every try refitted on the
+    whole clip and checked on ``playback``).
 
     Returns ``(keys (k,), values (k, j) degrees)`` that keep both bounds on ``playback`` (checked), or
     ``None`` if the fitted values could not be made to (the caller then keeps the dense postures)."""
@@ -826,4 +1057,9 @@ def refine_fitted(times: np.ndarray, q_deg: np.ndarray, keys: np.ndarray, rms_to
             st = _fit_all(t, Y, _with_keys(t, Y, st, new, playback), fb, rms_tolerance, max_tolerance)
     if not _ok(st, n, rms_tolerance, max_tolerance):
         return None
+    # then fewer keys where the clip is short enough, every try checked on the playback; the values of
+    # the keys it leaves fitted to convergence (joint by joint where they keep both bounds)
+    searched = _exact_prune(t, Y, st, fb, rms_tolerance, max_tolerance, playback)
+    if searched is not st:
+        st = _fit_all(t, Y, searched, fb, rms_tolerance, max_tolerance, warm=True)
     return st.keys, st.values
