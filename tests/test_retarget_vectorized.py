@@ -112,6 +112,76 @@ def test_bounded_qp_stops_on_a_converged_iterate():
     assert np.all(np.abs(np.diff(x, axis=0)) <= step + 1e-7) and np.all(x >= lo - 1e-7) and np.all(x <= hi + 1e-7)
 
 
+def test_bounded_qp_solves_independent_pieces_each_on_its_own():
+    """Pieces (runs of frames nothing couples: per-frame H and rows, no smoothing or binding
+    step across) are solved one by one, each with its own iterations and stop: every piece
+    agrees with that piece's QP solved alone, and the whole with the joint solve, to the
+    solver's tolerance (they start from other slacks: the initial slack scale comes from the
+    largest step bound, which the never-binding ones set in the whole problem)."""
+    rng = np.random.default_rng(5)
+    k = 4
+    edges = np.array([0, 23, 24, 61, 90])                # a one-frame piece too
+    n = edges[-1]
+    B = rng.normal(size=(n, k, k))
+    H = np.einsum("tij,tkj->tik", B, B) + 0.1 * np.eye(k)
+    g = rng.normal(size=(n, k))
+    y = np.cumsum(rng.normal(0.0, 0.3, (n, k)), axis=0)
+    step = np.full((n - 1, k), 0.05)
+    step[edges[1:-1] - 1] = 10.0                         # never binding across the pieces
+    lo, hi = np.full(k, -1.0), np.full(k, 1.0)
+    w = np.full((n - 2, k), 0.5)
+    for e in edges[1:-1]:
+        w[max(e - 2, 0):e] = 0.0                         # no triple across a piece's end
+    A = np.zeros((n, 2, k))
+    b = np.ones((n, 2))
+    A[30:40] = rng.normal(size=(10, 2, k))               # keep-out-like rows in one piece,
+    b[30:40] = np.einsum("tmk,tk->tm", A[30:40], -y[30:40]) + 0.02   # feasible (x = 0 is)
+    d = bounded_qp(H, g, y, lo, hi, step, smooth=w, rows=(A, b), tol=1e-9, pieces=edges)
+    joint = bounded_qp(H, g, y, lo, hi, step, smooth=w, rows=(A, b), tol=1e-9)
+    assert np.abs(d - joint).max() < 1e-5
+    for e0, e1 in zip(edges[:-1], edges[1:]):
+        sl = slice(e0, e1)
+        alone = bounded_qp(H[sl], g[sl], y[sl], lo, hi, step[e0:e1 - 1], smooth=w[e0:max(e1 - 2, e0)],
+                           rows=(A[sl], b[sl]), tol=1e-9)
+        assert np.abs(d[sl] - alone).max() < 1e-5
+    x = y + d
+    inner = np.abs(np.diff(x, axis=0)) <= step + 1e-7
+    assert inner.all() and np.all(x >= lo - 1e-7) and np.all(x <= hi + 1e-7)
+    assert np.all(np.einsum("tmk,tk->tm", A, d) <= b + 1e-7)
+
+
+@pytest.mark.parametrize("per_frame_box", (False, True))
+def test_compiled_window_assembly_gives_the_numpy_result_bit_for_bit(per_frame_box):
+    """The rounds' compressed QP assembled in compiled code (``_jit.window_qp``) is the numpy
+    assembly's, bit for bit: windows with pinned frames, runs that share pinned frames (one
+    piece), a one-frame run, keep-out rows on some frames, per-frame boxes or joint limits."""
+    from mscript.retarget.bounded import _runs, _solve_windows
+
+    rng = np.random.default_rng(7)
+    n, k = 120, 4
+    mask = np.zeros(n, dtype=bool)
+    mask[3:30] = mask[33:50] = mask[70] = mask[90:118] = True
+    x = np.cumsum(rng.normal(0.0, 0.01, (n, k)), axis=0)
+    ref = x + rng.normal(0.0, 0.05, (n, k))
+    inner = np.full((n - 1, k), 0.02)
+    lower, upper = np.full(k, -1.0), np.full(k, 1.0)
+    if per_frame_box:
+        lower, upper = np.maximum(lower, x - 0.2), np.minimum(upper, x + 0.2)
+    B = rng.normal(size=(n, k, k))
+    Hall = np.einsum("tij,tkj->tik", B, B) + 0.1 * np.eye(k)
+    grad = rng.normal(size=(n, k))
+    A = np.zeros((n, 2, k))
+    b = np.ones((n, 2))
+    A[10:20] = rng.normal(size=(10, 2, k))
+    b[10:20] = 0.05
+    args = (x, ref, lower, upper, inner, _runs(mask), mask, lambda idx: Hall[idx], grad, 1e-7)
+    kw = dict(smooth=np.full(k, 0.5), rows=(A, b))
+    fast = _solve_windows(*args, **kw)
+    slow = _solve_windows(*args, **kw, compiled=False)
+    assert np.array_equal(fast, slow)
+    assert not np.array_equal(fast, x)                  # (the windows moved)
+
+
 @pytest.mark.parametrize("N", (5, 9, 10, 17, 200))
 def test_band_factor_written_out_for_bandwidth_8_matches_the_general_one(N):
     """The bandwidth-8 factorization (a 4-joint arm with the smoothing: every G1 and Talos QP)

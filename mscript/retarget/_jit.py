@@ -57,10 +57,10 @@ from numba import njit  # noqa: E402 - after the notice, which must come before 
 
 __all__ = ["ideal_run", "polish_rows", "linearize_rows", "kinematics", "min_clearance", "gn_gradient",
            "gn_hessian", "rows_on", "volume_points",
-           "run_objective", "interior_point", "apply_g"]
+           "run_objective", "interior_point", "interior_points", "piece_order", "window_qp", "apply_g"]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _placements(ch, q, R, P, W, pos):
     """Joint rotations ``R`` ``(k+1, 3, 3)``, origins ``P`` and world axes ``W`` ``(k+1, 3)``
     and frame positions ``pos`` ``(F, 3)`` for angles ``q`` ``(k,)`` (into the workspaces)."""
@@ -71,19 +71,28 @@ def _placements(ch, q, R, P, W, pos):
             R[0, a, b] = 1.0 if a == b else 0.0
         P[0, a] = 0.0
         W[0, a] = 0.0
-    local = np.empty((3, 3))
     for j in range(1, k + 1):
         p = parent[j]
         s = np.sin(q[j - 1])
         c = 1.0 - np.cos(q[j - 1])
+        # the joint's local rotation, in registers (no workspace: an allocation per call cost
+        # more than the arithmetic)
+        l00 = rot0[j, 0, 0] + s * rk[j, 0, 0] + c * rkk[j, 0, 0]
+        l01 = rot0[j, 0, 1] + s * rk[j, 0, 1] + c * rkk[j, 0, 1]
+        l02 = rot0[j, 0, 2] + s * rk[j, 0, 2] + c * rkk[j, 0, 2]
+        l10 = rot0[j, 1, 0] + s * rk[j, 1, 0] + c * rkk[j, 1, 0]
+        l11 = rot0[j, 1, 1] + s * rk[j, 1, 1] + c * rkk[j, 1, 1]
+        l12 = rot0[j, 1, 2] + s * rk[j, 1, 2] + c * rkk[j, 1, 2]
+        l20 = rot0[j, 2, 0] + s * rk[j, 2, 0] + c * rkk[j, 2, 0]
+        l21 = rot0[j, 2, 1] + s * rk[j, 2, 1] + c * rkk[j, 2, 1]
+        l22 = rot0[j, 2, 2] + s * rk[j, 2, 2] + c * rkk[j, 2, 2]
         for a in range(3):
-            for b in range(3):
-                local[a, b] = rot0[j, a, b] + s * rk[j, a, b] + c * rkk[j, a, b]
-        for a in range(3):
-            for b in range(3):
-                R[j, a, b] = R[p, a, 0] * local[0, b] + R[p, a, 1] * local[1, b] + R[p, a, 2] * local[2, b]
-            P[j, a] = P[p, a] + (R[p, a, 0] * pa[j, 0, 0] + R[p, a, 1] * pa[j, 1, 0] + R[p, a, 2] * pa[j, 2, 0])
-            W[j, a] = R[p, a, 0] * pa[j, 0, 1] + R[p, a, 1] * pa[j, 1, 1] + R[p, a, 2] * pa[j, 2, 1]
+            p0, p1, p2 = R[p, a, 0], R[p, a, 1], R[p, a, 2]
+            R[j, a, 0] = p0 * l00 + p1 * l10 + p2 * l20
+            R[j, a, 1] = p0 * l01 + p1 * l11 + p2 * l21
+            R[j, a, 2] = p0 * l02 + p1 * l12 + p2 * l22
+            P[j, a] = P[p, a] + (p0 * pa[j, 0, 0] + p1 * pa[j, 1, 0] + p2 * pa[j, 2, 0])
+            W[j, a] = p0 * pa[j, 0, 1] + p1 * pa[j, 1, 1] + p2 * pa[j, 2, 1]
     for f in range(frame_joint.shape[0]):
         j = frame_joint[f]
         for a in range(3):
@@ -91,7 +100,7 @@ def _placements(ch, q, R, P, W, pos):
                                    + R[j, a, 2] * frame_pos[f, 2])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _jacobian(ch, f, P, W, pf, scale, out, row):
     """Rows ``row:row+3`` of ``out`` = ``scale`` x the linear Jacobian (LOCAL_WORLD_ALIGNED) of
     a point ``pf`` ``(3,)`` on frame ``f``'s joint: column i is ``w_i x (p - o_i)`` where
@@ -124,7 +133,7 @@ def kinematics(ch, q, pos_out):
         _placements(ch, q[t], R, P, W, pos_out[t])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _chol_solve(A, b, x):
     """``x = A^-1 b`` for a small symmetric positive definite ``A`` (Cholesky, in place on
     ``A``); False if ``A`` is not positive definite."""
@@ -155,14 +164,14 @@ def _chol_solve(A, b, x):
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _rows(ch, q, pt, et, length, we, ko, va, ab, den, within, force, use_force, r, J, pos, R, P, W, known, pq, jc,
           hv):
     """One frame's residual ``r`` ``(R,)`` and Jacobian ``J`` ``(R, k)`` (wrist, elbow and, where
     ``ko`` holds control points, the one-sided keep-out rows), and its points ``pos``
     ``(F, 3)`` (unless ``known``: then ``pos`` holds them already and the kinematics only
     serve the Jacobians): :meth:`~mscript.retarget.ik.ArmProblem.augmented`. ``pq`` ``(F, 3)``,
-    ``jc`` ``(3, k)``, ``hv`` ``(V,)``: workspaces.
+    ``jc`` ``(3, k)``, ``hv`` ``(V, 5)``: workspaces.
 
     A volume is skipped, before its projection, where the bound ``|p - centre| - half length``
     on its distance shows it can neither beat the nearest so far nor bring the point within
@@ -186,20 +195,52 @@ def _rows(ch, q, pt, et, length, we, ko, va, ab, den, within, force, use_force, 
     if npts == 0:
         return
     V = va.shape[0]
+    # per volume: half length, centre, and whether a sphere around all the control points shows
+    # every point that is not forced farther than ``within`` from it (then each point's own
+    # test below would skip it too, or it could not win: the same rows, V tests instead of V P)
+    m0 = m1 = m2 = 0.0
+    for p in range(npts):
+        m0 += pos[3 + p, 0]
+        m1 += pos[3 + p, 1]
+        m2 += pos[3 + p, 2]
+    m0 /= npts
+    m1 /= npts
+    m2 /= npts
+    rad = 0.0
+    for p in range(npts):
+        e0 = pos[3 + p, 0] - m0
+        e1 = pos[3 + p, 1] - m1
+        e2 = pos[3 + p, 2] - m2
+        rad = max(rad, np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) + cp_off[p])
     for v in range(V):
-        hv[v] = 0.5 * np.sqrt(den[v])
+        h_ = 0.5 * np.sqrt(den[v])
+        c0 = va[v, 0] + 0.5 * ab[v, 0]
+        c1 = va[v, 1] + 0.5 * ab[v, 1]
+        c2 = va[v, 2] + 0.5 * ab[v, 2]
+        hv[v, 0] = h_
+        hv[v, 1] = c0
+        hv[v, 2] = c1
+        hv[v, 3] = c2
+        e0 = m0 - c0
+        e1 = m1 - c1
+        e2 = m2 - c2
+        gap = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) - rad
+        hv[v, 4] = 1.0 if gap > (within + vrad[v] + h_) * (1.0 + 1e-6) + 1e-6 else 0.0
     for p in range(npts):
         best = np.inf
         bj = 0
         bd = 0.0
         b0 = b1 = b2 = 0.0
-        cut = np.inf if (use_force and force[p]) else within
+        forced = use_force and force[p]
+        cut = np.inf if forced else within
         for v in range(V):
-            lim = min(best, cut) + (vrad[v] + cp_off[p]) + hv[v]
+            if hv[v, 4] != 0.0 and not forced:
+                continue
+            lim = min(best, cut) + (vrad[v] + cp_off[p]) + hv[v, 0]
             if lim > 0.0:
-                c0 = pos[3 + p, 0] - (va[v, 0] + 0.5 * ab[v, 0])
-                c1 = pos[3 + p, 1] - (va[v, 1] + 0.5 * ab[v, 1])
-                c2 = pos[3 + p, 2] - (va[v, 2] + 0.5 * ab[v, 2])
+                c0 = pos[3 + p, 0] - hv[v, 1]
+                c1 = pos[3 + p, 1] - hv[v, 2]
+                c2 = pos[3 + p, 2] - hv[v, 3]
                 if c0 * c0 + c1 * c1 + c2 * c2 > lim * lim * (1.0 + 1e-9):
                     continue                             # (farther than both: the rows are the same)
             d0 = pos[3 + p, 0] - va[v, 0]
@@ -248,7 +289,7 @@ def linearize_rows(ch, q, frames, wrist, elbow_pts, length, we, ko, segs, per_fr
     pos = np.empty((F, 3))
     pq = np.empty((F, 3))
     jc = np.empty((3, k))
-    hv = np.empty(segs[0].shape[1])
+    hv = np.empty((segs[0].shape[1], 5))
     for i in range(frames.shape[0]):
         t = frames[i]
         if use_known:
@@ -271,12 +312,27 @@ def min_clearance(pts, frames, ko, segs, per_frame, out):
     :func:`linearize_rows`): :func:`mscript.retarget.ik._min_clearance`."""
     va, ab, den = segs
     cp_off, vrad, wk = ko
+    V = va.shape[1]
+    hv = np.empty((V, 4))
     for i in range(frames.shape[0]):
         t = frames[i]
         v = t if per_frame else 0
+        for u in range(V):                              # half lengths and centres
+            hv[u, 0] = 0.5 * np.sqrt(den[v, u])
+            hv[u, 1] = va[v, u, 0] + 0.5 * ab[v, u, 0]
+            hv[u, 2] = va[v, u, 1] + 0.5 * ab[v, u, 1]
+            hv[u, 3] = va[v, u, 2] + 0.5 * ab[v, u, 2]
         best = np.inf
         for p in range(cp_off.shape[0]):
-            for u in range(va.shape[1]):
+            for u in range(V):
+                # a segment whose centre is farther than the best so far plus its reach cannot win
+                lim = best + (vrad[u] + cp_off[p]) + hv[u, 0]
+                if lim > 0.0:
+                    c0 = pts[t, 3 + p, 0] - hv[u, 1]
+                    c1 = pts[t, 3 + p, 1] - hv[u, 2]
+                    c2 = pts[t, 3 + p, 2] - hv[u, 3]
+                    if c0 * c0 + c1 * c1 + c2 * c2 > lim * lim * (1.0 + 1e-9):
+                        continue
                 d0 = pts[t, 3 + p, 0] - va[v, u, 0]
                 d1 = pts[t, 3 + p, 1] - va[v, u, 1]
                 d2 = pts[t, 3 + p, 2] - va[v, u, 2]
@@ -305,7 +361,7 @@ def _polish_one(ch, q0, pt, et, length, we, ko, va, ab, den, lo, hi, lam0, itera
     force = np.zeros(ko[0].shape[0], dtype=np.bool_)
     pq = np.empty((3 + ko[0].shape[0], 3))
     jc = np.empty((3, k))
-    hv = np.empty(va.shape[0])
+    hv = np.empty((va.shape[0], 5))
     r = np.empty(nr)
     J = np.empty((nr, k))
     r2 = np.empty(nr)
@@ -570,6 +626,17 @@ def run_objective(x, r, ideal, frames, run_of, mid, smooth, n_rows, reg, out):
 # --------------------------------------------------------------------------- the bounded QP
 
 
+#: numba's fast-math flags for the reductions of :func:`_newton_tail`: reassociation (its sums
+#: in any order, so that they vectorize), no signed zeros, reciprocals and fused multiply-add,
+#: but NaN and infinity kept (the caller detects a breakdown by them).
+_REASSOC = {"reassoc", "nsz", "arcp", "contract"}
+
+#: Fused multiply-add only (each ``a - b c`` one rounding): for the band factor and solves,
+#: whose sequential chains (one pivot to the next, one row to the next) it shortens from a
+#: multiply and a subtraction to one instruction. The operations keep their order.
+_CONTRACT = {"contract"}
+
+
 @njit(cache=True, nogil=True)
 def _band_ldl_any(B, bw, u):
     """In place: ``A = L D L^T`` of the symmetric band matrix ``B`` ``(N, bw + 1)``
@@ -615,119 +682,66 @@ def _band_solve_any(L, bw, x):
         x[j] = v
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=_CONTRACT)
 def _band_ldl(B, bw, u):
-    """:func:`_band_ldl_any`, its columns written out for bandwidth 8 (a 4-joint arm with the
-    smoothing: the common case), where the rank-one update of each column stays in
-    registers, and so does the next row (the next column's pivot and multipliers, also
-    stored: no store-to-load round trip on the chain from one pivot to the next); the same
-    arithmetic in the same order, so the same factors, bit for bit."""
+    """:func:`_band_ldl_any` for bandwidth 8 (a 4-joint arm with the smoothing: the common
+    case), the same factors in the same storage, computed row by row (Crout's order) instead
+    of column by column: row ``i``'s multipliers come from the 8 rows above it, kept in
+    registers (``u_c = L[i, c] D[c]``, ``u_c = A[i, c] - sum_m u_m L[c, m]``, ``L[i, c] = u_c /
+    D[c]``, ``D[i] = A[i, i] - sum_c u_c L[i, c]``), so a row costs 9 stores instead of the
+    column form's ~45 read-modify-writes (that form was store-bound), and the chain from one
+    pivot to the next is a multiply, a fused multiply-add and the reciprocal. The sums'
+    order differs from the column form's: the factors agree to round-off."""
     N = B.shape[0]
     if bw != 8 or N < 10:
         return _band_ldl_any(B, bw, u)
-    last = N - 1 - 8
-    dj = B[0, 0]
-    u1 = B[0, 1]
-    u2 = B[0, 2]
-    u3 = B[0, 3]
-    u4 = B[0, 4]
-    u5 = B[0, 5]
-    u6 = B[0, 6]
-    u7 = B[0, 7]
-    u8 = B[0, 8]
-    for j in range(last + 1):
+    for i in range(8):                                  # the first rows: fewer columns
+        for c in range(i):
+            v = B[c, i - c]                             # A[i, c]
+            for m in range(c):
+                v -= u[m] * B[m, c - m]                 # u_m L[c, m]
+            u[c] = v
+            B[c, i - c] = v * B[c, 0]                   # L[i, c]
+        dj = B[i, 0]
+        for c in range(i):
+            dj -= u[c] * B[c, i - c]
         if not dj > 0.0:
             return False
-        inv = 1.0 / dj
-        B[j, 0] = inv
-        l1 = u1 * inv
-        l2 = u2 * inv
-        l3 = u3 * inv
-        l4 = u4 * inv
-        l5 = u5 * inv
-        l6 = u6 * inv
-        l7 = u7 * inv
-        l8 = u8 * inv
-        B[j, 1] = l1
-        B[j, 2] = l2
-        B[j, 3] = l3
-        B[j, 4] = l4
-        B[j, 5] = l5
-        B[j, 6] = l6
-        B[j, 7] = l7
-        B[j, 8] = l8
-        n0 = B[j + 1, 0] - l1 * u1
-        n1 = B[j + 1, 1] - l1 * u2
-        n2 = B[j + 1, 2] - l1 * u3
-        n3 = B[j + 1, 3] - l1 * u4
-        n4 = B[j + 1, 4] - l1 * u5
-        n5 = B[j + 1, 5] - l1 * u6
-        n6 = B[j + 1, 6] - l1 * u7
-        n7 = B[j + 1, 7] - l1 * u8
-        n8 = B[j + 1, 8]
-        B[j + 1, 0] = n0
-        B[j + 1, 1] = n1
-        B[j + 1, 2] = n2
-        B[j + 1, 3] = n3
-        B[j + 1, 4] = n4
-        B[j + 1, 5] = n5
-        B[j + 1, 6] = n6
-        B[j + 1, 7] = n7
-        B[j + 2, 0] -= l2 * u2
-        B[j + 2, 1] -= l2 * u3
-        B[j + 2, 2] -= l2 * u4
-        B[j + 2, 3] -= l2 * u5
-        B[j + 2, 4] -= l2 * u6
-        B[j + 2, 5] -= l2 * u7
-        B[j + 2, 6] -= l2 * u8
-        B[j + 3, 0] -= l3 * u3
-        B[j + 3, 1] -= l3 * u4
-        B[j + 3, 2] -= l3 * u5
-        B[j + 3, 3] -= l3 * u6
-        B[j + 3, 4] -= l3 * u7
-        B[j + 3, 5] -= l3 * u8
-        B[j + 4, 0] -= l4 * u4
-        B[j + 4, 1] -= l4 * u5
-        B[j + 4, 2] -= l4 * u6
-        B[j + 4, 3] -= l4 * u7
-        B[j + 4, 4] -= l4 * u8
-        B[j + 5, 0] -= l5 * u5
-        B[j + 5, 1] -= l5 * u6
-        B[j + 5, 2] -= l5 * u7
-        B[j + 5, 3] -= l5 * u8
-        B[j + 6, 0] -= l6 * u6
-        B[j + 6, 1] -= l6 * u7
-        B[j + 6, 2] -= l6 * u8
-        B[j + 7, 0] -= l7 * u7
-        B[j + 7, 1] -= l7 * u8
-        B[j + 8, 0] -= l8 * u8
-        dj = n0
-        u1 = n1
-        u2 = n2
-        u3 = n3
-        u4 = n4
-        u5 = n5
-        u6 = n6
-        u7 = n7
-        u8 = n8
-    for j in range(last + 1, N):
-        dj = B[j, 0]
+        B[i, 0] = 1.0 / dj
+    for i in range(8, N):
+        b = i - 8
+        u0 = B[b, 8]
+        l0 = u0 * B[b, 0]
+        B[b, 8] = l0
+        u1 = B[b + 1, 7] - u0 * B[b, 1]
+        l1 = u1 * B[b + 1, 0]
+        B[b + 1, 7] = l1
+        u2 = (B[b + 2, 6] - u0 * B[b, 2]) - u1 * B[b + 1, 1]
+        l2 = u2 * B[b + 2, 0]
+        B[b + 2, 6] = l2
+        u3 = ((B[b + 3, 5] - u0 * B[b, 3]) - u1 * B[b + 1, 2]) - u2 * B[b + 2, 1]
+        l3 = u3 * B[b + 3, 0]
+        B[b + 3, 5] = l3
+        u4 = (((B[b + 4, 4] - u0 * B[b, 4]) - u1 * B[b + 1, 3]) - u2 * B[b + 2, 2]) - u3 * B[b + 3, 1]
+        l4 = u4 * B[b + 4, 0]
+        B[b + 4, 4] = l4
+        u5 = ((((B[b + 5, 3] - u0 * B[b, 5]) - u1 * B[b + 1, 4]) - u2 * B[b + 2, 3]) - u3 * B[b + 3, 2]) - u4 * B[b + 4, 1]
+        l5 = u5 * B[b + 5, 0]
+        B[b + 5, 3] = l5
+        u6 = (((((B[b + 6, 2] - u0 * B[b, 6]) - u1 * B[b + 1, 5]) - u2 * B[b + 2, 4]) - u3 * B[b + 3, 3]) - u4 * B[b + 4, 2]) - u5 * B[b + 5, 1]
+        l6 = u6 * B[b + 6, 0]
+        B[b + 6, 2] = l6
+        u7 = ((((((B[b + 7, 1] - u0 * B[b, 7]) - u1 * B[b + 1, 6]) - u2 * B[b + 2, 5]) - u3 * B[b + 3, 4]) - u4 * B[b + 4, 3]) - u5 * B[b + 5, 2]) - u6 * B[b + 6, 1]
+        l7 = u7 * B[b + 7, 0]
+        B[b + 7, 1] = l7
+        dj = (((((((B[i, 0] - u0 * l0) - u1 * l1) - u2 * l2) - u3 * l3) - u4 * l4) - u5 * l5) - u6 * l6) - u7 * l7
         if not dj > 0.0:
             return False
-        inv = 1.0 / dj
-        B[j, 0] = inv
-        kn = N - 1 - j
-        for o in range(1, kn + 1):
-            u[o] = B[j, o]
-            B[j, o] = u[o] * inv
-        for a in range(1, kn + 1):
-            la = B[j, a]
-            for b in range(a, kn + 1):
-                B[j + a, b - a] -= la * u[b]
+        B[i, 0] = 1.0 / dj
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=_CONTRACT)
 def _band_solve(L, bw, x):
     """:func:`_band_solve_any`, written out for bandwidth 8: the forward substitution as a
     gather over the 8 previous rows, their unscaled values kept in registers (the same
@@ -859,10 +873,6 @@ def _step_of(r):
     return 1.0 if r <= 1.0 else 1.0 / r
 
 
-#: numba's fast-math flags for the reductions of :func:`_newton_tail`: reassociation (its sums
-#: in any order, so that they vectorize), no signed zeros, reciprocals and fused multiply-add,
-#: but NaN and infinity kept (the caller detects a breakdown by them).
-_REASSOC = {"reassoc", "nsz", "arcp", "contract"}
 
 
 @njit(cache=True, nogil=True, fastmath=_REASSOC)
@@ -1070,6 +1080,22 @@ def _newton_band(base, bw, n, k, wv, L):
         L[i, 0] = v
 
 
+
+
+@njit(cache=True, nogil=True, fastmath=_REASSOC)
+def _take_step(s, z, ds, dz, ap, ad):
+    """``s += ap ds``, ``z += ad dz`` (in place); returns the new ``s . z``, summed in any order
+    (:data:`_REASSOC`: it vectorizes)."""
+    sz = 0.0
+    for i in range(s.shape[0]):
+        a_ = s[i] + ap * ds[i]
+        b_ = z[i] + ad * dz[i]
+        s[i] = a_
+        z[i] = b_
+        sz += a_ * b_
+    return sz
+
+
 @njit(cache=True, nogil=True)
 def interior_point(base, bw, n, k, g, h, A, act, d, s, z, tol, max_iter, step_tol):
     """The Mehrotra predictor-corrector iterations of
@@ -1151,26 +1177,247 @@ def interior_point(base, bw, n, k, g, h, A, act, d, s, z, tol, max_iter, step_to
             d[j] += v
             big = max(big, abs(v))
         moved = big
-        sz = 0.0                                     # s . z, even and odd indices apart
-        sz1 = 0.0
-        M2 = M - M % 2
-        for i in range(0, M2, 2):
-            a_ = s[i] + ap * ds[i]
-            b_ = z[i] + ad * dz[i]
-            s[i] = a_
-            z[i] = b_
-            sz += a_ * b_
-            a_ = s[i + 1] + ap * ds[i + 1]
-            b_ = z[i + 1] + ad * dz[i + 1]
-            s[i + 1] = a_
-            z[i + 1] = b_
-            sz1 += a_ * b_
-        for i in range(M2, M):
-            s[i] += ap * ds[i]
-            z[i] += ad * dz[i]
-            sz += s[i] * z[i]
-        sz += sz1
+        sz = _take_step(s, z, ds, dz, ap, ad)
     return it
+
+
+@njit(cache=True, nogil=True)
+def piece_order(n, k, mr, pieces, a_edges, out):
+    """``out``: the slacks of :func:`interior_point`'s layout (``[step+, step-, upper, lower,
+    rows]`` of all ``n`` frames) in the order :func:`interior_points` takes them, piece by piece
+    (each piece's own ``[step+, step-, upper, lower, rows]``; the step rows between pieces are
+    left out)."""
+    N = n * k
+    P = (n - 1) * k
+    o = 0
+    for p in range(pieces.shape[0] - 1):
+        v0 = pieces[p] * k
+        v1 = pieces[p + 1] * k
+        for base, a, b in ((0, v0, v1 - k), (P, v0, v1 - k), (2 * P, v0, v1), (2 * P + N, v0, v1),
+                           (2 * P + 2 * N, a_edges[p] * mr, a_edges[p + 1] * mr)):
+            for i in range(a, b):
+                out[o] = base + i
+                o += 1
+
+
+@njit(cache=True, nogil=True)
+def window_qp(x, ref, lower, upper, span, inner, idx, free, runs, gradient, Hf, smooth, A_rows, b_rows, pin, z0):
+    """The compressed QP of :func:`mscript.retarget.bounded._solve_windows` (windows ``runs`` of
+    frames, with the smoothing, a block Hessian ``Hf`` ``(F, k, k)`` of the ``F`` free frames,
+    the ``gradient`` and keep-out rows ``A_rows`` ``(n, m, k)``, ``b_rows`` ``(n, m)``; ``m``
+    may be 0), assembled as that function and :func:`~mscript.retarget.bounded.bounded_qp`
+    assemble it in numpy (the same values, bit for bit), in :func:`interior_points`' layout:
+    frames ``idx`` (the windows' and their pinned frames), ``free`` which of them are optimized.
+
+    Returns ``(y, lo, hi, base, bw, g, h, A_act, act, d, s, z, pieces, slack_edges, a_edges)``:
+    the reference ``y`` and boxes ``lo``, ``hi`` ``(c, k)`` of the compressed frames, then
+    :func:`interior_points`' arguments."""
+    n, k = x.shape
+    c = idx.shape[0]
+    mr = A_rows.shape[1]
+    y = np.empty((c, k))
+    lo = np.empty((c, k))
+    hi = np.empty((c, k))
+    pos = np.full(n, -1)
+    for i in range(c):
+        t = idx[i]
+        pos[t] = i
+        for j in range(k):
+            y[i, j] = ref[t, j]
+            lo[i, j] = lower[t, j]
+            hi[i, j] = upper[t, j]
+    # each run's first frame reachable from the fixed frame before, then (all runs) its last
+    # frame reaching the fixed frame after
+    for r in range(runs.shape[0]):
+        r0 = runs[r, 0]
+        if r0 > 0:
+            i = pos[r0]
+            for j in range(k):
+                lo[i, j] = max(lo[i, j], x[r0 - 1, j] - inner[r0 - 1, j])
+                hi[i, j] = min(hi[i, j], x[r0 - 1, j] + inner[r0 - 1, j])
+    for r in range(runs.shape[0]):
+        r1 = runs[r, 1]
+        if r1 < n:
+            i = pos[r1 - 1]
+            for j in range(k):
+                lo[i, j] = max(lo[i, j], x[r1, j] - inner[r1 - 1, j])
+                hi[i, j] = min(hi[i, j], x[r1, j] + inner[r1 - 1, j])
+    adjacent = np.empty(max(c - 1, 0), dtype=np.bool_)
+    st = np.empty((max(c - 1, 0), k))
+    for i in range(c - 1):
+        adjacent[i] = idx[i + 1] - idx[i] == 1
+        if adjacent[i] and free[i] and free[i + 1]:
+            tt = min(idx[i], n - 2)
+            for j in range(k):
+                st[i, j] = inner[tt, j]
+        else:
+            for j in range(k):
+                st[i, j] = span[j]
+    g = np.zeros((c, k))
+    H = np.zeros((c, k, k))
+    A = np.zeros((c, mr, k))
+    b = np.ones((c, mr))
+    f = 0
+    for i in range(c):
+        t = idx[i]
+        if free[i]:
+            for j in range(k):
+                g[i, j] = gradient[t, j]
+                for jj in range(k):
+                    H[i, j, jj] = Hf[f, j, jj]
+            for m in range(mr):
+                b[i, m] = b_rows[t, m]
+                for j in range(k):
+                    A[i, m, j] = A_rows[t, m, j]
+            f += 1
+        else:
+            for j in range(k):
+                g[i, j] = pin * (x[t, j] - y[i, j])
+                H[i, j, j] = pin
+    nw = max(c - 2, 0)
+    w = np.zeros((nw, k))
+    use_smooth = False
+    for i in range(nw):
+        if adjacent[i] and adjacent[i + 1]:
+            for j in range(k):
+                w[i, j] = smooth[j]
+                if smooth[j] != 0.0:
+                    use_smooth = True
+    use_smooth = use_smooth and c >= 3
+    # bounded_qp: the smoothing's linear term, the constraints, the band, the start
+    if use_smooth:
+        for j in range(k):
+            for t in range(c):
+                v = 0.0
+                if t <= c - 3:
+                    v += (y[t, j] - 2.0 * y[t + 1, j] + y[t + 2, j]) * w[t, j]
+                if 1 <= t <= c - 2:
+                    v -= 2.0 * ((y[t - 1, j] - 2.0 * y[t, j] + y[t + 1, j]) * w[t - 1, j])
+                if t >= 2:
+                    v += (y[t - 2, j] - 2.0 * y[t - 1, j] + y[t, j]) * w[t - 2, j]
+                g[t, j] = g[t, j] - v
+    na = 0
+    is_act = np.zeros(c, dtype=np.bool_)
+    for i in range(c):
+        for m in range(mr):
+            for j in range(k):
+                if A[i, m, j] != 0.0:
+                    is_act[i] = True
+        if is_act[i]:
+            na += 1
+    act = np.empty(na, dtype=np.intp)
+    A_act = np.empty((na, mr, k)) if mr > 0 else np.zeros((0, 1, k))
+    a = 0
+    for i in range(c):
+        if is_act[i]:
+            act[a] = i
+            for m in range(mr):
+                for j in range(k):
+                    A_act[a, m, j] = A[i, m, j]
+            a += 1
+    N = c * k
+    P = (c - 1) * k
+    M = 2 * P + 2 * N + na * mr
+    h = np.empty(M)
+    for i in range(c - 1):
+        for j in range(k):
+            dy = y[i + 1, j] - y[i, j]
+            h[i * k + j] = st[i, j] - dy
+            h[P + i * k + j] = st[i, j] + dy
+    for i in range(c):
+        for j in range(k):
+            h[2 * P + i * k + j] = hi[i, j] - y[i, j]
+            h[2 * P + N + i * k + j] = y[i, j] - lo[i, j]
+    for a in range(na):
+        for m in range(mr):
+            h[2 * P + 2 * N + a * mr + m] = b[act[a], m]
+    bw = 2 * k if use_smooth else k
+    base = np.zeros((N, bw + 1))
+    for t in range(c):
+        for o in range(k):
+            for j in range(k - o):
+                base[t * k + j, o] = H[t, j + o, j]
+    if use_smooth:
+        for t in range(c):
+            for j in range(k):
+                sd = 0.0
+                so = 0.0
+                if t <= c - 3:
+                    sd += w[t, j]
+                    so -= 2.0 * w[t, j]
+                if 1 <= t <= c - 2:
+                    sd += 4.0 * w[t - 1, j]
+                    so -= 2.0 * w[t - 1, j]
+                if t >= 2:
+                    sd += w[t - 2, j]
+                base[t * k + j, 0] += sd
+                base[t * k + j, k] = so
+                if t < c - 2:
+                    base[t * k + j, 2 * k] = w[t, j]
+    d = np.empty(N)
+    for i in range(c):
+        for j in range(k):
+            d[i * k + j] = min(max(y[i, j], lo[i, j]), hi[i, j]) - y[i, j]
+    Gd = np.empty(M)
+    _g(d, c, k, A_act, act, Gd)
+    big = -np.inf
+    for i in range(c - 1):
+        for j in range(k):
+            big = max(big, st[i, j])
+    scale = 0.1 * max(big if c > 1 else 0.1, 1e-9)
+    s_ = np.empty(M)
+    for i in range(M):
+        s_[i] = max(h[i] - Gd[i], scale)
+    # the pieces: runs of consecutive frames (nothing couples two of them)
+    npc = 1
+    for i in range(c - 1):
+        if not adjacent[i]:
+            npc += 1
+    pieces = np.empty(npc + 1, dtype=np.intp)
+    pieces[0] = 0
+    e = 1
+    for i in range(c - 1):
+        if not adjacent[i]:
+            pieces[e] = i + 1
+            e += 1
+    pieces[npc] = c
+    a_edges = np.searchsorted(act, pieces)
+    slack_edges = np.empty(npc + 1, dtype=np.intp)
+    slack_edges[0] = 0
+    for p in range(npc):
+        slack_edges[p + 1] = slack_edges[p] + (pieces[p + 1] - pieces[p]) * 4 * k - 2 * k + \
+            (a_edges[p + 1] - a_edges[p]) * mr
+    order = np.empty(slack_edges[npc], dtype=np.intp)
+    piece_order(c, k, mr, pieces, a_edges, order)
+    hp = np.empty(order.shape[0])
+    sp = np.empty(order.shape[0])
+    for i in range(order.shape[0]):
+        hp[i] = h[order[i]]
+        sp[i] = s_[order[i]]
+    z = np.full(order.shape[0], z0)
+    return y, lo, hi, base, bw, g.reshape(N), hp, A_act, act, d, sp, z, pieces, slack_edges, a_edges
+
+
+@njit(cache=True, nogil=True)
+def interior_points(base, bw, k, g, h, A, act, d, s, z, pieces, slack_edges, a_edges, tol, max_iter, step_tol):
+    """:func:`interior_point` on each of independent pieces: frames ``pieces[p] ..
+    pieces[p + 1] - 1`` (``d``, ``g``, ``base`` rows of those frames), slacks ``slack_edges[p]
+    .. slack_edges[p + 1] - 1`` of ``h``, ``s``, ``z`` (each piece's ``[step+, step-, upper,
+    lower, rows]``), keep-out frames ``a_edges[p] .. a_edges[p + 1] - 1`` of ``A``, ``act``.
+    Returns the iterations summed over the pieces."""
+    total = 0
+    for p in range(pieces.shape[0] - 1):
+        f0 = pieces[p]
+        m = pieces[p + 1] - f0
+        v0 = f0 * k
+        v1 = v0 + m * k
+        s0 = slack_edges[p]
+        s1 = slack_edges[p + 1]
+        a0 = a_edges[p]
+        a1 = a_edges[p + 1]
+        total += interior_point(base[v0:v1], bw, m, k, g[v0:v1], h[s0:s1], A[a0:a1], act[a0:a1] - f0, d[v0:v1],
+                                s[s0:s1], z[s0:s1], tol, max_iter, step_tol)
+    return total
 
 
 @njit(cache=True, nogil=True)

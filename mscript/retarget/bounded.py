@@ -98,7 +98,7 @@ def _second_difference(v: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                step: np.ndarray, *, smooth: np.ndarray | None = None, rows: tuple | None = None,
-               tol: float = 1e-10, max_iter: int = 50) -> np.ndarray:
+               tol: float = 1e-10, max_iter: int = 50, pieces: np.ndarray | None = None) -> np.ndarray:
     """``d`` minimizing ``sum 1/2 d_t^T H_t d_t - g_t^T d_t`` (plus the smoothing term) with
     ``x = y + d`` in the limits and step bound.
 
@@ -113,6 +113,11 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
             Newton matrix has bandwidth 2k (block ``H`` is then required).
         rows: ``(A, b)``, ``A`` ``(n, m, k)``, ``b`` ``(n, m)``: more constraints
             ``A_t d_t <= b_t`` per frame (block ``H``; a zero row with ``b > 0`` is inert).
+        pieces: ``(p + 1,)`` frame boundaries ``0 = e_0 < ... < e_p = n`` of independent
+            problems: nothing couples frames ``e_i - 1`` and ``e_i`` (``H`` is per frame, the
+            smoothing weights of the triples across are 0, the step bound there is never
+            binding), so each piece is solved on its own (its own iterations and stop), or
+            None for one problem.
     Returns:
         ``(n, k)`` the (approximately optimal, approximately feasible) offset ``d``.
 
@@ -172,9 +177,21 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
     _jit.apply_g(d, n, k, A_act, act, Gd)
     scale = 0.1 * max(float(np.max(step)) if step.size else 0.1, 1e-9)
     s = np.maximum(h - Gd, scale)
-    z = np.full(M, Z0)
-    _jit.interior_point(base, bw, n, k, np.ascontiguousarray(g, dtype=float).reshape(N), h, A_act, act, d, s,
-                        z, float(tol), int(max_iter), STEP_TOL)
+    g_flat = np.ascontiguousarray(g, dtype=float).reshape(N)
+    if pieces is None or len(pieces) <= 2:
+        z = np.full(M, Z0)
+        _jit.interior_point(base, bw, n, k, g_flat, h, A_act, act, d, s, z, float(tol), int(max_iter), STEP_TOL)
+        return d.reshape(n, k)
+    # the pieces' slacks, each piece's contiguous in the order [step+, step-, upper, lower,
+    # rows] (the step rows between pieces are dropped: never binding)
+    pieces = np.asarray(pieces, dtype=np.intp)
+    a_edges = np.searchsorted(act, pieces).astype(np.intp)  # each piece's keep-out frames
+    slack_edges = np.concatenate(([0], np.cumsum(np.diff(pieces) * 4 * k - 2 * k + np.diff(a_edges) * A_act.shape[1])))
+    order = np.empty(slack_edges[-1], dtype=np.intp)
+    _jit.piece_order(n, k, A_act.shape[1], pieces, a_edges, order)
+    z = np.full(order.size, Z0)
+    _jit.interior_points(base, bw, k, g_flat, h[order], A_act, act, d, s[order], z, pieces, slack_edges, a_edges,
+                         float(tol), int(max_iter), STEP_TOL)
     return d.reshape(n, k)
 
 
@@ -325,12 +342,15 @@ def _held_ends(xs: np.ndarray, inner: np.ndarray, runs: np.ndarray, n: int) -> n
 _PIN = 1e6
 
 
-def _solve_windows(x, ref, lower, upper, inner, runs, mask, hessian, gradient, tol, smooth=None, rows=None):
+def _solve_windows(x, ref, lower, upper, inner, runs, mask, hessian, gradient, tol, smooth=None, rows=None,
+                   compiled=True):
     """Optimize the frames in ``mask`` (one compressed QP, objective about ``ref``), the others fixed at ``x``.
 
     With ``smooth``, the two fixed frames beyond each window end join the QP pinned (a large
     diagonal ``H`` about their fixed value), so that the second differences across the end
-    are counted; they keep their value in the result."""
+    are counted; they keep their value in the result. With the smoothing, a Hessian and a
+    gradient (every round of the arms' IK) the QP is assembled in compiled code
+    (:func:`_solve_windows_compiled`, the same result bit for bit; ``compiled=False``: in numpy)."""
     n, k = x.shape
     pinned = np.zeros(n, dtype=bool)
     if smooth is not None:
@@ -338,6 +358,9 @@ def _solve_windows(x, ref, lower, upper, inner, runs, mask, hessian, gradient, t
     both = mask | pinned
     idx = np.flatnonzero(both)
     free = mask[idx]
+    if compiled and smooth is not None and hessian is not None and gradient is not None:
+        return _solve_windows_compiled(x, ref, lower, upper, inner, runs, idx, free, hessian, gradient, tol,
+                                       smooth, rows)
     y = ref[idx]
     if np.ndim(lower) == 2:                                  # per-frame boxes
         lo, hi = lower[idx].copy(), upper[idx].copy()
@@ -347,13 +370,16 @@ def _solve_windows(x, ref, lower, upper, inner, runs, mask, hessian, gradient, t
         hi = np.broadcast_to(upper, y.shape).copy()
         span = (upper - lower) * 2 + 1.0
     pos = np.cumsum(both) - 1                               # frame -> row in the compressed problem
-    for r0, r1 in runs:
-        if r0 > 0:                                           # reachable from the fixed frame before
-            lo[pos[r0]] = np.maximum(lo[pos[r0]], x[r0 - 1] - inner[r0 - 1])
-            hi[pos[r0]] = np.minimum(hi[pos[r0]], x[r0 - 1] + inner[r0 - 1])
-        if r1 < n:                                           # and reaching the fixed frame after
-            lo[pos[r1 - 1]] = np.maximum(lo[pos[r1 - 1]], x[r1] - inner[r1 - 1])
-            hi[pos[r1 - 1]] = np.minimum(hi[pos[r1 - 1]], x[r1] + inner[r1 - 1])
+    # each run's first frame reachable from the fixed frame before, then its last frame
+    # reaching the fixed frame after (in that order: a one-frame run gets both)
+    r0 = runs[:, 0][runs[:, 0] > 0]
+    if r0.size:
+        lo[pos[r0]] = np.maximum(lo[pos[r0]], x[r0 - 1] - inner[r0 - 1])
+        hi[pos[r0]] = np.minimum(hi[pos[r0]], x[r0 - 1] + inner[r0 - 1])
+    r1 = runs[:, 1][runs[:, 1] < n]
+    if r1.size:
+        lo[pos[r1 - 1]] = np.maximum(lo[pos[r1 - 1]], x[r1] - inner[r1 - 1])
+        hi[pos[r1 - 1]] = np.minimum(hi[pos[r1 - 1]], x[r1] + inner[r1 - 1])
     # steps inside a run are bounded; between runs (not adjacent frames) never binding;
     # steps touching a pinned frame are held by the boxes above instead
     adjacent = np.diff(idx) == 1
@@ -384,8 +410,47 @@ def _solve_windows(x, ref, lower, upper, inner, runs, mask, hessian, gradient, t
         A[free] = rows[0][fidx]
         b[free] = rows[1][fidx]
         rows_c = (A, b)
+    # independent pieces: the runs of consecutive frames (a window with its pinned frames;
+    # windows that share pinned frames are one piece)
+    pieces = np.concatenate(([0], np.flatnonzero(~adjacent) + 1, [len(idx)]))
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-        d = bounded_qp(H, g, y, lo, hi, st, smooth=w, rows=rows_c, tol=tol)
+        d = bounded_qp(H, g, y, lo, hi, st, smooth=w, rows=rows_c, tol=tol, pieces=pieces)
+    if not np.isfinite(d).all():                             # (cannot happen: the solver keeps finite iterates)
+        d = np.where(np.isfinite(d), d, x[idx] - y)
+    xs = x.copy()
+    xs[fidx] = np.clip(y[free] + d[free], lo[free], hi[free])
+    return xs
+
+
+def _solve_windows_compiled(x, ref, lower, upper, inner, runs, idx, free, hessian, gradient, tol, smooth, rows):
+    """:func:`_solve_windows` with the smoothing, a Hessian and a gradient (every round of the
+    arms' IK): the same compressed QP, assembled in compiled code
+    (:func:`mscript.retarget._jit.window_qp`, the same values as the numpy assembly, bit for
+    bit), its pieces solved by :func:`mscript.retarget._jit.interior_points`."""
+    from mscript.retarget import _jit                        # numba, only when a QP is solved
+    n, k = x.shape
+    fidx = idx[free]
+    Hf = np.asarray(hessian(fidx), dtype=float)
+    if Hf.ndim == 2:
+        Hf = Hf[:, :, None] * np.eye(k)
+    if np.ndim(lower) == 2:                                  # per-frame boxes
+        span = (upper - lower).max(axis=0) * 2 + 1.0
+    else:
+        span = (upper - lower) * 2 + 1.0
+    c = np.ascontiguousarray
+    lo2 = c(np.broadcast_to(lower, (n, k)), dtype=float)
+    hi2 = c(np.broadcast_to(upper, (n, k)), dtype=float)
+    if rows is None:
+        A_rows, b_rows = np.zeros((n, 0, k)), np.zeros((n, 0))
+    else:
+        A_rows, b_rows = c(rows[0], dtype=float), c(rows[1], dtype=float)
+    y, lo, hi, base, bw, g, h, A_act, act, d, s, z, pieces, slack_edges, a_edges = _jit.window_qp(
+        c(x, dtype=float), c(ref, dtype=float), lo2, hi2, c(span, dtype=float), c(inner, dtype=float),
+        c(idx, dtype=np.intp), c(free), c(runs, dtype=np.intp), c(gradient, dtype=float), c(Hf),
+        c(np.broadcast_to(smooth, (k,)), dtype=float), A_rows, b_rows, _PIN, Z0)
+    _jit.interior_points(base, bw, k, g, h, A_act, act, d, s, z, pieces, slack_edges, a_edges, float(tol), 50,
+                         STEP_TOL)
+    d = d.reshape(len(idx), k)
     if not np.isfinite(d).all():                             # (cannot happen: the solver keeps finite iterates)
         d = np.where(np.isfinite(d), d, x[idx] - y)
     xs = x.copy()

@@ -33,7 +33,7 @@ if TYPE_CHECKING:  # pragma: no cover - annotations only: a cache hit needs no s
 __all__ = ["Cache", "cache_key", "default_cache_dir", "save_path", "load_path"]
 
 #: Bump when the retargeting maths changes, so old cache entries are not reused.
-ALGORITHM_VERSION = "retarget-12"
+ALGORITHM_VERSION = "retarget-13"
 
 
 def default_cache_dir() -> Path:

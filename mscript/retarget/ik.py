@@ -1129,12 +1129,15 @@ def _solve_arm(problem: ArmProblem, wrist: np.ndarray, elbow: np.ndarray, times:
         f_new = best.copy()
         step_x = x - q
         q = q.copy()
+        # the trials' linearizations (one copy per round: each trial rewrites the rows of the
+        # windows it tries, and only those rows are read: a window already accepted keeps its
+        # rows in rq, Jq, pts)
+        rx, Jx, px = rq.copy(), Jq.copy(), pts.copy()
         for a in BACKTRACK:
             fr = np.flatnonzero(in_run & (live & ~better)[run_idx])
             if not fr.size:
                 break
             xa = q + a * step_x
-            rx, Jx, px = rq.copy(), Jq.copy(), pts.copy()
             _linearize(problem, xa, fr, wrist, elbow_pts, w, volumes, rx, Jx, within=KEEPOUT_NEAR, pts=px)
             f = run_objective(xa, rx)
             ok = (f < best) & live & ~better
