@@ -3,7 +3,7 @@
     python bench/bench_retarget.py [--quick] [--robots g1,talos] [--clips SUBSTRING]
 
 Per clip and robot: frames, x real time (clip duration / wall time of
-``retarget.solve``, one core, no cache, warm), mean and 95th percentile wrist
+``retarget.solve``, one core, no cache, warm, best of 3 runs), mean and 95th percentile wrist
 error (fraction of the robot's arm length), mean elbow direction error
 (degrees), worst joint-limit overshoot (must be 0), largest joint step
 between frames (rad), the largest step as a fraction of its joint's velocity
@@ -96,6 +96,14 @@ dance). Every figure of the --quick table the same as retarget-11's as printed (
 pairs). CPU time of the dance solve (OMP_NUM_THREADS=1, median of 5, three processes
 interleaved with retarget-11): G1 0.293-0.299 -> 0.265-0.268 s (~237x real time; 300x not met),
 Talos 0.149-0.154 -> 0.130-0.134 s (~480x).
+
+retarget-13 (2026-12-13, docs/retargeting.md "Speed, retarget-13"): each independent window
+its own interior point, the rounds' QP assembled in compiled code, the kinematics inlined.
+The fidelity table the same as retarget-12's as printed but one /vdt digit (wave both hands,
+g1: 0.999 -> 0.998). CPU time of the dance solve (best of 7 per process, seven processes
+interleaved with retarget-12): G1 0.272-0.291 -> 0.193-0.206 s (~320x real time), Talos
+0.10 s. The x real time column is now the best of 3 timed runs on every clip (long clips
+had one: a single run on this shared 2-core machine varies by +-5%).
 """
 
 from __future__ import annotations
@@ -195,7 +203,7 @@ def main() -> int:
             targets = normalize(demo)
             solve(targets, robot, options=options)                      # warm-up
             best = np.inf
-            for _ in range(3 if demo.n_frames < 600 else 1):
+            for _ in range(3):
                 t0 = time.perf_counter()
                 path = solve(targets, robot, options=options)
                 best = min(best, time.perf_counter() - t0)
