@@ -25,7 +25,7 @@ arithmetic again (docs/retargeting.md, "Speed, retarget-11").
 
 Imported only when something is solved (a cached run never imports numba); ``cache=True``
 keeps the machine code in numba's cache (``__pycache__`` beside this file, or
-``$NUMBA_CACHE_DIR``), so the compilation (~17 s) happens once per install.
+``$NUMBA_CACHE_DIR``), so the compilation (~40 s) happens once per install.
 
 A chain is the tuple ``(parent, rot0, rot0 K, rot0 K^2, [pos0, rot0 axis], frame_joint,
 frame_pos, supports)`` of :attr:`mscript.retarget.ik._Chain.arrays`.
@@ -51,7 +51,7 @@ def _compiled_before() -> bool:
 
 if sys.stderr is not None and sys.stderr.isatty() and not _compiled_before():
     # the first solve after an install: say why it takes a while (on a terminal, like the progress bars)
-    print("mscript: compiling the retargeting kernels (once per install, about 20 s)", file=sys.stderr)
+    print("mscript: compiling the retargeting kernels (once per install, about 40 s)", file=sys.stderr)
 
 from numba import njit  # noqa: E402 - after the notice, which must come before the wait
 
@@ -371,28 +371,34 @@ def _polish_one(ch, q0, pt, et, length, we, ko, va, ab, den, lo, hi, lam0, itera
     A = np.empty((k, k))
     g = np.empty(k)
     step = np.empty(k)
-    _rows(ch, q, pt, et, length, we, ko, va, ab, den, 0.0, force, False, r, J, pos, R, P, W, False, pq, jc, hv)
     cost = 0.0
-    for i in range(nr):
-        cost += r[i] * r[i]
     lam = lam0
-    for _ in range(iterations):
-        for a in range(k):
-            for b in range(k):
+    # pass 0 evaluates the start, each later pass a candidate step: one call site of the
+    # (inlined) residual, so it is compiled once here
+    for it in range(iterations + 1):
+        if it > 0:
+            for a in range(k):
+                for b in range(k):
+                    v = 0.0
+                    for i in range(nr):
+                        v += J[i, a] * J[i, b]
+                    A[a, b] = v + lam if a == b else v
                 v = 0.0
                 for i in range(nr):
-                    v += J[i, a] * J[i, b]
-                A[a, b] = v + lam if a == b else v
-            v = 0.0
+                    v += J[i, a] * r[i]
+                g[a] = v
+            if not _chol_solve(A, g, step):
+                break
+            for a in range(k):
+                cand[a] = min(max(q[a] + step[a], lo[a]), hi[a])
+        xe = q if it == 0 else cand
+        re = r if it == 0 else r2
+        Je = J if it == 0 else J2
+        _rows(ch, xe, pt, et, length, we, ko, va, ab, den, 0.0, force, False, re, Je, pos, R, P, W, False, pq, jc, hv)
+        if it == 0:
             for i in range(nr):
-                v += J[i, a] * r[i]
-            g[a] = v
-        if not _chol_solve(A, g, step):
-            break
-        for a in range(k):
-            cand[a] = min(max(q[a] + step[a], lo[a]), hi[a])
-        _rows(ch, cand, pt, et, length, we, ko, va, ab, den, 0.0, force, False, r2, J2, pos, R, P, W, False, pq, jc,
-              hv)
+                cost += r[i] * r[i]
+            continue
         c2 = 0.0
         for i in range(nr):
             c2 += r2[i] * r2[i]
