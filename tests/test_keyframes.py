@@ -203,6 +203,50 @@ def test_refinement_spline_is_the_timing_stage_spline():
         np.testing.assert_allclose(spline_values(x, y, m, t), interpolate(x, y, t), atol=1e-10)
 
 
+
+def test_refinement_kernels_are_their_plain_definitions():
+    """The in-place arithmetic of the refinement's hot paths (issue 5's speed) against the plain
+    expressions it replaced: the same numbers bit for bit where the operations are the same, and the
+    local window errors against the spline through each window's knots evaluated frame by frame."""
+    from mscript.keyframes import refine
+
+    rng = np.random.default_rng(5)
+    x = np.cumsum(rng.uniform(0.02, 0.5, 12))
+    y, m = rng.normal(0, 1, (12, 4)), rng.normal(0, 1, (12, 4))
+    t = np.linspace(x[0], x[-1], 257)
+    i = np.clip(np.searchsorted(x, t, side="right") - 1, 0, len(x) - 2)
+    h = (x[i + 1] - x[i])[:, None]
+    plain = refine._hermite((t - x[i])[:, None] / h, h, y[i], y[i + 1], m[i], m[i + 1])
+    assert np.array_equal(spline_values(x, y, m, t), plain)
+    # the frames inside windows and their intervals: the count of inner knots at or before each frame,
+    # including windows whose knots are neighbours (intervals without frames)
+    for trial in range(50):
+        P = int(rng.integers(2, 7))
+        knots = np.sort(np.stack([rng.choice(60, P, replace=False) for _ in range(8)]), axis=1)
+        if trial % 3 == 0:
+            knots[:, 1:] = knots[:, :1] + np.arange(1, P)
+        starts, win, f, seg = refine._frames_of(knots)
+        assert np.array_equal(seg, (knots[win, 1:-1] <= f[:, None]).sum(axis=1))
+    a = np.sort(rng.choice(500, 40, replace=False))
+    b = np.sort(np.concatenate([a[::2], [501, 503]]))
+    assert np.array_equal(refine._union(a, [7, 7, 600], np.zeros((2, 0), dtype=int)), np.union1d(a, [7, 600]))
+    assert np.array_equal(refine._changed(a, b), np.setxor1d(a, b))
+    # the local errors of replacing the keys inside windows by new frames
+    n = 120
+    tt = np.arange(n) / 30.0
+    Y = np.cumsum(rng.normal(0, 2, (n, 3)), axis=0)
+    st = refine._State(tt, Y, np.array([0, 9, 20, 31, 47, 60, 72, 88, 101, 119]))
+    windows = np.array([[0, 3], [2, 6], [5, 9]])
+    new = np.array([[5, 25], [30, 52], [70, 95]])
+    mx, dsse = refine._window_errors(tt, Y, st, windows, new)
+    for r, (wa, wb) in enumerate(windows):
+        kn = np.concatenate([[st.keys[wa]], new[r], [st.keys[wb]]])
+        M = refine._window_slopes(tt[kn][None], Y[kn][None], st.m[wa][None], st.m[wb][None])[0]
+        fr = np.arange(st.keys[wa] + 1, st.keys[wb])
+        e = spline_values(tt[kn], Y[kn], M, tt[fr]) - Y[fr]
+        np.testing.assert_allclose(mx[r], np.abs(e).max(axis=0), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(dsse[r], (e * e - st.err[fr] ** 2).sum(axis=0), rtol=1e-9, atol=1e-9)
+
 def test_refinement_bounds_a_hand_made_curve():
     t = np.linspace(0, 4, 121)
     y = np.column_stack([40 * np.sin(2 * np.pi * 0.75 * t), np.where(t < 2, 0.0, 30.0)])   # deg; a step

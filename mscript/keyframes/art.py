@@ -24,6 +24,7 @@ among intervals containing ``x``, the smallest wins).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -115,18 +116,24 @@ def fuzzy_art(values: np.ndarray, vigilance: float, alpha: float = 1e-3, beta: f
     buckets: dict[int, list[int]] = {}
     labels = [-1] * len(xs)
     done = 0
+    resonance = vigilance - 1e-12
+    fast = beta == 1.0          # beta (min) + (1 - beta) w is the min itself, exactly
+    get = buckets.get
+    none = ()
+    in_order = order.tolist()
     for done in range(1, epochs + 1):
         changed = False
-        for i in order.tolist():
+        for i in in_order:
             xi = xs[i]
             ci = 1.0 - xi
             home = int(xi // size)
-            best, best_choice = -1, -np.inf
+            best, best_choice = -1, -math.inf
             for bk in (home - 1, home, home + 1):
-                for j in buckets.get(bk, ()):
-                    a, b = a_w[j], b_w[j]
+                for j in get(bk, none):
+                    a = a_w[j]
+                    b = b_w[j]
                     match = (xi if xi < a else a) + (ci if ci < b else b)   # |I ^ w_j|, |I| = 1
-                    if match >= vigilance - 1e-12:
+                    if match >= resonance:
                         choice = match / (alpha + (a + b))
                         if choice > best_choice or (choice == best_choice and j < best):
                             best, best_choice = j, choice
@@ -138,8 +145,12 @@ def fuzzy_art(values: np.ndarray, vigilance: float, alpha: float = 1e-3, beta: f
                 buckets.setdefault(home, []).append(best)
             else:
                 a, b = a_w[best], b_w[best]
-                a_w[best] = beta * (xi if xi < a else a) + (1.0 - beta) * a
-                b_w[best] = beta * (ci if ci < b else b) + (1.0 - beta) * b
+                if fast:
+                    a_w[best] = xi if xi < a else a
+                    b_w[best] = ci if ci < b else b
+                else:
+                    a_w[best] = beta * (xi if xi < a else a) + (1.0 - beta) * a
+                    b_w[best] = beta * (ci if ci < b else b) + (1.0 - beta) * b
                 nb = int(a_w[best] // size)
                 if nb != bucket_of[best]:
                     buckets[bucket_of[best]].remove(best)

@@ -85,9 +85,13 @@ class SplineBasis:
 
     def apply(self, b: np.ndarray) -> np.ndarray:
         """``(r, j)`` row values for coefficients ``b`` ``(K, j)``."""
-        out = self.vals[:, :1] * b[self.start]
+        b = np.asarray(b, dtype=float)
+        out = b.take(self.start, axis=0)
+        out *= self.vals[:, :1]
+        part = np.empty_like(out)
         for a in range(1, self.vals.shape[1]):
-            out += self.vals[:, a:a + 1] * b[self.start + a]
+            np.multiply(b.take(self.start + a, axis=0), self.vals[:, a:a + 1], out=part)
+            out += part
         return out
 
 
@@ -269,7 +273,8 @@ def fit_key_values(t: np.ndarray, keys: np.ndarray, fb: FitBounds, start: np.nda
                 new_hi, new_lo = near_hi[:, c], near_lo[:, c]
             else:
                 old_hi, old_lo = (None, None) if rnd == 0 else (act_hi[:, c], act_lo[:, c])
-                new_hi, new_lo = _grow(old_hi, val[:, c] - hi[:, c], n), _grow(old_lo, lo[:, c] - val[:, c], n)
+                vc, hic, loc = (val, hi, lo) if len(c) == J else (val[:, c], hi[:, c], lo[:, c])   # all: no copies
+                new_hi, new_lo = _grow(old_hi, vc - hic, n), _grow(old_lo, loc - vc, n)
             keep = (new_hi | new_lo).any(axis=0)
             if rnd > 0:
                 # a full Newton step that leaves the violated set as it was is the minimizer (convexity)
@@ -292,7 +297,10 @@ def fit_key_values(t: np.ndarray, keys: np.ndarray, fb: FitBounds, start: np.nda
             for k in range(len(cols)):
                 step[:, k] = _solve(band[:, :, k], rhs[:, k:k + 1])[:, 0] - b[:, cols[k]]
             dval = basis.apply(step)
-            vc, dc, loc, hic = val[:, cols], fb.d[:, cols], lo[:, cols], hi[:, cols]
+            if len(cols) == J:                                  # every column (the first round): no copies
+                vc, dc, loc, hic = val, fb.d, lo, hi
+            else:
+                vc, dc, loc, hic = val[:, cols], fb.d[:, cols], lo[:, cols], hi[:, cols]
             ft = _line_search(vc, dval, dc, loc, hic, n, mu)                # (steps, cols)
             # the full step where it descends, else the best of the shorter ones
             best = np.where(ft[0] <= f[cols], 0, np.argmin(ft, axis=0))
@@ -317,9 +325,11 @@ def _grow(prev: np.ndarray | None, over: np.ndarray, n: int) -> np.ndarray:
     v = over > 0
     fr = v[:n]
     a = np.where(fr, over[:n], -np.inf)
-    before = np.vstack([np.full((1, a.shape[1]), -np.inf), a[:-1]])
-    after = np.vstack([a[1:], np.full((1, a.shape[1]), -np.inf)])
-    peak = fr & (a >= before) & (a > after)
+    # a peak: at least its predecessor and above its successor (-inf beyond the ends: the first frame
+    # passes the first test, the last one the second where it is over the bound)
+    peak = fr.copy()
+    peak[1:] &= a[1:] >= a[:-1]
+    peak[:-1] &= a[:-1] > a[1:]
     new = np.concatenate([peak, v[n:]])
     return new if prev is None else (prev & v) | new
 

@@ -115,9 +115,27 @@ def spline_values(x: np.ndarray, y: np.ndarray, m: np.ndarray, t: np.ndarray) ->
     """``(len(t), n)`` values of the cubic Hermite curve through ``y`` ``(k, n)`` with slopes ``m`` ``(k, n)``
     at ``x`` ``(k,)``, at ``t`` ``(m,)`` inside ``[x[0], x[-1]]``."""
     i = np.clip(np.searchsorted(x, t, side="right") - 1, 0, len(x) - 2)
-    h = (x[i + 1] - x[i])[:, None]
-    u = (t - x[i])[:, None] / h
-    return _hermite(u, h, y[i], y[i + 1], m[i], m[i + 1])
+    x0 = x[i]
+    h = (x[i + 1] - x0)[:, None]
+    u = (t - x0)[:, None] / h
+    return _hermite_rows(y, m, i, u, h)
+
+
+def _hermite_rows(y, m, i, u, h):
+    """``_hermite(u, h, y[i], y[i + 1], m[i], m[i + 1])`` for row indices ``i``, without the temporaries:
+    the same operations in the same order (a product of two factors commutes exactly), so the same bits."""
+    u2 = u * u
+    u3 = u2 * u
+    out = y.take(i, axis=0).astype(float, copy=False)
+    out *= 2 * u3 - 3 * u2 + 1
+    part = m.take(i, axis=0).astype(float, copy=False)
+    part *= (u3 - 2 * u2 + u) * h
+    out += part
+    np.multiply(y.take(i + 1, axis=0), 3 * u2 - 2 * u3, out=part)
+    out += part
+    np.multiply(m.take(i + 1, axis=0), (u3 - u2) * h, out=part)
+    out += part
+    return out
 
 
 def _hermite(u, h, y0, y1, m0, m1):
@@ -156,6 +174,21 @@ def _window_slopes(X: np.ndarray, V: np.ndarray, s0: np.ndarray, s1: np.ndarray)
     for i in range(N - 2, -1, -1):
         m[:, i + 1] = dp[:, i] - cp[:, i, None] * m[:, i + 2]
     return m
+
+
+def _union(*arrays) -> np.ndarray:
+    """``np.union1d`` of integer arrays (the sorted distinct values of them all), without its hashing."""
+    c = np.concatenate([np.asarray(a, dtype=np.intp).ravel() for a in arrays])
+    c.sort()
+    keep = np.empty(len(c), dtype=bool)
+    keep[:1] = True
+    np.not_equal(c[1:], c[:-1], out=keep[1:])
+    return c[keep]
+
+
+def _changed(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The frames in exactly one of two key arrays (each sorted and distinct): ``np.setxor1d``."""
+    return np.setxor1d(a, b, assume_unique=True)
 
 
 #: ``playback(keys) -> (n, j)`` degrees: the curve the keys are played as, at every frame, when it is
@@ -201,8 +234,12 @@ def _window_errors(t, Y, st: _State, windows: np.ndarray, new_frames: np.ndarray
     h = np.diff(X, axis=1)[..., None]
     delta = np.diff(V, axis=1) / h
     m0, m1 = M[:, :-1], M[:, 1:]
-    coef = np.stack([V[:, :-1], m0, (3 * delta - 2 * m0 - m1) / h, (m0 + m1 - 2 * delta) / h ** 2], axis=2)
-    coef = coef.reshape((-1,) + coef.shape[2:])
+    J = V.shape[2]
+    # the four coefficient arrays, each (R * (P - 1), j) and contiguous (gathered per frame below)
+    c0 = V[:, :-1].reshape(-1, J)
+    c1 = m0.reshape(-1, J)
+    c2 = ((3 * delta - 2 * m0 - m1) / h).reshape(-1, J)
+    c3 = ((m0 + m1 - 2 * delta) / h ** 2).reshape(-1, J)
     # the frames strictly inside each window, laid end to end
     lo, hi = knots[:, 0] + 1, knots[:, -1]
     length = hi - lo
@@ -214,15 +251,28 @@ def _window_errors(t, Y, st: _State, windows: np.ndarray, new_frames: np.ndarray
     seg = np.zeros(total + 1, dtype=np.intp)
     if q:
         at = (starts[:, None] + (new_frames - lo[:, None])).ravel()
-        np.add.at(seg, at, 1)
-        seg = np.cumsum(seg[:-1]) - np.repeat(np.cumsum(seg[:-1])[starts] - seg[starts], length)
+        seg = np.bincount(at, minlength=total + 1)
+        run = np.cumsum(seg[:-1])
+        seg = run - np.repeat(run[starts] - seg[starts], length)
     else:
         seg = seg[:-1]
-    c = coef[win * (q + 1) + seg]                            # (total, 4, j)
-    dx = (t[f] - X[win, seg])[:, None]
-    e = ((c[:, 3] * dx + c[:, 2]) * dx + c[:, 1]) * dx + c[:, 0] - Y[f]
+    piece = win * (q + 1) + seg
+    dx = (t[f] - X.reshape(-1).take(piece + win))[:, None]                 # X[win, seg]
+    # ((c3 dx + c2) dx + c1) dx + c0 - y, in place (the same operations in the same order)
+    e = c3.take(piece, axis=0)
+    e *= dx
+    e += c2.take(piece, axis=0)
+    e *= dx
+    e += c1.take(piece, axis=0)
+    e *= dx
+    e += c0.take(piece, axis=0)
+    e -= Y.take(f, axis=0)
     mx = np.maximum.reduceat(np.abs(e), starts, axis=0)
-    dsse = np.add.reduceat(e * e - st.err[f] ** 2, starts, axis=0)
+    old = st.err.take(f, axis=0)
+    np.multiply(old, old, out=old)
+    e *= e
+    e -= old
+    dsse = np.add.reduceat(e, starts, axis=0)
     return mx, dsse
 
 
@@ -263,7 +313,7 @@ def _insert_round(t, Y, st: _State, rms_tol, max_tol) -> np.ndarray | None:
     new -= set(keys.tolist())
     if not new:     # every worst frame is a key already: the playback misses a key posture (a dense
         return None  # posture outside the position limits, clipped); more keys cannot help
-    return np.union1d(keys, np.fromiter(new, dtype=np.intp))
+    return _union(keys, np.fromiter(new, dtype=np.intp))
 
 
 def _insert(t, Y, st: _State, rms_tol, max_tol) -> _State:
@@ -353,7 +403,7 @@ def _apply(t, Y, st: _State, drop: np.ndarray, add: np.ndarray, w: int, rms_tol,
     K = len(keys)
 
     def build(applied):
-        return _State(t, Y, np.union1d(np.delete(keys, drop[applied].ravel()), add[applied].ravel()), st.playback)
+        return _State(t, Y, _union(np.delete(keys, drop[applied].ravel()), add[applied]), st.playback)
 
     good, applied, trial = _batch(build, drop, keys, w, len(t), rms_tol, max_tol)
     if good is not None:
@@ -376,7 +426,7 @@ def _accept(out, st: _State, keys: np.ndarray, rows: np.ndarray, hopeless: set[i
         return st
     nxt, applied = out
     hopeless.update(keys[rows[~applied]].tolist())
-    dirty = _dirty(nxt.keys, np.setxor1d(nxt.keys, keys), w + 1)
+    dirty = _dirty(nxt.keys, _changed(nxt.keys, keys), w + 1)
     hopeless -= dirty
     other -= dirty
     return nxt
@@ -609,7 +659,13 @@ def _frames_of(knots: np.ndarray):
     total = int(length.sum())
     win = np.repeat(np.arange(R), length)
     f = np.arange(total) - np.repeat(starts - lo, length)
-    seg = (knots[win, 1:-1] <= f[:, None]).sum(axis=1) if P > 2 else np.zeros(total, dtype=np.intp)
+    # the number of inner knots at or before each frame: a running count of the knots' places
+    if P > 2 and total:
+        count = np.bincount((starts[:, None] + (knots[:, 1:-1] - lo[:, None])).ravel(), minlength=total + 1)
+    else:
+        count = np.zeros(total + 1, dtype=np.intp)
+    run = np.cumsum(count[:-1])
+    seg = run - np.repeat(run[np.minimum(starts, max(total - 1, 0))] - count[starts], length) if total else run
     return starts, win, f, seg
 
 
@@ -642,14 +698,28 @@ def _local_fit(t, Y, st: _FState, windows: np.ndarray, inner: np.ndarray, fb, ma
     if not len(f):
         return np.zeros((R, J)), np.zeros((R, J)), np.zeros((R, q, J)), np.full(R, -np.inf)
     rs = np.minimum(starts, len(f) - 1)                      # reduceat start indices (an empty window's is masked)
-    h = (X[win, seg + 1] - X[win, seg])[:, None]
-    u = (t[f] - X[win, seg])[:, None] / h
-    B = _hermite(u, h, V[win, seg], V[win, seg + 1], M[win, seg], M[win, seg + 1])     # (total, C)
-    fixed = (B[:, :1] * st.values[a][win] + B[:, P - 1:P] * st.values[b][win]
-             + B[:, P:P + 1] * st.m[a][win] + B[:, P + 1:] * st.m[b][win])            # (total, j)
+    here = win * P + seg
+    Xr = X.reshape(-1)
+    x0 = Xr.take(here)                                         # X[win, seg]
+    h = (Xr.take(here + 1) - x0)[:, None]
+    u = (t[f] - x0)[:, None] / h
+    # _hermite(u, h, V[win, seg], V[win, seg + 1], M[win, seg], M[win, seg + 1])
+    B = _hermite_rows(V.reshape(R * P, C), M.reshape(R * P, C), here, u, h)          # (total, C)
+    # the window ends' values and slopes: B[:, :1] va + B[:, P-1:P] vb + B[:, P:P+1] ma + B[:, P+1:] mb
+    aw, bw = a[win], b[win]
+    fixed = st.values.take(aw, axis=0)
+    fixed *= B[:, :1]
+    part = st.values.take(bw, axis=0)
+    part *= B[:, P - 1:P]
+    fixed += part
+    np.multiply(st.m.take(aw, axis=0), B[:, P:P + 1], out=part)
+    fixed += part
+    np.multiply(st.m.take(bw, axis=0), B[:, P + 1:], out=part)
+    fixed += part                                                                       # (total, j)
     Bf = B[:, 1:P - 1]                                                                  # (total, q)
-    g = Y[f] - fixed
-    ehi, elo = fb.ehi[f], fb.elo[f]                    # bounds on the error e = curve - Y at the frames
+    g = Y.take(f, axis=0)
+    g -= fixed
+    ehi, elo = fb.ehi.take(f, axis=0), fb.elo.take(f, axis=0)   # bounds on the error e = curve - Y at the frames
     empty = np.diff(np.append(starts, len(f))) == 0          # no frame inside (reduceat gives a neighbour's)
     e = -g
     vals = np.zeros((R, q, J))
@@ -680,12 +750,21 @@ def _local_fit(t, Y, st: _FState, windows: np.ndarray, inner: np.ndarray, fb, ma
             vals = np.moveaxis(np.linalg.solve(Gj, np.moveaxis(rhs + rw, -1, 1)[..., None])[..., 0], 1, -1)
         vals = np.clip(vals, fb.klo, fb.khi)
         vals[empty] = 0.0
-        vw = vals[win]
+        vw = vals.reshape(R, -1).take(win, axis=0)                                  # (total, q * j)
         for c in range(q):
-            e = e + Bf[:, c:c + 1] * vw[:, c]
+            np.multiply(vw[:, c * J:(c + 1) * J], Bf[:, c:c + 1], out=part)
+            e += part
     mx = np.maximum.reduceat(np.abs(e), rs, axis=0)
-    excess = np.maximum.reduceat(np.maximum(e - ehi, elo - e).max(axis=1), rs)
-    dsse = np.add.reduceat(e * e - st.err[f] ** 2, rs, axis=0)
+    # the largest of max(e - ehi, elo - e) over each window's frames and joints (a max in any grouping)
+    over = e - ehi
+    np.subtract(elo, e, out=part)
+    np.maximum(over, part, out=over)
+    excess = np.maximum.reduceat(over, rs, axis=0).max(axis=1)
+    old = st.err.take(f, axis=0)
+    np.multiply(old, old, out=old)
+    e *= e
+    e -= old
+    dsse = np.add.reduceat(e, rs, axis=0)
     if empty.any():
         mx[empty], dsse[empty], excess[empty] = 0.0, 0.0, -np.inf
     return mx, dsse, vals, excess
@@ -701,7 +780,7 @@ def _apply_fitted(t, Y, st: _FState, drop: np.ndarray, add: np.ndarray, inner: n
     K = len(keys)
 
     def build(applied):
-        new = np.union1d(np.delete(keys, drop[applied].ravel()), add[applied].ravel())
+        new = _union(np.delete(keys, drop[applied].ravel()), add[applied])
         values = np.empty((len(new), Y.shape[1]))
         kept = np.searchsorted(keys, new)
         old = (kept < K) & (keys[np.minimum(kept, K - 1)] == new)
@@ -770,7 +849,7 @@ def _fit_take(t, Y, st: _FState, fit: tuple, feasible: np.ndarray, centre: np.nd
         return None
     nxt, applied = out
     hopeless.update(keys[centre[chosen][~applied]].tolist())
-    hopeless -= _dirty(nxt.keys, np.setxor1d(nxt.keys, keys), reach)
+    hopeless -= _dirty(nxt.keys, _changed(nxt.keys, keys), reach)
     return nxt
 
 
@@ -998,7 +1077,7 @@ def _exact_prune(t, Y, st: _FState, fb, rms_tol, max_tol, playback: ValuePlaybac
         if best is None:
             continue
         nxt = best[1]
-        dirty = _dirty(nxt.keys, np.setxor1d(nxt.keys, keys), FIT_REACH + 1)
+        dirty = _dirty(nxt.keys, _changed(nxt.keys, keys), FIT_REACH + 1)
         failed = {x for x in failed if x[0] not in dirty and x[1] not in dirty}
         scores = {x: e for x, e in scores.items() if x[0] not in dirty and x[1] not in dirty}
         st = nxt
