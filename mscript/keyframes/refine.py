@@ -240,22 +240,8 @@ def _window_errors(t, Y, st: _State, windows: np.ndarray, new_frames: np.ndarray
     c1 = m0.reshape(-1, J)
     c2 = ((3 * delta - 2 * m0 - m1) / h).reshape(-1, J)
     c3 = ((m0 + m1 - 2 * delta) / h ** 2).reshape(-1, J)
-    # the frames strictly inside each window, laid end to end
-    lo, hi = knots[:, 0] + 1, knots[:, -1]
-    length = hi - lo
-    starts = np.concatenate([[0], np.cumsum(length)[:-1]])
-    total = int(length.sum())
-    win = np.repeat(np.arange(R), length)
-    f = np.arange(total) - np.repeat(starts - lo, length)
-    # interval of each frame: the window's inner knots at or before it (a running count)
-    seg = np.zeros(total + 1, dtype=np.intp)
-    if q:
-        at = (starts[:, None] + (new_frames - lo[:, None])).ravel()
-        seg = np.bincount(at, minlength=total + 1)
-        run = np.cumsum(seg[:-1])
-        seg = run - np.repeat(run[starts] - seg[starts], length)
-    else:
-        seg = seg[:-1]
+    # the frames strictly inside each window, laid end to end, and each one's interval
+    starts, win, f, seg = _frames_of(knots)
     piece = win * (q + 1) + seg
     dx = (t[f] - X.reshape(-1).take(piece + win))[:, None]                 # X[win, seg]
     # ((c3 dx + c2) dx + c1) dx + c0 - y, in place (the same operations in the same order)

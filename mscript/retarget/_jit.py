@@ -57,7 +57,7 @@ from numba import njit  # noqa: E402 - after the notice, which must come before 
 
 __all__ = ["ideal_run", "polish_rows", "linearize_rows", "kinematics", "min_clearance", "gn_gradient",
            "gn_hessian", "rows_on", "volume_points",
-           "run_objective", "interior_point", "interior_points", "piece_order", "window_qp", "apply_g"]
+           "run_objective", "interior_point", "interior_points", "piece_layout", "window_qp", "apply_g"]
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -1188,22 +1188,32 @@ def interior_point(base, bw, n, k, g, h, A, act, d, s, z, tol, max_iter, step_to
 
 
 @njit(cache=True, nogil=True)
-def piece_order(n, k, mr, pieces, a_edges, out):
-    """``out``: the slacks of :func:`interior_point`'s layout (``[step+, step-, upper, lower,
-    rows]`` of all ``n`` frames) in the order :func:`interior_points` takes them, piece by piece
-    (each piece's own ``[step+, step-, upper, lower, rows]``; the step rows between pieces are
-    left out)."""
+def piece_layout(n, k, mr, pieces, act):
+    """How :func:`interior_points` takes :func:`interior_point`'s slacks (``[step+, step-, upper,
+    lower, rows]`` of all ``n`` frames, keep-out rows ``mr`` per frame of ``act``) for the
+    frame boundaries ``pieces``: ``(a_edges, slack_edges, order)``, each piece's keep-out frames
+    and slacks, and the slacks' indices piece by piece (each piece's own ``[step+, step-, upper,
+    lower, rows]``; the step rows between pieces are left out)."""
     N = n * k
     P = (n - 1) * k
+    npc = pieces.shape[0] - 1
+    a_edges = np.searchsorted(act, pieces)
+    slack_edges = np.empty(npc + 1, dtype=np.intp)
+    slack_edges[0] = 0
+    for p in range(npc):
+        slack_edges[p + 1] = slack_edges[p] + (pieces[p + 1] - pieces[p]) * 4 * k - 2 * k + \
+            (a_edges[p + 1] - a_edges[p]) * mr
+    order = np.empty(slack_edges[npc], dtype=np.intp)
     o = 0
-    for p in range(pieces.shape[0] - 1):
+    for p in range(npc):
         v0 = pieces[p] * k
         v1 = pieces[p + 1] * k
         for base, a, b in ((0, v0, v1 - k), (P, v0, v1 - k), (2 * P, v0, v1), (2 * P + N, v0, v1),
                            (2 * P + 2 * N, a_edges[p] * mr, a_edges[p + 1] * mr)):
             for i in range(a, b):
-                out[o] = base + i
+                order[o] = base + i
                 o += 1
+    return a_edges, slack_edges, order
 
 
 @njit(cache=True, nogil=True)
@@ -1387,14 +1397,7 @@ def window_qp(x, ref, lower, upper, span, inner, idx, free, runs, gradient, Hf, 
             pieces[e] = i + 1
             e += 1
     pieces[npc] = c
-    a_edges = np.searchsorted(act, pieces)
-    slack_edges = np.empty(npc + 1, dtype=np.intp)
-    slack_edges[0] = 0
-    for p in range(npc):
-        slack_edges[p + 1] = slack_edges[p] + (pieces[p + 1] - pieces[p]) * 4 * k - 2 * k + \
-            (a_edges[p + 1] - a_edges[p]) * mr
-    order = np.empty(slack_edges[npc], dtype=np.intp)
-    piece_order(c, k, mr, pieces, a_edges, order)
+    a_edges, slack_edges, order = piece_layout(c, k, mr, pieces, act)
     hp = np.empty(order.shape[0])
     sp = np.empty(order.shape[0])
     for i in range(order.shape[0]):

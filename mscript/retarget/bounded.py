@@ -184,11 +184,8 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, y: np.ndarray, lower: np.ndarray, u
         return d.reshape(n, k)
     # the pieces' slacks, each piece's contiguous in the order [step+, step-, upper, lower,
     # rows] (the step rows between pieces are dropped: never binding)
-    pieces = np.asarray(pieces, dtype=np.intp)
-    a_edges = np.searchsorted(act, pieces).astype(np.intp)  # each piece's keep-out frames
-    slack_edges = np.concatenate(([0], np.cumsum(np.diff(pieces) * 4 * k - 2 * k + np.diff(a_edges) * A_act.shape[1])))
-    order = np.empty(slack_edges[-1], dtype=np.intp)
-    _jit.piece_order(n, k, A_act.shape[1], pieces, a_edges, order)
+    a_edges, slack_edges, order = _jit.piece_layout(n, k, A_act.shape[1], np.asarray(pieces, dtype=np.intp),
+                                                    np.asarray(act, dtype=np.intp))
     z = np.full(order.size, Z0)
     _jit.interior_points(base, bw, k, g_flat, h[order], A_act, act, d, s[order], z, pieces, slack_edges, a_edges,
                          float(tol), int(max_iter), STEP_TOL)
