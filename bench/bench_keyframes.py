@@ -78,7 +78,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from mscript.demos import SUPPORTED_EXTENSIONS, read_demo  # noqa: E402
-from mscript.keyframes import KeyframeOptions, as_curve, extract_keyframes, timing_path  # noqa: E402
+from mscript.keyframes import KeyframeOptions, as_curve, extract_keyframes, frame_tangents, timing_path  # noqa: E402
 from mscript.keyframes.refine import _hermite, _window_slopes  # noqa: E402
 from mscript.retarget import Cache, retarget  # noqa: E402
 from mscript.robots import load_robot  # noqa: E402
@@ -95,10 +95,13 @@ def clips() -> list[Path]:
                   and p.suffix.lower() == ".bvh" and p.name not in WALKS)
 
 
-def playback_error(path, keys: np.ndarray, limits) -> tuple[float, float]:
-    """(worst joint RMS, largest error) in degrees of the timing stage's path through ``path.q[keys]``."""
+def playback_error(path, keys: np.ndarray, limits, tangents=None) -> tuple[float, float]:
+    """(worst joint RMS, largest error) in degrees of the timing stage's path through ``path.q[keys]``
+    (with ``tangents``, the ``(v, a)`` of every frame from :func:`frame_tangents`: through the keys'
+    postures, velocities and accelerations, as quintic key frames are played)."""
     t = np.asarray(path.times, float)
-    d = np.degrees(timing_path(t[keys], path.q[keys], t, *limits) - path.q)
+    v, a = (None, None) if tangents is None else (tangents[0][keys], tangents[1][keys])
+    d = np.degrees(timing_path(t[keys], path.q[keys], t, *limits, v, a) - path.q)
     return float(np.sqrt((d ** 2).mean(axis=0)).max()), float(np.abs(d).max())
 
 
@@ -911,13 +914,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--free-greedy", type=int, default=0, metavar="N",
                     help="on clips of at most N frames that miss 8x: drop keys from ours while fitted key "
                          "postures keep both bounds on the timing path (a heuristic; see free_greedy)")
+    ap.add_argument("--postures-only", action="store_true",
+                    help="key frames without tangents (interpolation='spline', fitted postures), every method "
+                         "played as the spline through postures: the table before quintic key frames")
     ap.add_argument("--pinned-ends", action="store_true",
                     help="on clips of at most --exhaustive frames that miss 8x: whether any n // 8 key frames "
                          "keep both bounds with the end values pinned, as the extraction (see pinned_ends_search)")
     args = ap.parse_args(argv)
     robot = load_robot(args.robot)
     cache = Cache(Path(args.cache)) if args.cache else Cache.default()
-    ours, paper = KeyframeOptions(), KeyframeOptions(refine=False)
+    kind = "spline" if args.postures_only else "quintic"
+    ours, paper = KeyframeOptions(interpolation=kind), KeyframeOptions(refine=False, interpolation=kind)
     limits = (robot.lower, robot.upper)
     d = ours
     print(f"robot {robot.name}; defaults: angular_speed {d.angular_speed} deg/s, floor {d.floor} deg, "
@@ -944,6 +951,7 @@ def main(argv: list[str] | None = None) -> int:
         s = time.perf_counter()
         m = extract_keyframes(path, ours, source=str(clip), position_limits=limits)
         ms = 1e3 * (time.perf_counter() - s)
+        tangents = None if args.postures_only else frame_tangents(path, limits)
         err = m.error(path)
         ok = err.worst_rms_deg <= TARGET_RMS + 1e-9 and err.worst_max_deg <= TARGET_MAX + 1e-9
         good = ok and m.compression >= TARGET_COMPRESSION
@@ -951,15 +959,15 @@ def main(argv: list[str] | None = None) -> int:
         meets += good
         within += ok
         keys_total += m.n_keyframes
-        u_rms, u_max = playback_error(path, uniform_keys(path.n_frames, m.n_keyframes), limits)
+        u_rms, u_max = playback_error(path, uniform_keys(path.n_frames, m.n_keyframes), limits, tangents)
         uf_rms, uf_max = uniform_fitted_error(path, m.n_keyframes, limits)
         ours_beat_uni += err.worst_rms_deg < u_rms
         ours_beat_unifit += err.worst_rms_deg < uf_rms
         p = extract_keyframes(path, paper, source=str(clip))
         paper_total += p.n_keyframes
-        p_rms, p_max = playback_error(path, p.indices, limits)
-        pu_rms, pu_max = playback_error(path, uniform_keys(path.n_frames, p.n_keyframes), limits)
-        pd_rms, pd_max = playback_error(path, dp_keys(path, p.n_keyframes, paper.angular_speed), limits)
+        p_rms, p_max = playback_error(path, p.indices, limits, tangents)
+        pu_rms, pu_max = playback_error(path, uniform_keys(path.n_frames, p.n_keyframes), limits, tangents)
+        pd_rms, pd_max = playback_error(path, dp_keys(path, p.n_keyframes, paper.angular_speed), limits, tangents)
         paper_beat_uni += p_rms < pu_rms
         paper_beat_dp += p_rms < pd_rms
         flag = "*" if good else (" " if ok else "!")

@@ -277,10 +277,14 @@ def paths(robot, tmp_path_factory):
     return out
 
 
+#: The spline extraction with fitted postures (the default plays quintic keys that carry their tangents).
+SPLINE = KeyframeOptions(interpolation="spline")
+
+
 @pytest.mark.parametrize("clip", CLIPS)
 def test_reconstruction_within_bounds_on_real_clips(clip, paths):
     path = paths[clip]
-    opt = KeyframeOptions()
+    opt = SPLINE
     motion = extract_keyframes(path, opt, source=clip)
     assert motion.lower is None
     err = motion.error(path)
@@ -291,7 +295,7 @@ def test_reconstruction_within_bounds_on_real_clips(clip, paths):
     # fitted key postures: inside the range the demonstration covers, joint by joint
     q = np.asarray(path.q)
     assert np.all(motion.q >= q.min(axis=0) - 1e-12) and np.all(motion.q <= q.max(axis=0) + 1e-12)
-    dense = extract_keyframes(path, KeyframeOptions(fit_postures=False), source=clip)
+    dense = extract_keyframes(path, KeyframeOptions(interpolation="spline", fit_postures=False), source=clip)
     np.testing.assert_array_equal(dense.q, path.q[dense.indices])
     assert motion.n_keyframes <= dense.n_keyframes
     # playback passes through every key posture
@@ -299,20 +303,24 @@ def test_reconstruction_within_bounds_on_real_clips(clip, paths):
     assert not motion.q.flags.writeable
 
 
+@pytest.mark.parametrize("interpolation", ("quintic", "spline"))
 @pytest.mark.parametrize("clip", CLIPS)
-def test_with_position_limits_the_error_is_the_timing_paths(clip, paths, robot):
+def test_with_position_limits_the_error_is_the_timing_paths(clip, interpolation, paths, robot):
     """With the robot's limits the playback is the timing stage's path (clipped postures, QuinticPath,
-    s from the first key: as time_segment builds it), and the bounds hold on it."""
+    s from the first key, the keys' tangents: as time_segment builds it), and the bounds hold on it."""
     from mscript.timing.pathtime import QuinticPath
 
     path = paths[clip]
     lo, hi = np.array(robot.lower, float), np.array(robot.upper, float)
     writeable = np.asarray(robot.lower).flags.writeable
-    motion = extract_keyframes(path, source=clip, position_limits=(robot.lower, robot.upper))
+    motion = extract_keyframes(path, KeyframeOptions(interpolation=interpolation), source=clip,
+                               position_limits=(robot.lower, robot.upper))
     assert np.asarray(robot.lower).flags.writeable == writeable          # the robot's own arrays untouched
     np.testing.assert_array_equal(motion.lower, lo)
+    assert (motion.velocities is None) == (interpolation == "spline")
     s = np.asarray(path.times, float) - path.times[0]
-    played = QuinticPath(motion.times - motion.times[0], np.clip(motion.q, lo, hi), lo, hi)(s)
+    played = QuinticPath(motion.times - motion.times[0], np.clip(motion.q, lo, hi), lo, hi,
+                         v=motion.velocities, a=motion.accelerations)(s)
     np.testing.assert_allclose(motion.reconstruct(s), played, atol=1e-12)
     d = np.degrees(played - path.q)
     assert np.abs(d).max() <= 8.0 + 1e-9
@@ -342,7 +350,7 @@ def test_timing_path_flattens_at_a_limit_where_the_spline_would_overshoot():
 def test_few_keys_are_left_removable(paths):
     """The batched pruning estimates removals locally; check exactly that it left little to remove."""
     path = paths["bandai2/dataset-2_wave-left-hand_normal_001.bvh"]
-    m = extract_keyframes(path, KeyframeOptions(fit_postures=False))
+    m = extract_keyframes(path, KeyframeOptions(interpolation="spline", fit_postures=False))
     t = np.asarray(path.times, float)
     moving = np.ptp(path.q, axis=0) > 0
     y = np.degrees(path.q[:, moving])
@@ -444,8 +452,9 @@ def test_fitted_postures_need_fewer_keys_and_keep_the_bounds_when_played(robot):
     the timing path, key postures within the limits and the demonstrated range."""
     path = retarget(read_demo(DEMOS / "bandai1/dataset-1_byebye_normal_001.bvh"), robot, cache=Cache.default())
     limits = (robot.lower, robot.upper)
-    dense = extract_keyframes(path, KeyframeOptions(fit_postures=False), position_limits=limits)
-    fitted = extract_keyframes(path, position_limits=limits)
+    dense = extract_keyframes(path, KeyframeOptions(interpolation="spline", fit_postures=False),
+                              position_limits=limits)
+    fitted = extract_keyframes(path, SPLINE, position_limits=limits)
     assert fitted.compression >= 8.0 > dense.compression
     err = fitted.error(path)
     assert err.worst_rms_deg <= 3.0 + 1e-9 and err.worst_max_deg <= 8.0 + 1e-9
@@ -478,6 +487,18 @@ def test_command_writes_json(tmp_path, monkeypatch):
     assert all(a["time"] < b["time"] for a, b in zip(keys, keys[1:]))
     assert doc["max_error_deg"] <= 8.0 and doc["rms_error_deg"] <= 3.0
     assert "key frames" in buf.getvalue() and not list(out.parent.glob("*.tmp"))
+    # the keys carry their tangents; the motion starts and ends at rest
+    assert doc["interpolation"] == "quintic"
+    assert all(len(k["dq"]) == len(k["ddq"]) == 29 for k in keys)
+    assert not any(keys[0]["dq"]) and not any(keys[-1]["dq"]) and any(any(k["dq"]) for k in keys)
+    # postures only: the spline, more keys, no tangents
+    spline = tmp_path / "spline.json"
+    args = parser.parse_args([str(REPO / "library" / "demos" / "wave.bvh"), "--robot", "g1",
+                              "--using", "left arm", "-o", str(spline), "--postures-only"])
+    assert command.run(args, stdout=io.StringIO()) == 0
+    other = json.loads(spline.read_text())
+    assert other["interpolation"] == "spline" and "dq" not in other["keyframes"][0]
+    assert len(other["keyframes"]) >= len(keys) and other["max_error_deg"] <= 8.0
 
 
 def test_command_errors(tmp_path):

@@ -14,7 +14,10 @@ from mscript.demos import read_demo
 from mscript.keyframes import extract_keyframes
 from mscript.keyframes import refine
 from mscript.keyframes.fit import fit_key_values
-from mscript.keyframes.motion import DEMONSTRATED_POSTURES, FIT_MARGIN, fit_bounds
+from mscript.keyframes.motion import DEMONSTRATED_POSTURES, FIT_MARGIN, KeyframeOptions, fit_bounds
+
+#: The fitted-posture spline extraction that the exact search belongs to (the default plays quintic keys).
+SPLINE = KeyframeOptions(interpolation="spline")
 from mscript.retarget import Cache, retarget
 
 DEMOS = Path(__file__).resolve().parents[2] / "shared" / "demos"
@@ -42,8 +45,8 @@ def _played_errors(motion, path):
 def test_exact_search_removes_keys_keeps_the_bounds_and_is_deterministic(clip, paths, robot, monkeypatch):
     path = paths[clip]
     limits = (robot.lower, robot.upper)
-    a = extract_keyframes(path, position_limits=limits)
-    b = extract_keyframes(path, position_limits=limits)
+    a = extract_keyframes(path, SPLINE, position_limits=limits)
+    b = extract_keyframes(path, SPLINE, position_limits=limits)
     np.testing.assert_array_equal(a.indices, b.indices)
     assert a.q.tobytes() == b.q.tobytes()
     rms, mx = _played_errors(a, path)
@@ -51,7 +54,7 @@ def test_exact_search_removes_keys_keeps_the_bounds_and_is_deterministic(clip, p
     # without the exact search (no budget): more keys, and the dense-posture preset is the same either way
     dense = extract_keyframes(path, DEMONSTRATED_POSTURES, position_limits=limits)
     monkeypatch.setattr(refine, "EXACT_BUDGET", 0)
-    without = extract_keyframes(path, position_limits=limits)
+    without = extract_keyframes(path, SPLINE, position_limits=limits)
     dense0 = extract_keyframes(path, DEMONSTRATED_POSTURES, position_limits=limits)
     assert a.n_keyframes < without.n_keyframes
     np.testing.assert_array_equal(dense.indices, dense0.indices)

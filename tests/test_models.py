@@ -326,14 +326,14 @@ def test_verbatim_limit_dropped_where_the_graph_does_not_allow_it() -> None:
 @pytest.fixture(scope="module")
 def punch_keys(shared_demos):
     from mscript.demos import read_demo
-    from mscript.keyframes.motion import extract_keyframes
+    from mscript.keyframes.motion import KeyframeOptions, extract_keyframes
     from mscript.retarget import Cache, retarget
     from mscript.robots import load_robot
 
     robot = load_robot("g1")
     path = retarget(read_demo(shared_demos / "bandai1" / "dataset-1_punch_normal_001.bvh"), robot,
                     cache=Cache.default())
-    return extract_keyframes(path), robot
+    return extract_keyframes(path, KeyframeOptions(interpolation="spline")), robot
 
 
 def test_verbatim_and_range_on_a_real_clip(punch_keys) -> None:
@@ -620,7 +620,7 @@ def test_generated_dance_keeps_balance_and_validates(shared_demos) -> None:
     from mscript.compose import Piece
     from mscript.compose.timed import time_pieces
     from mscript.demos import read_demo
-    from mscript.keyframes.motion import extract_keyframes
+    from mscript.keyframes.motion import KeyframeOptions, extract_keyframes
     from mscript.models.safety import Clearance
     from mscript.retarget import Cache, retarget
     from mscript.robots import load_robot
@@ -629,7 +629,8 @@ def test_generated_dance_keeps_balance_and_validates(shared_demos) -> None:
     robot = load_robot("g1")
     path = retarget(read_demo(shared_demos / "bandai1" / "dataset-1_dance-short_normal_001.bvh"), robot,
                     cache=Cache.default())
-    m = learn([extract_keyframes(path)], lower=robot.lower, upper=robot.upper)
+    m = learn([extract_keyframes(path, KeyframeOptions(interpolation="spline"))], lower=robot.lower,
+              upper=robot.upper)
     cl = Clearance.for_model(robot, m)
     assert 0 < cl.margins["key"][-1] <= 0.01
     g = generate_motion(m, 20.0, 3, clearance=cl, initial=robot.standing_q)
@@ -816,7 +817,7 @@ def test_a_cluster_no_repair_makes_clear_is_excluded_and_the_walk_goes_on(shared
     mean forces that path: no key posture of the motion is one of those, it still reaches its duration, its spline
     keeps the path margins on a full check, and the same seed gives the same motion."""
     from mscript.demos import read_demo
-    from mscript.keyframes.motion import extract_keyframes
+    from mscript.keyframes.motion import KeyframeOptions, extract_keyframes
     from mscript.models.safety import Clearance
     from mscript.retarget import Cache, retarget
     from mscript.robots import load_robot
@@ -824,7 +825,8 @@ def test_a_cluster_no_repair_makes_clear_is_excluded_and_the_walk_goes_on(shared
     robot = load_robot("g1")
     path = retarget(read_demo(shared_demos / "bandai1" / "dataset-1_dance-short_normal_001.bvh"), robot,
                     cache=Cache.default())
-    m = learn([extract_keyframes(path)], lower=robot.lower, upper=robot.upper)
+    m = learn([extract_keyframes(path, KeyframeOptions(interpolation="spline"))], lower=robot.lower,
+              upper=robot.upper)
     means = np.asarray(m.means, float)
     act = np.asarray(m.active, bool)
     standing = int(np.argmin(((np.asarray(robot.standing_q)[act] - means[:, act]) ** 2).sum(axis=1)))

@@ -116,10 +116,11 @@ def test_demo_motion_has_key_frames_and_playback():
     assert set(m.limb_joints()) == {"left_arm", "right_arm"}
     assert m.q.shape == m.reconstruction.shape == (m.n_frames, len(m.joint_names))
     assert m.worst_rms_deg <= 3.0 + 1e-9 and m.worst_max_deg <= 8.0 + 1e-9      # the key-frame bounds
-    # the key postures are fitted (within the bounds of the dense ones), and the playback passes through them
+    # the key postures are the demonstrated ones (the key frames carry their tangents), and the playback
+    # passes through them
     k = m.key_index
-    assert np.all(np.abs(m.reconstruction[k] - m.q[k]) <= np.radians(8.0) + 1e-9)
-    assert not np.allclose(m.reconstruction[k], m.q[k], atol=1e-6)
+    np.testing.assert_allclose(m.reconstruction[k], m.q[k], atol=1e-9)
+    assert 0 < len(k) <= m.n_frames / 8
     assert len(m.segments) == 1 and m.segments[0].end == m.n_frames
 
 

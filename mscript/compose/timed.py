@@ -2,11 +2,12 @@
 
 As the paper's pipeline has it, a motion is timed through its key frames
 (paper 4.1; ``mscript.keyframes``), not through every demonstrated frame:
-the key postures reproduce the dense motion within the key-frame
-tolerances (3 degrees RMS, 8 degrees worst case on every joint) and the
-spline through them is far smoother, so the robot keeps the demonstrated
-tempo where a path through noisy 30 Hz frames would need more jerk than
-its limits allow.
+the key frames (demonstrated postures with their velocities and
+accelerations, :mod:`mscript.keyframes.tangent`) reproduce the dense motion
+within the key-frame tolerances (3 degrees RMS, 8 degrees worst case on
+every joint) and the quintic curve through them is far smoother, so the
+robot keeps the demonstrated tempo where a path through noisy 30 Hz frames
+would need more jerk than its limits allow.
 
 Between consecutive pieces, and from the standing posture to the first,
 the robot moves from where one ends to where the next starts with a
@@ -43,16 +44,21 @@ def hold_segment(q: np.ndarray, seconds: float, joint_names, label: str, span):
                    v_start=zero, a_start=zero, demonstrated=float(seconds))
 
 
-def _keyframes(piece: Piece, robot) -> tuple[np.ndarray, np.ndarray]:
-    """The key times and postures a piece is timed through."""
+def _keyframes(piece: Piece, robot):
+    """The key times, postures, velocities and accelerations a piece is timed through: ``(times (k,),
+    q (k, n), dq, ddq)``, with ``dq``/``ddq`` ``(k, n)`` (rad/s, rad/s^2 of demonstrated time) for key
+    frames that carry their tangents (a demonstrated piece), None for postures alone (a generated
+    one, or a piece of fewer than 4 frames: the spline through them)."""
     if piece.keyframes or len(piece.times) < 4:
-        return piece.times, piece.q
+        return piece.times, piece.q, None, None
     from mscript.compose import _PathView
     from mscript.keyframes.motion import extract_keyframes
 
     view = _PathView(robot.name, piece.times - piece.times[0], piece.q, tuple(robot.joint_names), ())
     kf = extract_keyframes(view, source=piece.label, position_limits=(robot.lower, robot.upper))
-    return np.asarray(kf.times, float) + float(piece.times[0]), np.asarray(kf.q, float)
+    return (np.asarray(kf.times, float) + float(piece.times[0]), np.asarray(kf.q, float),
+            None if kf.velocities is None else np.asarray(kf.velocities, float),
+            None if kf.accelerations is None else np.asarray(kf.accelerations, float))
 
 
 #: Rate (Hz) at which a planned transition is checked for self-collision.
@@ -167,8 +173,9 @@ def time_pieces(pieces: list[Piece], robot, *, rate: float = 100.0, velocity_sca
         if piece.hold:
             segments.append(hold_segment(start, piece.duration, names, piece.label, piece.span))
         else:
-            times, q = _keyframes(piece, robot)
-            seg = time_segment(q, times, limits, fastest=fastest, label=piece.label, span=piece.span)
+            times, q, dq, ddq = _keyframes(piece, robot)
+            seg = time_segment(q, times, limits, fastest=fastest, label=piece.label, span=piece.span,
+                               dq=dq, ddq=ddq)
             if piece.target is not None:
                 seg, q = _to_length(seg, times, q, piece, limits, fastest, time_segment)
             warnings.extend(seg.warnings)

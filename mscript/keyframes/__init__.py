@@ -2,6 +2,10 @@
 
 ``JointPath --extract_keyframes--> KeyframeMotion --reconstruct(times)--> (m, n_joints)``
 
+A key frame is the demonstrated posture at a frame with its velocity and acceleration
+(``interpolation="quintic"``, the default: :mod:`mscript.keyframes.tangent`); ``"spline"`` keys are
+postures alone (the stochastic model's sources).
+
 Pass ``position_limits=(robot.lower, robot.upper)`` so that the playback the
 error is measured on is the timing stage's path (flattened at the limits).
 
@@ -17,10 +21,11 @@ error is measured on is the timing stage's path (flattened at the limits).
 
 from mscript.keyframes.art import FuzzyART, fuzzy_art
 from mscript.keyframes.motion import (INTERPOLATIONS, KeyframeMotion, KeyframeOptions, ReconstructionError,
-                                      candidates, extract_keyframes, interpolate, refine_keys, select_keyframes,
-                                      timing_path)
+                                      candidates, extract_keyframes, frame_tangents, interpolate, refine_keys,
+                                      select_keyframes, timing_path)
 from mscript.keyframes.simplify import as_curve, douglas_peucker, lowe, lowe_columns, max_deviation
 
 __all__ = ["KeyframeMotion", "KeyframeOptions", "ReconstructionError", "extract_keyframes", "candidates",
-           "select_keyframes", "refine_keys", "interpolate", "timing_path", "INTERPOLATIONS", "lowe", "lowe_columns",
+           "select_keyframes", "refine_keys", "interpolate", "timing_path", "frame_tangents", "INTERPOLATIONS",
+           "lowe", "lowe_columns",
            "douglas_peucker", "as_curve", "max_deviation", "fuzzy_art", "FuzzyART"]

@@ -1,14 +1,19 @@
-"""``mscript keyframes DEMO --robot NAME [--using LIMBS] -o OUT.json [--no-cache]``.
+"""``mscript keyframes DEMO --robot NAME [--using LIMBS] -o OUT.json [--no-cache] [--postures-only]``.
 
 Retargets the demo (cached), extracts key frames and writes JSON::
 
     {"robot": "g1", "source": "...", "joint_names": [...], "limbs": [...],
-     "interpolation": "spline",
-     "keyframes": [{"index": 0, "time": 0.0, "q": [...]}, ...],
+     "interpolation": "quintic",
+     "keyframes": [{"index": 0, "time": 0.0, "q": [...], "dq": [...], "ddq": [...]}, ...],
      "frames": 187, "rms_error_deg": 1.2, "max_error_deg": 6.5}
 
 ``index`` is the frame in the dense retargeted motion, ``time`` seconds
-from 0, ``q`` radians in ``joint_names`` order. The errors are the worst
+from 0, ``q`` radians in ``joint_names`` order, ``dq`` and ``ddq`` the
+velocity (rad/s) and acceleration (rad/s^2) the key carries: each interval
+is played as the quintic curve that matches both keys' ``q``, ``dq`` and
+``ddq`` (:mod:`mscript.keyframes.tangent`). ``--postures-only`` writes
+postures alone (``"interpolation": "spline"``, no ``dq``/``ddq``), played as
+a C2 cubic spline through them; that needs more keys. The errors are the worst
 joint's RMS and the largest error of any joint, degrees, of playback from
 the key frames (the timing stage's path through them, inside the robot's
 position limits) against the dense motion. The file is written atomically.
@@ -38,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-cache", action="store_true", help="recompute the retargeting even when cached")
     parser.add_argument("--paper", action="store_true",
                         help="Lowe + Fuzzy ART only, without the error-bounded refinement")
+    parser.add_argument("--postures-only", action="store_true",
+                        help="key frames without velocities and accelerations, played as a cubic spline "
+                             "through the postures (more keys)")
 
 
 def to_json(motion, error) -> dict:
@@ -48,12 +56,19 @@ def to_json(motion, error) -> dict:
         "joint_names": list(motion.joint_names),
         "limbs": list(motion.limbs),
         "interpolation": motion.interpolation,
-        "keyframes": [{"index": int(i), "time": float(t), "q": [float(v) for v in q]}
-                      for i, t, q in zip(motion.indices, motion.times, motion.q)],
+        "keyframes": [_key(motion, k) for k in range(motion.n_keyframes)],
         "frames": int(motion.frames),
         "rms_error_deg": round(error.worst_rms_deg, 6),
         "max_error_deg": round(error.worst_max_deg, 6),
     }
+
+
+def _key(motion, k: int) -> dict:
+    key = {"index": int(motion.indices[k]), "time": float(motion.times[k]), "q": [float(v) for v in motion.q[k]]}
+    if motion.velocities is not None:
+        key["dq"] = [float(v) for v in motion.velocities[k]]
+        key["ddq"] = [float(v) for v in motion.accelerations[k]]
+    return key
 
 
 def write_json(doc: dict, out: Path) -> None:
@@ -76,7 +91,8 @@ def run(args: argparse.Namespace, stdout: TextIO | None = None) -> int:
     demo = read_demo(args.demo)
     cache = None if getattr(args, "no_cache", False) else Cache.default()
     path = retarget(demo, robot, limbs, cache=cache)
-    options = KeyframeOptions(refine=not getattr(args, "paper", False))
+    options = KeyframeOptions(refine=not getattr(args, "paper", False),
+                              interpolation="spline" if getattr(args, "postures_only", False) else "quintic")
     motion = extract_keyframes(path, options, source=str(args.demo),
                                position_limits=(robot.lower, robot.upper))
     error = motion.error(path)

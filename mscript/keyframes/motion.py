@@ -56,10 +56,11 @@ from mscript.keyframes.refine import refine_fitted, refine_spline_keys
 from mscript.keyframes.simplify import as_curve, douglas_peucker, lowe_columns
 
 #: Playback interpolants: name -> what the docs call it.
-INTERPOLATIONS = {"spline": "clamped C2 cubic spline", "pchip": "shape-preserving cubic (PCHIP)"}
+INTERPOLATIONS = {"quintic": "quintic Hermite through key postures, velocities and accelerations",
+                  "spline": "clamped C2 cubic spline", "pchip": "shape-preserving cubic (PCHIP)"}
 
 __all__ = ["INTERPOLATIONS", "refine_keys", "interpolate", "timing_path", "KeyframeOptions", "KeyframeMotion",
-           "DEMONSTRATED_POSTURES",
+           "DEMONSTRATED_POSTURES", "frame_tangents",
            "ReconstructionError", "candidates", "extract_keyframes", "select_keyframes"]
 
 
@@ -81,19 +82,22 @@ class KeyframeOptions:
         alpha: Fuzzy ART choice parameter.
         beta: Fuzzy ART learning rate (1 = fast learning).
         method: ``"lowe"`` or ``"dp"`` (Douglas-Peucker at tolerance ``floor``, for comparison).
-        interpolation: how key postures are played back: ``"spline"`` (a C2
-            cubic spline, zero velocity at both ends: the curve the timing
-            stage fits through postures, flattened at the position limits
-            when :func:`extract_keyframes` is given them) or ``"pchip"``
-            (shape-preserving cubic, no overshoot; the timing stage does not
-            play it).
+        interpolation: how key frames are played back: ``"quintic"`` (the
+            default: each key carries the demonstrated posture, velocity and
+            acceleration, and each interval is the quintic Hermite curve
+            through its two keys' data, :mod:`mscript.keyframes.tangent`),
+            ``"spline"`` (postures only: a C2 cubic spline, zero velocity at
+            both ends), both played by the timing stage as they are here,
+            flattened at the position limits when :func:`extract_keyframes`
+            is given them; or ``"pchip"`` (shape-preserving cubic, no
+            overshoot; the timing stage does not play it).
         refine: after clustering, make the playback error bounded: insert
             keys where any joint is over ``rms_tolerance`` (RMS) or
             ``max_tolerance`` (any frame), then remove keys, and merge pairs
             of keys into one, while both bounds hold (see
             :mod:`mscript.keyframes.refine`).
         rms_tolerance, max_tolerance: deg, the bounds ``refine`` keeps.
-        fit_postures: with ``refine`` and ``"spline"``: the key postures are
+        fit_postures: with ``refine`` and ``"spline"`` only: the key postures are
             fitted values, not the dense postures at the key frames, and keys
             are removed while fitted values keep both bounds (stage 5 of
             :mod:`mscript.keyframes.refine`; :mod:`mscript.keyframes.fit`).
@@ -108,7 +112,7 @@ class KeyframeOptions:
     alpha: float = 1e-3
     beta: float = 1.0
     method: str = "lowe"
-    interpolation: str = "spline"
+    interpolation: str = "quintic"
     refine: bool = True
     rms_tolerance: float = 3.0
     max_tolerance: float = 8.0
@@ -132,9 +136,10 @@ class KeyframeOptions:
 
 
 #: The options of a stochastic model's sources (mscript.compose, ``mscript graph``): the
-#: demonstrated postures at the key frames, not fitted ones: the model clusters and recombines
-#: postures the demonstrator took (paper 5.2; docs/keyframes.md 3b).
-DEMONSTRATED_POSTURES = KeyframeOptions(fit_postures=False)
+#: demonstrated postures at the key frames, not fitted ones, and postures only (the spline): the
+#: model clusters and recombines postures the demonstrator took (paper 5.2; docs/keyframes.md 3b),
+#: and plays new sequences of them, which have no demonstrated tangents.
+DEMONSTRATED_POSTURES = KeyframeOptions(interpolation="spline", fit_postures=False)
 
 
 @dataclass(frozen=True)
@@ -179,7 +184,10 @@ class KeyframeMotion:
         interpolation: how :meth:`reconstruct` plays the keys back
             (a key of :data:`INTERPOLATIONS`).
         lower, upper: ``(n_joints,)`` rad, the position limits the timing
-            stage keeps the path inside, or ``None`` (then the plain spline).
+            stage keeps the path inside, or ``None`` (then the plain curve).
+        velocities, accelerations: ``(k, n_joints)`` rad/s and rad/s^2 at
+            the key frames, for ``"quintic"`` (required there, None
+            otherwise): the tangents the keys carry.
     """
 
     times: np.ndarray
@@ -193,12 +201,25 @@ class KeyframeMotion:
     interpolation: str = "spline"
     lower: np.ndarray | None = None
     upper: np.ndarray | None = None
+    velocities: np.ndarray | None = None
+    accelerations: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         t, q = np.asarray(self.times), np.asarray(self.q)
         if t.ndim != 1 or q.shape != (len(t), len(self.joint_names)) or len(t) == 0:
             raise MscriptError(f"key frames need times (k,) and postures (k, {len(self.joint_names)}), "
                                f"got {t.shape} and {q.shape}")
+        if self.interpolation not in INTERPOLATIONS:
+            raise MscriptError(f"unknown interpolation '{self.interpolation}' "
+                               f"(expected one of: {', '.join(INTERPOLATIONS)})")
+        quintic = self.interpolation == "quintic"
+        for name in ("velocities", "accelerations"):
+            arr = getattr(self, name)
+            if quintic and (arr is None or np.shape(arr) != q.shape or not np.all(np.isfinite(arr))):
+                raise MscriptError(f"quintic key frames need {name} ({len(t)}, {len(self.joint_names)}), "
+                                   f"finite, got {None if arr is None else np.shape(arr)}")
+            if not quintic and arr is not None:
+                raise MscriptError(f"only quintic key frames carry {name}")
         if np.any(np.diff(t) <= 0):
             raise MscriptError("key-frame times must be strictly increasing")
         if (self.lower is None) != (self.upper is None) or (self.lower is not None and not (
@@ -222,12 +243,15 @@ class KeyframeMotion:
     def reconstruct(self, times: np.ndarray) -> np.ndarray:
         """``(m, n_joints)`` postures (rad) at ``(m,)`` times (s), interpolated through the key postures.
 
-        The interpolant is :attr:`interpolation`; for ``"spline"`` with
-        :attr:`lower` and :attr:`upper` set, the timing stage's path through
-        the postures (clipped to the limits, flattened where the spline would
-        leave them: :func:`timing_path`). Times outside the key times hold the
-        first or last posture.
+        The interpolant is :attr:`interpolation`; for ``"quintic"``, and for
+        ``"spline"`` with :attr:`lower` and :attr:`upper` set, the timing
+        stage's path through the key frames (clipped to the limits, flattened
+        where the curve would leave them: :func:`timing_path`). Times outside
+        the key times hold the first or last posture.
         """
+        if self.interpolation == "quintic":
+            return timing_path(self.times, self.q, times, self.lower, self.upper, self.velocities,
+                               self.accelerations)
         if self.interpolation == "spline" and self.lower is not None:
             return timing_path(self.times, self.q, times, self.lower, self.upper)
         return interpolate(self.times, self.q, times, self.interpolation)
@@ -258,6 +282,8 @@ def interpolate(key_times: np.ndarray, key_q: np.ndarray, times: np.ndarray, kin
     t = np.clip(np.asarray(times, dtype=float), key_times[0], key_times[-1])
     if len(key_times) == 1:
         return np.tile(key_q[0], (len(t), 1))
+    if kind == "quintic":
+        raise MscriptError("quintic key frames need their velocities: use KeyframeMotion.reconstruct or timing_path")
     if kind == "pchip" and len(key_times) > 2:
         from scipy.interpolate import PchipInterpolator
 
@@ -267,26 +293,31 @@ def interpolate(key_times: np.ndarray, key_q: np.ndarray, times: np.ndarray, kin
     return _clamped_cubic(key_times, key_q, t)
 
 
-def timing_path(key_times: np.ndarray, key_q: np.ndarray, times: np.ndarray, lower: np.ndarray,
-                upper: np.ndarray) -> np.ndarray:
+def timing_path(key_times: np.ndarray, key_q: np.ndarray, times: np.ndarray, lower: np.ndarray | None,
+                upper: np.ndarray | None, velocities: np.ndarray | None = None,
+                accelerations: np.ndarray | None = None) -> np.ndarray:
     """``(m, n)`` rad: the path :func:`mscript.timing.time_segment` plays through ``(k, n)`` key postures at
     ``(k,)`` key times, at ``(m,)`` times (held outside the keys).
 
     The same construction: postures clipped to ``[lower, upper]`` ``(n,)``
-    rad, then :class:`~mscript.timing.pathtime.QuinticPath` on ``s = time -
-    first key time``: the clamped C2 spline, with the knots around any
-    interval that would leave the limits flattened (zero slope and
-    curvature). Where no joint comes near a limit this is the plain spline.
+    rad (None: no limits), then :class:`~mscript.timing.pathtime.QuinticPath`
+    on ``s = time - first key time``: the clamped C2 spline, or with key
+    ``velocities`` (and ``accelerations``) ``(k, n)`` rad/s (rad/s^2) the
+    quintic Hermite curve through them, with the knots around any interval
+    that would leave the limits flattened (zero slope and curvature). Where
+    no joint comes near a limit this is the plain curve.
     """
     from mscript.timing.pathtime import QuinticPath
 
     key_times = np.asarray(key_times, dtype=float)
-    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
-    q = np.clip(np.asarray(key_q, dtype=float), lower, upper)
+    q = np.asarray(key_q, dtype=float)
+    if lower is not None:
+        lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+        q = np.clip(q, lower, upper)
     s = np.clip(np.asarray(times, dtype=float), key_times[0], key_times[-1]) - key_times[0]
     if len(key_times) == 1:
         return np.tile(q[0], (len(s), 1))
-    return QuinticPath(key_times - key_times[0], q, lower, upper)(s)
+    return QuinticPath(key_times - key_times[0], q, lower, upper, v=velocities, a=accelerations)(s)
 
 
 #: deg: the fit aims this far inside the max bound (the penalty leaves constraints a little broken).
@@ -557,6 +588,8 @@ def extract_keyframes(path, options: KeyframeOptions | None = None, *, source: s
     cands, _ = candidates(path, options)
     fitted = None
     keys = select_keyframes(cands, n, options.vigilance_for(path.duration), options.alpha, options.beta)
+    if options.interpolation == "quintic":
+        return _extract_quintic(path, options, keys, source, lower, upper)
     if options.refine and n > 2:
         moving = np.flatnonzero(np.ptp(q_all, axis=0) > 0)
         t = np.asarray(path.times, dtype=float)
@@ -590,3 +623,77 @@ def extract_keyframes(path, options: KeyframeOptions | None = None, *, source: s
     return KeyframeMotion(times=times, q=q, joint_names=tuple(path.joint_names), limbs=tuple(path.limbs),
                           source=source, robot=path.robot, indices=keys, frames=n,
                           interpolation=options.interpolation, lower=lower, upper=upper)
+
+
+def _quintic_timing_playback(t: np.ndarray, q: np.ndarray, v: np.ndarray, a: np.ndarray, lower: np.ndarray,
+                             upper: np.ndarray):
+    """``playback(keys) -> (n, j)`` degrees at every frame: the timing stage's path through the key data
+    ``q, v, a`` ``(n, j)`` (rad, rad/s, rad/s^2) of frames ``keys`` (:func:`timing_path`). A joint whose
+    plain quintic stays :data:`NEAR_LIMIT` inside its limits at every frame is the plain quintic; only
+    the others are built as :class:`~mscript.timing.pathtime.QuinticPath` (which flattens them)."""
+    from mscript.keyframes.tangent import quintic_playback
+    from mscript.timing.pathtime import QuinticPath
+
+    qc = np.clip(q, lower, upper)
+
+    def playback(keys: np.ndarray) -> np.ndarray:
+        out = quintic_playback(t, qc, v, a, keys)
+        near = np.any((out > upper - NEAR_LIMIT) | (out < lower + NEAR_LIMIT), axis=0)
+        if near.any() and len(keys) > 1:
+            tk = t[keys]
+            out[:, near] = QuinticPath(tk - tk[0], qc[keys][:, near], lower[near], upper[near],
+                                       v=v[keys][:, near], a=a[keys][:, near])(t - tk[0])
+        return np.degrees(out)
+
+    return playback
+
+
+def frame_tangents(path, position_limits: tuple[np.ndarray, np.ndarray] | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The velocity and acceleration a key frame at each frame of ``path`` carries: ``(v, a)``, each
+    ``(n, n_joints)``, rad/s and rad/s^2. The dense motion's own
+    (:func:`~mscript.keyframes.tangent.frame_derivatives`), zero velocity at the first and last frame
+    (the motion starts and ends at rest), and with ``position_limits`` ``(lower, upper)`` ``(n_joints,)``
+    rad, at a frame on a limit zero velocity and the acceleration away from it, as the timing stage
+    plays a key there (:func:`~mscript.keyframes.tangent.limit_key_data`)."""
+    from mscript.keyframes.tangent import frame_derivatives, limit_key_data
+
+    q = np.asarray(path.q, dtype=float)
+    v, a = frame_derivatives(np.asarray(path.times, dtype=float), q)
+    if len(v):
+        v[[0, -1]] = 0.0
+    if position_limits is not None and len(v):
+        lower, upper = (np.asarray(x, dtype=float) for x in position_limits)
+        limit_key_data(np.clip(q, lower, upper), v, a, lower, upper)
+    return v, a
+
+
+def _extract_quintic(path, options: KeyframeOptions, keys: np.ndarray, source: str,
+                     lower: np.ndarray | None, upper: np.ndarray | None) -> KeyframeMotion:
+    """:func:`extract_keyframes` for ``"quintic"`` key frames (:mod:`mscript.keyframes.tangent`): the
+    paper's key frames ``keys``, refined (``options.refine``) so that the playback, which is the timing
+    stage's path through the keys' postures, velocities and accelerations, keeps both bounds."""
+    from mscript.keyframes.tangent import refine_quintic_keys
+
+    n = path.n_frames
+    t = np.asarray(path.times, dtype=float)
+    q_all = np.asarray(path.q, dtype=float)
+    v, a = frame_tangents(path, None if lower is None else (lower, upper))
+    if options.refine and n > 2:
+        moving = np.flatnonzero(np.ptp(q_all, axis=0) > 0)
+        playback = limits_deg = None
+        if lower is not None and len(moving):
+            playback = _quintic_timing_playback(t, q_all[:, moving], v[:, moving], a[:, moving],
+                                                lower[moving], upper[moving])
+            limits_deg = (np.degrees(lower[moving]), np.degrees(upper[moving]))
+        keys = refine_quintic_keys(t, np.degrees(q_all[:, moving]), np.degrees(v[:, moving]),
+                                   np.degrees(a[:, moving]), keys, options.rms_tolerance,
+                                   options.max_tolerance, playback, limits_deg)
+    keys = np.asarray(keys, dtype=np.int64)
+    times = t[keys] - float(t[0])
+    q, vk, ak = (np.array(x[keys], dtype=float) for x in (q_all, v, a))
+    for arr in (times, q, keys, vk, ak) + ((lower, upper) if lower is not None else ()):
+        arr.setflags(write=False)
+    return KeyframeMotion(times=times, q=q, joint_names=tuple(path.joint_names), limbs=tuple(path.limbs),
+                          source=source, robot=path.robot, indices=keys, frames=n,
+                          interpolation="quintic", lower=lower, upper=upper, velocities=vk, accelerations=ak)

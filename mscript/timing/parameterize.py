@@ -299,12 +299,15 @@ def _grid(s_knots: np.ndarray, max_step: float, end_refinement: int) -> np.ndarr
 
 
 
-def _Path(s: np.ndarray, q: np.ndarray, limits: Limits | None = None) -> QuinticPath:
+def _Path(s: np.ndarray, q: np.ndarray, limits: Limits | None = None, dq: np.ndarray | None = None,
+          ddq: np.ndarray | None = None) -> QuinticPath:
     """The path through postures ``q`` at demonstrated times ``s``: the clamped C2
-    cubic spline, kept inside ``limits`` when given (see :class:`QuinticPath`)."""
+    cubic spline, or with knot velocities ``dq`` (and accelerations ``ddq``) the
+    quintic Hermite curve through them, kept inside ``limits`` when given (see
+    :class:`QuinticPath`)."""
     if limits is None:
-        return QuinticPath(s, q)
-    return QuinticPath(s, q, limits.q_min, limits.q_max)
+        return QuinticPath(s, q, v=dq, a=ddq)
+    return QuinticPath(s, q, limits.q_min, limits.q_max, v=dq, a=ddq)
 
 
 def _tempo_constraint(sd_max: float):
@@ -375,13 +378,15 @@ class _PathReference:
         return self.timer.timing.time_of(s)
 
 
-def uniform_scaling_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_GRID_STEP) -> float:
+def uniform_scaling_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_GRID_STEP,
+                             dq=None, ddq=None) -> float:
     """Duration (s) of the same path played with one global time scale, the
     largest one the slowest joint allows: ``c = min(v/|q'|, sqrt(a/|q''|))`` over
-    the path (the baseline that :func:`time_segment` with ``fastest=True`` beats)."""
+    the path (the baseline that :func:`time_segment` with ``fastest=True`` beats).
+    ``dq``, ``ddq``: knot tangents, as :func:`time_segment`'s."""
     q = np.asarray(q, dtype=np.float64)
     s = np.asarray(t_demo, dtype=np.float64) - float(t_demo[0])
-    path = _Path(s, q, limits)
+    path = _Path(s, q, limits, dq, ddq)
     grid = _grid(s, max_step / 4, 0)
     d1 = np.abs(path(grid, 1))
     d2 = np.abs(path(grid, 2))
@@ -400,7 +405,7 @@ def _subdivide(grid: np.ndarray, k: int) -> np.ndarray:
 
 def toppra_optimal_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_GRID_STEP,
                             automatic_grid: bool = False, solver: str = "toppra",
-                            refined: bool = False, subdivide: int = 1) -> float:
+                            refined: bool = False, subdivide: int = 1, dq=None, ddq=None) -> float:
     """The time-optimal duration (s) for the same path (the one
     :func:`time_segment` plays: the spline kept inside the position limits)
     under the hard velocity and acceleration limits (no margin, no jerk
@@ -418,13 +423,17 @@ def toppra_optimal_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_
     of ``k = 64``: the continuous optimum, for all practical purposes.
     ``automatic_grid`` returns the constant-``d2s/dt2`` duration of toppra's
     profile on the grid toppra proposes (its spline parametrizer's duration
-    is unreliable: 64x on one demo)."""
+    is unreliable: 64x on one demo). ``dq``, ``ddq``: knot tangents, as
+    :func:`time_segment`'s."""
     q = np.asarray(q, dtype=np.float64)
     s = np.asarray(t_demo, dtype=np.float64) - float(t_demo[0])
-    path = _Path(s, q, limits)
+    path = _Path(s, q, limits, dq, ddq)
     grid = _grid(s, max_step, END_REFINEMENT)
     if refined:
-        cols = np.flatnonzero(np.ptp(q, axis=0) > 0)
+        moves = np.ptp(q, axis=0) > 0
+        if dq is not None:
+            moves |= np.any(np.asarray(dq) != 0, axis=0)
+        cols = np.flatnonzero(moves)
         cols = cols if len(cols) else np.arange(1)
         grid = refine_grid(path, grid, cols, limits.v_max[cols] * VELOCITY_SHARE,
                            limits.a_max[cols] * ACCELERATION_SHARE, FASTEST_TEMPO_CAP)
@@ -461,7 +470,7 @@ def toppra_optimal_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_
 
 
 def jerk_bound_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_GRID_STEP,
-                        subdivide: int = 1) -> float:
+                        subdivide: int = 1, dq=None, ddq=None) -> float:
     """What the jerk limit alone forces on this path (s): the time-optimal
     duration under the hard velocity and acceleration limits plus ``ds/dt <=
     (j_max / |q3|)^(1/3)`` at every grid point, i.e. the path's own jerk
@@ -470,10 +479,10 @@ def jerk_bound_duration(q, t_demo, limits: Limits, *, max_step: float = MAX_GRID
     (the terms can cancel), but a jerk-limited timing that stays on the path
     cannot be much shorter. ``subdivide`` as in :func:`toppra_optimal_duration`
     (``subdivide=32``: against the converged optimum, 1.01-1.04x on the
-    bundled demos on g1)."""
+    bundled demos on g1). ``dq``, ``ddq``: knot tangents, as :func:`time_segment`'s."""
     q = np.asarray(q, dtype=np.float64)
     s = np.asarray(t_demo, dtype=np.float64) - float(t_demo[0])
-    path = _Path(s, q, limits)
+    path = _Path(s, q, limits, dq, ddq)
     grid = _subdivide(_grid(s, max_step, END_REFINEMENT), int(subdivide))
     n1 = len(grid)
     d1, d2 = path.derivatives(grid, (1, 2))
@@ -504,7 +513,8 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
                  label: str = "", span: Span | None = None,
                  parts: Sequence[SourceInterval] = (), max_step: float = MAX_GRID_STEP,
                  window: float | None = None, check_rate: float = CHECK_RATE,
-                 refine: bool | None = None) -> Segment:
+                 refine: bool | None = None, dq: np.ndarray | None = None,
+                 ddq: np.ndarray | None = None) -> Segment:
     """Time a path through postures, at the demonstrated tempo where the robot can.
 
     Args:
@@ -529,6 +539,11 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
             :func:`mscript.timing.check_limits` does, plus their exact jerk);
             :func:`mscript.timing.sample` at this rate reuses the check, at
             another rate it checks again.
+        dq, ddq: ``(n_points, n_joints)`` velocities (rad/s) and accelerations
+            (rad/s^2) of the path at the postures, in demonstrated time (key
+            frames that carry their tangents, :mod:`mscript.keyframes.tangent`):
+            the path is then the quintic Hermite curve through them; by
+            default the clamped C2 cubic spline through the postures.
         refine: split the grid where the reachability pass would miss
             acceleration between grid points
             (:func:`mscript.timing.pathtime.refine_grid`): fewer and smaller
@@ -548,13 +563,30 @@ def time_segment(q, t_demo, limits: Limits, *, speed: float = 1.0, fastest: bool
         raise MscriptError(f"cannot time {what}: speed must be more than 0, got {speed!r}", span)
     q, t = _check_postures(q, t_demo, limits, label, span)
     q = np.clip(q, limits.q_min, limits.q_max)  # within POSITION_TOLERANCE already
+    if ddq is not None and dq is None:
+        raise MscriptError(f"cannot time {what}: knot accelerations need knot velocities", span)
+    tangents = []
+    for name, arr in (("velocities", dq), ("accelerations", ddq)):
+        if arr is None:
+            tangents.append(None)
+            continue
+        arr = np.asarray(arr, dtype=float)
+        if arr.shape != q.shape or not np.all(np.isfinite(arr)):
+            raise MscriptError(f"cannot time {what}: knot {name} need shape {q.shape} and finite values, "
+                               f"got {arr.shape}", span)
+        tangents.append(arr)
+    dq, ddq = tangents
     s_knots = t - t[0]
-    path = _Path(s_knots, q, limits)
+    path = _Path(s_knots, q, limits, dq, ddq)
     grid = _grid(s_knots, max_step, END_REFINEMENT)
     w = smoothing_window(limits) if window is None else float(window)
     sd_cap = speed * (FASTEST_TEMPO_CAP if fastest else 1.0)
     # joints that do not move along the path bind no limit: left out of the timing
-    cols = np.flatnonzero(np.ptp(q, axis=0) > 0)
+    moves = np.ptp(q, axis=0) > 0
+    for arr in (dq, ddq):
+        if arr is not None:
+            moves |= np.any(arr != 0, axis=0)
+    cols = np.flatnonzero(moves)
     if len(cols) == 0:
         cols = np.arange(1)
     try:

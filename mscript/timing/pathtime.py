@@ -145,6 +145,13 @@ class QuinticPath:
     """``q(s)`` through postures ``q`` ``(N+1, n)`` at parameters ``s`` (seconds
     of demonstrated time), inside ``[lo, hi]`` when given.
 
+    The knot velocities ``v`` and accelerations ``a`` ``(N+1, n)`` (rad/s and
+    rad/s^2 of demonstrated time) are the clamped C2 cubic spline's unless
+    given: key frames that carry their tangents
+    (:mod:`mscript.keyframes.tangent`) give them, and each interval is then
+    the quintic Hermite curve through its two knots' posture, velocity and
+    acceleration (``a`` defaults to zero).
+
     ``path(s, order)`` -> ``(m, n)`` for ``s`` ``(m,)``; also toppra's path
     protocol (``eval``, ``evald``, ``evaldd``, ``path_interval``, ``dof``) so
     toppra can time the same path for reference.
@@ -157,14 +164,18 @@ class QuinticPath:
     """
 
     def __init__(self, s: np.ndarray, q: np.ndarray, lo: np.ndarray | None = None,
-                 hi: np.ndarray | None = None):
+                 hi: np.ndarray | None = None, v: np.ndarray | None = None, a: np.ndarray | None = None):
         s = np.asarray(s, dtype=np.float64)
         q = np.asarray(q, dtype=np.float64)
         self._s = s
         self._q = q
         self.dof = q.shape[1]
         self._h = np.diff(s)
-        v, a = _clamped_spline(s, q)
+        if v is None:
+            v, a = _clamped_spline(s, q)
+        else:
+            v = np.asarray(v, dtype=np.float64).reshape(q.shape)
+            a = np.zeros_like(q) if a is None else np.asarray(a, dtype=np.float64).reshape(q.shape)
         self.flattened = np.zeros(q.shape, dtype=bool)
         self.spline_overshoot = np.zeros(self.dof)
         self._set(v, a)
@@ -198,7 +209,8 @@ class QuinticPath:
         level = np.zeros(q.shape, dtype=np.int8)
         first = True
         # a joint that does not move is a constant (inside: the postures are)
-        moving = np.flatnonzero(np.ptp(q, axis=0) > 0) if N else np.zeros(0, dtype=np.int64)
+        moving = np.flatnonzero((np.ptp(q, axis=0) > 0) | np.any(v0 != 0, axis=0) | np.any(a0 != 0, axis=0)) \
+            if N else np.zeros(0, dtype=np.int64)
         h_all = np.repeat(self._h, len(moving))
         for _ in range(2 * len(q) + 2):
             # coarse: the hull of each interval as a whole, every moving joint
