@@ -11,29 +11,40 @@ curve depends on its two keys only, never on keys further away.
 **The key data.** The posture is the demonstrated posture at the key frame
 (as the paper's key frames are). Its velocity and acceleration are the
 dense motion's own, estimated at every frame by a Savitzky-Golay filter
-(:func:`frame_derivatives`: the least-squares cubic over ``SG_WINDOW``
-frames, which is the derivative of a 5-frame fit at 30 fps; on times that
-are not uniform, finite differences). The first and last key have zero
-velocity: the motion starts and ends at rest, as the spline did.
+(:func:`frame_derivatives`: the least-squares cubic over ``SG_WINDOW`` = 5
+frames; on times that are not uniform, finite differences). The first and
+last key have zero velocity (the motion starts and ends at rest, as the
+spline did), and a key on a position limit has zero velocity and its
+acceleration pointing away from the limit, as the timing stage plays it
+(:func:`limit_key_data`; :func:`mscript.keyframes.motion.frame_tangents`
+applies all three).
 
 **Choosing the keys** (:func:`refine_quintic_keys`), from the paper's
 Lowe + Fuzzy ART key frames. Because intervals are independent, every
 question about a key set is a question about single intervals:
 
-1. **split** (Lowe's rule applied to the playback): every interval whose
-   playback is more than the max bound from the dense motion on some joint
-   gets a key at its frame of greatest deviation; repeated, all intervals
-   at once, until every interval keeps the bound;
-2. **merge** (exact on the current keys): the fewest of the current keys
+1. **greedy**: from the first frame, each key is followed by the farthest
+   frame (within ``GREEDY_SPAN``) whose interval from it keeps the max
+   bound (:func:`_greedy`; the quintic basis of every interval length is
+   tabulated once, :class:`_Ahead`);
+2. **split** (Lowe's rule applied to the playback): the paper's keys and the
+   greedy keys together; every interval whose playback is more than the max
+   bound from the dense motion on some joint gets a key at its frame of
+   greatest deviation; repeated, all intervals at once, until every
+   interval keeps the bound;
+3. **merge** (exact on the current keys): the fewest of the current keys
    whose intervals all keep the max bound, by dynamic programming over the
-   keys (an interval may skip up to ``MERGE_REACH - 1`` keys; ties go to
+   keys (an interval may span up to ``MERGE_REACH`` current ones; ties go to
    the least squared error); repeated until it removes nothing. This is
    the optimum over subsets of the current keys, not over all frames;
-3. **RMS**: if a joint's RMS error is over its bound, stages 1-2 are
-   repeated with a tighter max bound (``TIGHTEN``);
-4. **played path**: with position limits, the timing stage flattens the
-   curve where an interval would leave them; the bounds are checked on that
-   path, and stage 1 repeated on it until they hold.
+4. **RMS**: if a joint's RMS error is over its bound, stages 1-3 are
+   repeated with a tighter max bound (``TIGHTEN``, and last a max bound
+   within the RMS bound, which then holds whatever the clip);
+5. **played path**: with position limits, stages 1-3 treat an interval the
+   timing stage would flatten (past a limit, or above both its keys and
+   within 1e-5 rad of the limit: :func:`_leaves`) as broken; the bounds are
+   then checked on the exact timing path, and stage 2 repeated on it until
+   they hold.
 """
 
 from __future__ import annotations
@@ -365,8 +376,8 @@ def refine_quintic_keys(times: np.ndarray, q_deg: np.ndarray, v_deg: np.ndarray,
         cols = np.flatnonzero((Y.min(axis=0) < lo + max_tolerance + 2 * NEAR)
                               | (Y.max(axis=0) > hi - max_tolerance - 2 * NEAR))
         limits_deg = (lo[cols], hi[cols], cols)
-    for share in TIGHTEN:
-        bound = share * max_tolerance
+    # the last bound is within the RMS bound too, so that the RMS bound then holds whatever the clip
+    for bound in [share * max_tolerance for share in TIGHTEN] + [0.995 * min(max_tolerance, rms_tolerance)]:
         keys = _split(t, Y, V, A, np.union1d(start, _greedy(t, Y, V, A, bound, limits_deg)), bound,
                       limits=limits_deg)
         while True:
