@@ -86,7 +86,7 @@ def test_batched_interval_errors_are_their_plain_definition():
             return np.inf
         return float(np.abs(P - Y[i + 1:c]).max())
 
-    ahead = tangent._Ahead(t, Y, V, A, (lo, hi, cols))
+    ahead = tangent._Ahead(t, Y, V, A, (lo, hi, cols, False))
     for i in (0, 17, 40):
         got = ahead.worst(i, 1, 30)
         want = [plain(i, i + L, True) for L in range(1, 31)]
@@ -95,12 +95,36 @@ def test_batched_interval_errors_are_their_plain_definition():
         np.testing.assert_allclose(got, [plain(i, i + L, False) for L in range(5, 13)], rtol=1e-9, atol=1e-9)
     a = np.array([0, 3, 10, 50])
     c = np.array([1, 9, 31, 89])
-    worst, sse = tangent._edge_errors(t, Y, V, A, a, c, (lo, hi, cols))
+    worst, sse = tangent._edge_errors(t, Y, V, A, a, c, (lo, hi, cols, False))
     np.testing.assert_allclose(worst, [plain(x, y, True) for x, y in zip(a, c)], rtol=1e-9, atol=1e-9)
     worst, sse = tangent._edge_errors(t, Y, V, A, a, c)
     for k, (x, y) in enumerate(zip(a, c)):
         P = QuinticPath(t[[x, y]] - t[x], Y[[x, y]], v=V[[x, y]], a=A[[x, y]])(t[x + 1:y] - t[x])
         np.testing.assert_allclose(sse[k], ((P - Y[x + 1:y]) ** 2).sum(axis=0), rtol=1e-9, atol=1e-9)
+
+
+def test_exact_flattening_check_is_the_timing_stages_rule():
+    """``_flattened`` against QuinticPath's own flattening, interval by interval, on random intervals
+    near a limit (knots off the limits, so only an interval's overshoot can flatten it)."""
+    rng = np.random.default_rng(11)
+    m = 400
+    t = np.arange(2 * m) / 30.0
+    lo, hi = np.array([-10.0]), np.array([10.0])
+    Y = rng.uniform(5.0, 9.99, (2 * m, 1)) * rng.choice([-1.0, 1.0], (2 * m, 1))
+    V = rng.normal(0, 60, (2 * m, 1))
+    A = rng.normal(0, 2000, (2 * m, 1))
+    a = np.arange(0, 2 * m - 4, 4)
+    c = a + rng.integers(1, 4, len(a))
+    got = tangent._flattened(t, Y, V, A, a, c, (lo, hi, np.array([0]), True))
+    want = np.array([QuinticPath(np.array([0.0, t[y] - t[x]]), Y[[x, y]], lo, hi, v=V[[x, y]],
+                                 a=A[[x, y]]).flattened.any() for x, y in zip(a, c)])
+    assert want.any() and not want.all()
+    np.testing.assert_array_equal(got, want)
+    # with the exact check a longer interval that the frames alone would keep is refused
+    worst_frames, _ = tangent._edge_errors(t, Y, V, A, a, c, (lo, hi, np.array([0]), False), 1e9)
+    worst_exact, _ = tangent._edge_errors(t, Y, V, A, a, c, (lo, hi, np.array([0]), True), 1e9)
+    assert np.all(worst_exact >= worst_frames)
+    assert np.any(np.isinf(worst_exact) & np.isfinite(worst_frames))
 
 
 def test_quintic_path_matches_the_key_data_at_the_knots():
@@ -225,3 +249,33 @@ def test_time_segment_plays_the_key_tangents(paths, g1):
         time_segment(m.q, m.times, limits, dq=m.velocities[:-1])
     with pytest.raises(MscriptError, match="velocities"):
         time_segment(m.q, m.times, limits, ddq=m.accelerations)
+
+
+# ------------------------------------------------------------------ properties
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), n=st.integers(3, 240), joints=st.integers(1, 5),
+       clip=st.booleans(), rms=st.sampled_from([3.0, 1.0, 0.3]), mx=st.sampled_from([8.0, 4.0, 2.0]))
+def test_any_path_gets_keys_within_both_bounds(seed, n, joints, clip, rms, mx):
+    """Random walks, some pressed against tight limits, any tolerances: both bounds hold on the played
+    path, the ends are keys, and the motion is at rest at both ends."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / 30.0
+    q = np.cumsum(rng.normal(0, 0.05, (n, joints)), axis=0)
+    lo, hi = q.min(axis=0) - 0.1, q.max(axis=0) + 0.1
+    if clip:                                      # the path held at its limits for stretches
+        lo, hi = np.quantile(q, 0.2, axis=0), np.quantile(q, 0.8, axis=0)
+        q = np.clip(q, lo, hi)
+    path = SimpleNamespace(times=t, q=q, joint_names=tuple(f"j{i}" for i in range(joints)), limbs=(),
+                           robot="r", n_frames=n, duration=float(t[-1]))
+    m = extract_keyframes(path, KeyframeOptions(rms_tolerance=rms, max_tolerance=mx), position_limits=(lo, hi))
+    err = m.error(path)
+    assert err.worst_max_deg <= mx + 1e-9 and err.worst_rms_deg <= rms + 1e-9
+    assert m.indices[0] == 0 and m.indices[-1] == n - 1
+    assert not m.velocities[[0, -1]].any()
+    played = m.reconstruct(t - t[0])
+    assert np.all(played >= lo - 1e-9) and np.all(played <= hi + 1e-9)

@@ -686,7 +686,8 @@ def _extract_quintic(path, options: KeyframeOptions, keys: np.ndarray, source: s
             playback = _quintic_timing_playback(t, q_all[:, moving], v[:, moving], a[:, moving],
                                                 lower[moving], upper[moving])
             limits_deg = (np.degrees(lower[moving]), np.degrees(upper[moving]))
-        keys = refine_quintic_keys(t, np.degrees(q_all[:, moving]), np.degrees(v[:, moving]),
+        q_key = q_all[:, moving] if lower is None else np.clip(q_all[:, moving], lower[moving], upper[moving])
+        keys = refine_quintic_keys(t, np.degrees(q_key), np.degrees(v[:, moving]),
                                    np.degrees(a[:, moving]), keys, options.rms_tolerance,
                                    options.max_tolerance, playback, limits_deg)
     keys = np.asarray(keys, dtype=np.int64)

@@ -62,6 +62,12 @@ SG_ORDER = 3
 MERGE_REACH = 8
 #: The greedy pass looks this many frames ahead of each key.
 GREEDY_SPAN = 64
+#: On clips of at most this many frames, stages 1-3 check the timing stage's flattening exactly on
+#: every interval they keep (:func:`_flattened`: between the frames too), on longer ones at the frames
+#: only (the played-path check then repairs what they miss): the exact check costs about 40 ms and 6
+#: keys on the 63 s clip (it refuses intervals that flattening would leave within the bounds) and saves
+#: a key on punch.
+EXACT_FRAMES = 600
 #: Max bounds (fractions of ``max_tolerance``) tried in turn until the RMS bound holds too.
 TIGHTEN = (0.995, 0.94, 0.88, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2)
 #: Rounds of stage 4 (each inserts a key in every interval that breaks a bound on the played path).
@@ -178,12 +184,52 @@ def _leaves(P, lo, hi, y0, y1):
     return (P > hi) | (P < lo) | ((P > top) & (P > hi - NEAR)) | ((P < bottom) & (P < lo + NEAR))
 
 
-def _edge_errors(t, Y, V, A, a: np.ndarray, c: np.ndarray, limits=None) -> tuple[np.ndarray, np.ndarray]:
+#: deg: the timing stage's hull tolerance past a limit (its ``_HULL_TOLERANCE``, 1e-13 rad).
+HULL = np.degrees(1e-13)
+
+
+def _flattened(t, Y, V, A, a: np.ndarray, c: np.ndarray, limits) -> np.ndarray:
+    """``(m,)``: whether the timing stage would flatten the intervals from frame ``a`` to frame ``c``
+    (``(m,)`` each) at the limits ``(lo, hi, cols)`` (degrees, the joints ``cols`` only): its own rule
+    (:meth:`mscript.timing.pathtime.QuinticPath._keep_inside`) on each interval, exactly, between the
+    frames as well: the Bernstein hull on 24 pieces past a limit, or the curve above (below) both its
+    keys and within 1e-5 rad of the limit at one of the 24 piece ends."""
+    from mscript.timing.pathtime import _BERNSTEIN_PIECES, _BERNSTEIN_WHOLE, _bernstein
+
+    lo, hi, cols = limits[:3]
+    m, k = len(a), len(cols)
+    out = np.zeros(m, dtype=bool)
+    if m == 0 or k == 0:
+        return out
+    h = t[c] - t[a]
+    y0, y1 = Y[a][:, cols], Y[c][:, cols]
+    C = _coefficients(h, y0, V[a][:, cols], A[a][:, cols], y1, V[c][:, cols], A[c][:, cols])
+    flat = np.moveaxis(C, 2, 1).reshape(m * k, 6)
+    hh = np.repeat(h, k)
+    top, bottom = np.tile(hi, m), np.tile(lo, m)
+    whole = _bernstein(flat, hh, _BERNSTEIN_WHOLE)[:, 0, :]
+    near = np.flatnonzero((whole.max(axis=1) > top - NEAR) | (whole.min(axis=1) < bottom + NEAR))
+    if len(near):
+        b = _bernstein(flat[near], hh[near], _BERNSTEIN_PIECES)
+        ends = b[:, :, 0]
+        kmax = np.maximum(y0, y1).reshape(-1)[near]
+        kmin = np.minimum(y0, y1).reshape(-1)[near]
+        vmax, vmin = ends.max(axis=1), ends.min(axis=1)
+        up, down = top[near], bottom[near]
+        bad = ((vmax > kmax) & (vmax > up - NEAR)) | ((vmin < kmin) & (vmin < down + NEAR))
+        bad |= (b.max(axis=(1, 2)) > up + HULL) | (b.min(axis=(1, 2)) < down - HULL)
+        out[near[bad] // k] = True
+    return out
+
+
+def _edge_errors(t, Y, V, A, a: np.ndarray, c: np.ndarray, limits=None,
+                 bound: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """For intervals from frame ``a`` to frame ``c`` (each ``(m,)``, ``a < c``) played as one quintic:
     ``(m,)`` the largest absolute error of any joint at a frame strictly inside, and ``(m, j)`` the
     squared errors summed over those frames (0 for intervals with no frame inside). With ``limits``
-    ``(lo, hi)`` (degrees, ``(j,)``), an interval the timing stage would flatten there (see
-    :func:`_leaves`) has an infinite error."""
+    ``(lo, hi, cols)`` (degrees, ``(len(cols),)``, the joints ``cols``), an interval the timing stage
+    would flatten there has an infinite error (:func:`_leaves` at the frames; with ``bound``, the
+    exact rule, :func:`_flattened`, on the intervals that keep ``bound``)."""
     m = len(a)
     worst = np.zeros(m)
     sse = np.zeros((m, Y.shape[1]))
@@ -198,12 +244,16 @@ def _edge_errors(t, Y, V, A, a: np.ndarray, c: np.ndarray, limits=None) -> tuple
     frames = np.arange(len(rows)) - np.repeat(first, inner) + np.repeat(a + 1, inner)
     err = _horner(C, rows, t[frames] - t[a][rows])
     if limits is not None:
-        lo, hi, cols = limits
+        lo, hi, cols = limits[:3]
         out = _leaves(err[:, cols], lo, hi, Y[a][rows][:, cols], Y[c][rows][:, cols]).any(axis=1)
     err -= Y[frames]
     worst[has] = np.maximum.reduceat(np.abs(err).max(axis=1), first)
     if limits is not None:
         worst[has[np.logical_or.reduceat(out, first)]] = np.inf
+        if bound is not None and limits[3]:
+            check = has[worst[has] <= bound]
+            worst[check[_flattened(t, Y, V, A, a[np.searchsorted(has, check)], c[np.searchsorted(has, check)],
+                                   limits)]] = np.inf
     np.square(err, out=err)
     sse[has] = np.add.reduceat(err, first, axis=0)
     return worst, sse
@@ -218,7 +268,7 @@ def _split(t, Y, V, A, keys: np.ndarray, bound: float, playback=None, limits=Non
         w = np.abs(P - Y).max(axis=1)
         seg = np.clip(np.searchsorted(keys, np.arange(n), side="right") - 1, 0, len(keys) - 2)
         if limits is not None and playback is None:
-            lo, hi, cols = limits
+            lo, hi, cols = limits[:3]
             w[_leaves(P[:, cols], lo, hi, Y[keys[seg]][:, cols], Y[keys[seg + 1]][:, cols]).any(axis=1)] = np.inf
         peak = np.maximum.reduceat(w, keys[:-1])
         over = (w > bound) & (w == peak[seg])
@@ -237,7 +287,7 @@ class _Ahead:
     is a few array operations on a slice of the table."""
 
     def __init__(self, t, Y, V, A, limits):
-        self.Y, self.limits = Y, limits
+        self.t, self.Y, self.V, self.A, self.limits = t, Y, V, A, limits
         self.D = np.ascontiguousarray(np.stack([Y, V, A], axis=1))       # (n, 3, j)
         step = (t[-1] - t[0]) / (len(t) - 1)
         L = np.concatenate([np.full(k - 1, k) for k in range(1, GREEDY_SPAN + 1)])
@@ -254,9 +304,10 @@ class _Ahead:
         self.b1 = np.stack([10 * u3 - 15 * u4 + 6 * u5, h * (-4 * u3 + 7 * u4 - 3 * u5),
                             h * h * (0.5 * u3 - u4 + 0.5 * u5)], axis=1)
 
-    def worst(self, i: int, l0: int, l1: int) -> np.ndarray:
+    def worst(self, i: int, l0: int, l1: int, bound: float | None = None) -> np.ndarray:
         """``(l1 - l0 + 1,)``: the largest error of the intervals from frame ``i`` to ``i + l0 .. i + l1``
-        (``l0 >= 1``; infinite where the timing stage would flatten them at the limits)."""
+        (``l0 >= 1``; infinite where the timing stage would flatten them at the limits: at the frames,
+        and with ``bound`` exactly on the intervals that keep it, :func:`_flattened`)."""
         r0, r1 = self.start[l0 - 1], self.start[l1]
         out = np.zeros(l1 - l0 + 1)
         if r1 <= r0:
@@ -267,11 +318,16 @@ class _Ahead:
         P += np.einsum("rk,rkj->rj", self.b1[r0:r1], D[end])
         err = np.abs(P - Y[i + self.m[r0:r1]]).max(axis=1)
         if self.limits is not None:
-            lo, hi, cols = self.limits
+            lo, hi, cols = self.limits[:3]
             if len(cols):
                 err[_leaves(P[:, cols], lo, hi, Y[i, cols], Y[end][:, cols]).any(axis=1)] = np.inf
         lengths = np.arange(max(l0, 2), l1 + 1)
         out[lengths - l0] = np.maximum.reduceat(err, self.start[lengths - 1] - r0)
+        if self.limits is not None and bound is not None and self.limits[3]:
+            keep = np.flatnonzero(out <= bound) + l0
+            if len(keep):
+                out[keep[_flattened(self.t, Y, self.V, self.A, np.full(len(keep), i), i + keep,
+                                    self.limits)] - l0] = np.inf
         return out
 
 
@@ -294,10 +350,10 @@ def _greedy(t, Y, V, A, bound: float, limits=None) -> np.ndarray:
         while True:
             top = min(n - 1 - i, look, GREEDY_SPAN)
             if ahead is not None:
-                worst = ahead.worst(i, lo, top)
+                worst = ahead.worst(i, lo, top, bound)
             else:
                 js = np.arange(i + lo, i + top + 1)
-                worst, _ = _edge_errors(t, Y, V, A, np.full(len(js), i), js, limits)
+                worst, _ = _edge_errors(t, Y, V, A, np.full(len(js), i), js, limits, bound)
             ok = np.flatnonzero(worst <= bound)
             if len(ok):
                 j = i + lo + int(ok[-1])
@@ -325,7 +381,7 @@ def _merge(t, Y, V, A, keys: np.ndarray, bound: float, limits=None) -> np.ndarra
         alive = alive[alive + r <= k - 1]
         if len(alive) == 0:
             break
-        worst, sse = _edge_errors(t, Y, V, A, keys[alive], keys[alive + r], limits)
+        worst, sse = _edge_errors(t, Y, V, A, keys[alive], keys[alive + r], limits, bound)
         ok = worst <= bound
         cost.update({(int(i), int(i) + r): float(e) for i, e in zip(alive[ok], sse[ok].sum(axis=1))})
         misses[alive] = np.where(ok, 0, misses[alive] + 1)
@@ -375,7 +431,7 @@ def refine_quintic_keys(times: np.ndarray, q_deg: np.ndarray, v_deg: np.ndarray,
         lo, hi = (np.asarray(x, dtype=float) for x in limits_deg)
         cols = np.flatnonzero((Y.min(axis=0) < lo + max_tolerance + 2 * NEAR)
                               | (Y.max(axis=0) > hi - max_tolerance - 2 * NEAR))
-        limits_deg = (lo[cols], hi[cols], cols)
+        limits_deg = (lo[cols], hi[cols], cols, len(t) <= EXACT_FRAMES)
     # the last bound is within the RMS bound too, so that the RMS bound then holds whatever the clip
     for bound in [share * max_tolerance for share in TIGHTEN] + [0.995 * min(max_tolerance, rms_tolerance)]:
         keys = _split(t, Y, V, A, np.union1d(start, _greedy(t, Y, V, A, bound, limits_deg)), bound,
