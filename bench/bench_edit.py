@@ -180,6 +180,10 @@ class ArmResult:
         return None if self.sc_n < MIN_FRAMES else abs(self.ratio / FACTOR - 1.0) <= SCALE_TOL
 
     @property
+    def half_ok(self) -> bool | None:
+        return None if not np.isfinite(self.h_ratio) else abs(self.h_ratio / FACTOR - 1.0) <= SCALE_TOL
+
+    @property
     def rt_ok(self) -> bool:
         return self.rt_rms <= RT_TOL_DEG
 
@@ -301,23 +305,25 @@ def measure(path: Path, robot, args, cache) -> list[ArmResult]:
         clamp = np.linalg.norm(np.asarray(s.arms[side].wrist) - unclamped_scaling(w, FACTOR), axis=1) > 1e-9
         misss = es > args.tol
         keep = ~clamp & ~miss0 & ~misss
-        plane0, cen0 = plane_and_centroid(f0)
-        planes, cens = plane_and_centroid(fs)
+        # the plane and centroid the edit scales about (of the targets; FK is in the same coordinates)
+        plane0, cen0 = plane_and_centroid(w)
+        planes, cens = plane_and_centroid(np.asarray(s.arms[side].wrist, float))
         if keep.any():
             base = in_plane_rms(f0, plane0, cen0, keep)
             ratio = in_plane_rms(fs, plane0, cen0, keep) / base
-            refit = in_plane_rms(fs, planes, cens, keep) / base
+            refit = in_plane_rms(fs, planes, cens, keep) / in_plane_rms(f0, plane0, cen0, keep)
         else:
             ratio = refit = np.nan
         sc_causes = causes(~clamp & (miss0 | misss), ((miss0, *c0), (misss, *cs)))
 
-        # scale 1.5 of the half-size clip: its own plane and centroid before and after (refit)
+        # scale 1.5 of the half-size clip, about its own plane and centroid (as above)
         wh = np.asarray(half.arms[side].wrist, float)
         hclamp = np.linalg.norm(np.asarray(hs.arms[side].wrist) - unclamped_scaling(wh, FACTOR), axis=1) > 1e-9
         fh, fhs = fk_wrist(robot, ph, side), fk_wrist(robot, phs, side)
         hkeep = ~hclamp & (np.asarray(ph.wrist_error[side]) <= args.tol) & (np.asarray(phs.wrist_error[side]) <= args.tol)
         if hkeep.sum() >= MIN_FRAMES:
-            h_ratio = in_plane_rms(fhs, *plane_and_centroid(fhs), hkeep) / in_plane_rms(fh, *plane_and_centroid(fh), hkeep)
+            hp = plane_and_centroid(wh)
+            h_ratio = in_plane_rms(fhs, *hp, hkeep) / in_plane_rms(fh, *hp, hkeep)
         else:
             h_ratio = np.nan
 
@@ -373,7 +379,7 @@ def print_table(rows: list[ArmResult]) -> None:
           "where 'plain' is =); '=': bit for bit")
     print("marks: '!' misses the target, '-' fewer than 10 frames to measure on, '~' still arm (not counted)")
     head = (f"{'clip':34s} {'arm':5s} {'n':>5s} | {'daz':>6s}  {'reach':>5s} {'all':>6s} | {'x1.5':>5s}  {'kept':>4s} "
-            f"{'clamp':>5s} {'refit':>5s} {'half':>5s} {'kept':>4s} | {'rt':>7s}  {'max':>7s} {'plain':>5s}")
+            f"{'clamp':>5s} {'refit':>5s} {'half':>5s}{'kept':>5s} | {'rt':>7s}  {'max':>7s} {'plain':>5s}")
     print(head)
     print("-" * len(head))
     for x in rows:
@@ -417,7 +423,8 @@ def summary(rows: list[ArmResult]) -> None:
     moving = [x for x in rows if x.moving]
     clips_ = sorted({x.clip for x in moving})
     print()
-    print(f"{len(clips_)} clips, {len(moving)} moving arms ({len(rows) - len(moving)} still arms not counted)")
+    print(f"{len({x.clip for x in rows})} clips, {len(clips_)} with a moving arm, {len(moving)} moving arms "
+          f"({len(rows) - len(moving)} still arms not counted)")
     for name, key, target in (("rotate 30deg", "az_ok", "mean azimuth change 30 +/- 3 deg on reachable frames"),
                               ("scale 1.5", "scale_ok", "ratio 1.5 +/- 10% where nothing clamps"),
                               ("rotate 30deg rotate -30deg", "rt_ok", "joint RMS <= 1 deg")):
@@ -436,6 +443,11 @@ def summary(rows: list[ArmResult]) -> None:
             text += f"; not measurable (< {MIN_FRAMES} frames): " + ", ".join(
                 f"{short(x.clip)} {x.side}" for x in na)
         print(text)
+    h = [x.half_ok for x in moving]
+    print(f"info  scale 1.5 of the half-size clip: {sum(o is True for o in h)}/{len(moving)} moving arms within "
+          f"1.5 +/- 10%" + "".join(f"; missed: {short(x.clip)} {x.side} {x.h_ratio:.3f}"
+                                    for x, o in zip(moving, h) if o is False)
+          + f"; {sum(o is None for o in h)} not measurable")
     if moving and np.isfinite(moving[0].rt_run):
         worst = max(moving, key=lambda x: x.rt_run)
         over = [x for x in moving if x.rt_run > RT_TOL_DEG]
