@@ -21,7 +21,10 @@ but not counted):
   after (nearer, a tracking error of a few mm is tens of degrees of azimuth).
   5 %: the tracked clips' median wrist errors are 0.1-3.6 % and an IK that
   misses by more is fighting a joint limit or the keep-out (the exclusion
-  table says which); the figures hardly move between 2 % and 10 %. Target: 30 +/- 3.
+  table says which). With 2 % every mean is within 0.6 deg of the 5 % one; with 10 %
+  the bow's left arm drops to 22.1 deg (hanging beside the hip, the keep-out
+  holds the original wrist 5-10 % off its target on 70 % of the frames, and
+  the arm turned outward no longer is). Target: 30 +/- 3.
   Also printed: the mean over every frame with the radius, reachable or not ("all").
 * **scale 1.5**: IK of ``scale(t, 1.5)``. RMS distance of the robot's FK wrist,
   projected onto the motion plane, from the plane's centroid, after over
@@ -30,14 +33,22 @@ but not counted):
   10-11 with :func:`fit_plane` and :func:`shape_centroid` exactly as the
   edit computes them, to 1e-9; quiet corrections below 0.5 % count as clamps
   too) and both IK solutions track within ``--tol``. The plane and centroid
-  are those of the original robot path (:func:`fit_plane` and
-  :func:`shape_centroid` of its FK wrist positions), i.e. the ones the edit
-  scales about; the distance is in the plane (the offset across the plane is
-  kept by the edit, not scaled). Target: 1.5 +/- 10 %. Arms with fewer than
-  10 such frames get no verdict ("clamped"): reported, not counted.
-  Also printed ("refit"): the same ratio with the scaled path's own refitted
-  plane and centroid, which the clamped frames pull inward (a clamp pulls the far
-  frames back, so their centroid moves): it is the law only where nothing at all clamps.
+  are the ones the edit scales about: :func:`fit_plane` and
+  :func:`shape_centroid` of the wrist *targets* (the FK wrist, relative to the
+  shoulder in arm lengths, is in the same coordinates). Not those of the
+  robot's FK path: on the half-size Xsens take (right arm) its 3 % untracked
+  frames (up to 0.34 arm lengths off) move the FK path's plane and
+  arc-length centroid, which gave 2.01 where the robot follows 97 % of the
+  frames within 0.4 % (about the targets' plane: 1.495). The distance is in
+  the plane (the offset across the plane is kept by the edit, not scaled).
+  Target: 1.5 +/- 10 %. Arms with fewer than 10 such frames get no verdict
+  ("-"): reported, not counted.
+  Also printed: "refit", the same ratio about the scaled targets' own
+  refitted plane and centroid, which the clamped frames pull toward the
+  shoulder (it is the law only where nothing at all clamps); and "half", the
+  same figure for the clip at half size (``scale 0.5`` first, then 1.5: the
+  law on a motion that mostly stays in reach, so the arms that clamp almost
+  everywhere at full size get a number too).
 * **round trip**: IK of ``rotate(rotate(t, 30deg), -30deg)`` against IK of
   ``t``: RMS (and largest) joint-angle difference over the arm's joints and
   all frames, degrees. Target: RMS <= 1 deg. The same against the plain
@@ -56,20 +67,35 @@ scaling scales it by the factor). ``apply_edits`` deliberately plays a
 *partial* edit where the full one would take the arm into the body, so on
 those frames it breaks the law by design; measuring it would mix the edit
 with the clearance policy. The plain edit's frames that the robot cannot
-follow (IK error above ``--tol``: joint limits, the keep-out, the ends of
-reach) are excluded from the figure and their share is printed, with the
-cause (second table: at a position limit, at the keep-out, or neither). The
-run columns show what the clearance policy changes.
+follow (IK error above ``--tol``: position and speed limits, the keep-out)
+are excluded from the figure and their share is printed, with the cause
+(second table: at a position limit, at a speed limit, at the keep-out, or
+none of them). The run columns show what the clearance policy changes.
 
 The FK is :func:`mscript.retarget.ik._fk_points` (the solver's compiled
 kinematics, all frames at once), checked against ``ArmProblem.points`` on a
-few frames. The whole benchmark takes about 30 s (IK is 0.01-0.3 s a solve).
+few frames. The whole benchmark takes 30-45 s (IK is 0.01-0.3 s a solve).
 Exit code 0 always; PASS/MISS per figure on the last lines.
 
-Measured (Sun Dec 13 2026, 20:0x UTC, 2-core machine shared with other jobs,
-OMP_NUM_THREADS=1, defaults, 20 clips; see docs/editing.md "Benchmark" for the table):
+Measured (Sun Dec 13 19:53-19:55 UTC 2026, 2-core machine shared with other jobs,
+OMP_NUM_THREADS=1, defaults, 20 clips, 31-43 s; the table is in docs/editing.md "Benchmark"):
 
-    (filled in below after the run)
+    20 clips, 19 with a moving arm, 29 moving arms (11 still arms not counted)
+    PASS rotate 30deg: 27/29 moving arms, 18/19 clips; mean change 29.01-30.16 deg; not
+         measurable (no reachable frame): test_mocap.bvh left, test_mocap.mvnx left (the Xsens
+         left hand is across the body, inside the keep-out: the plain retargeting misses it by
+         a median 36 % of the arm length)
+    PASS scale 1.5: 19/29 moving arms, 14/19 clips, ratio 1.487-1.545; not measurable (< 10
+         unclamped, tracked frames): call left, guide_proud right, respond left, raise-up-both
+         right, wave-left-hand left, Xsens right, both Emokine arms (the arm nearly straight:
+         69-100 % clamped at reach) and the Xsens left arm in both formats
+    PASS rotate 30deg rotate -30deg: 29/29, RMS <= 8.1e-9 deg, max 1.5e-7 deg
+    info scale 1.5 of the half-size clip: 27/29 within (1.459-1.523), 2 not measurable
+    info run round trip (apply_edits): 22/29 <= 1 deg; 3.98-38.0 deg on bow right, kick right,
+         dance (both), Xsens left (both formats), Emokine right: each edit was kept clear against
+         the previous edit's output. Since apply_edits checks a run of rotations about one axis as
+         its net turn (19:58 UTC, mscript/edit/clearance.py _merge_rotations): 29/29 arms, worst
+         0.00 deg; the other figures the same (25 s).
 """
 
 from __future__ import annotations
@@ -89,7 +115,8 @@ sys.path.insert(0, str(REPO))
 from mscript.demos import SUPPORTED_EXTENSIONS, read_demo  # noqa: E402
 from mscript.edit import apply_edits, fit_plane, rotate, scale, shape_centroid  # noqa: E402
 from mscript.retarget import LIMBS, Cache, normalize, retarget, solve  # noqa: E402
-from mscript.retarget.ik import BOUND_POSITION, KeepoutWarning, _fk_points, arm_problem, keepout_clearance  # noqa: E402
+from mscript.retarget.ik import (BOUND_POSITION, BOUND_VELOCITY, KeepoutWarning, _fk_points,  # noqa: E402
+                                 arm_problem, keepout_clearance)
 from mscript.robots import load_robot  # noqa: E402
 from mscript.semantics.lower import Edit  # noqa: E402
 
@@ -138,7 +165,7 @@ class ArmResult:
         h_ratio: ``ratio`` for the clip at half size (``scale 0.5`` first), with each path's own
             plane and centroid, on its unclamped, tracked frames; ``nan`` below MIN_FRAMES.
         h_clamp, h_share: its clamped share, and the share it is measured on.
-        causes: ``{"rotate": (limit, keepout, other), "scale": ...}`` shares of the IK-excluded frames.
+        causes: ``{"rotate": (limit, speed, keepout, none), "scale": ...}`` shares of the IK-excluded frames.
     """
 
     clip: str
@@ -230,30 +257,32 @@ def arm_joint_rms(a, b, robot, side: str) -> tuple[float, float]:
     return float(np.sqrt(np.mean(d * d))), float(np.abs(d).max())
 
 
-def constrained(path, robot, side: str, clearance: dict) -> tuple[np.ndarray, np.ndarray]:
-    """``(n,)`` bools: some arm joint at a position limit; a control point against the keep-out."""
+def constrained(path, robot, side: str, clearance: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(n,)`` bools: some arm joint at a position limit; at its speed limit; a control point
+    against the keep-out (within the margin + KEEPOUT_BUFFER)."""
     j = list(robot.limbs[f"{side}_arm"])
-    limit = np.any(np.asarray(path.bound)[:, j] == BOUND_POSITION, axis=1)
+    bound = np.asarray(path.bound)[:, j]
+    limit = np.any(bound == BOUND_POSITION, axis=1)
+    speed = np.any(bound == BOUND_VELOCITY, axis=1)
     if robot.keepout is None or side not in clearance:
-        return limit, np.zeros_like(limit)
-    return limit, clearance[side] < robot.keepout.margin + KEEPOUT_BUFFER
+        return limit, speed, np.zeros_like(limit)
+    return limit, speed, clearance[side] < robot.keepout.margin + KEEPOUT_BUFFER
 
 
-def causes(excluded: np.ndarray, pairs) -> tuple[float, float, float]:
-    """Of the ``excluded`` frames: shares at a position limit, against the keep-out, neither
-    (``pairs``: ``(missed, limit, keepout)`` per path; a frame counts for the paths that miss)."""
+def causes(excluded: np.ndarray, pairs) -> tuple[float, float, float, float]:
+    """Of the ``excluded`` frames: shares at a position limit, at a speed limit, against the keep-out,
+    none of these (``pairs``: ``(missed, limit, speed, keepout)`` per path; a frame counts for the paths
+    that miss there; the first three overlap)."""
     n = int(excluded.sum())
     if n == 0:
-        return (np.nan, np.nan, np.nan)
-    lim = np.zeros_like(excluded)
-    ko = np.zeros_like(excluded)
-    for missed, l, k in pairs:
-        lim |= missed & l
-        ko |= missed & k
-    lim &= excluded
-    ko &= excluded
-    other = excluded & ~lim & ~ko
-    return (lim.sum() / n, ko.sum() / n, other.sum() / n)
+        return (np.nan,) * 4
+    hits = [np.zeros_like(excluded) for _ in range(3)]
+    for missed, *kinds in pairs:
+        for h, k in zip(hits, kinds):
+            h |= missed & k
+    hits = [h & excluded for h in hits]
+    other = excluded & ~(hits[0] | hits[1] | hits[2])
+    return tuple(float(h.sum() / n) for h in (*hits, other))
 
 
 def measure(path: Path, robot, args, cache) -> list[ArmResult]:
@@ -311,7 +340,7 @@ def measure(path: Path, robot, args, cache) -> list[ArmResult]:
         if keep.any():
             base = in_plane_rms(f0, plane0, cen0, keep)
             ratio = in_plane_rms(fs, plane0, cen0, keep) / base
-            refit = in_plane_rms(fs, planes, cens, keep) / in_plane_rms(f0, plane0, cen0, keep)
+            refit = in_plane_rms(fs, planes, cens, keep) / base
         else:
             ratio = refit = np.nan
         sc_causes = causes(~clamp & (miss0 | misss), ((miss0, *c0), (misss, *cs)))
@@ -320,7 +349,8 @@ def measure(path: Path, robot, args, cache) -> list[ArmResult]:
         wh = np.asarray(half.arms[side].wrist, float)
         hclamp = np.linalg.norm(np.asarray(hs.arms[side].wrist) - unclamped_scaling(wh, FACTOR), axis=1) > 1e-9
         fh, fhs = fk_wrist(robot, ph, side), fk_wrist(robot, phs, side)
-        hkeep = ~hclamp & (np.asarray(ph.wrist_error[side]) <= args.tol) & (np.asarray(phs.wrist_error[side]) <= args.tol)
+        hkeep = (~hclamp & (np.asarray(ph.wrist_error[side]) <= args.tol)
+                 & (np.asarray(phs.wrist_error[side]) <= args.tol))
         if hkeep.sum() >= MIN_FRAMES:
             hp = plane_and_centroid(wh)
             h_ratio = in_plane_rms(fhs, *hp, hkeep) / in_plane_rms(fh, *hp, hkeep)
@@ -331,10 +361,11 @@ def measure(path: Path, robot, args, cache) -> list[ArmResult]:
         rt_rms, rt_max = arm_joint_rms(prr, p0, robot, side)
         rt_plain, _ = arm_joint_rms(prr, plain, robot, side)
         if args.run:
-            def held(k):
-                return float(np.mean(np.linalg.norm(np.asarray(k[0].arms[side].wrist)
-                                                    - np.asarray(k[1].arms[side].wrist), axis=1) > 1e-12))
-            held_rot, held_scale, held_back = held((rot_k, r)), held((sc_k, s)), held((rt_k, back_k))
+            def held(kept, full):
+                """Share of frames where the kept-clear targets differ from the full edit's."""
+                return float(np.mean(np.linalg.norm(np.asarray(kept.arms[side].wrist)
+                                                    - np.asarray(full.arms[side].wrist), axis=1) > 1e-12))
+            held_rot, held_scale, held_back = held(rot_k, r), held(sc_k, s), held(rt_k, back_k)
             rt_run, _ = arm_joint_rms(prr_run, p0, robot, side)
         else:
             held_rot = held_scale = held_back = rt_run = np.nan
@@ -343,7 +374,8 @@ def measure(path: Path, robot, args, cache) -> list[ArmResult]:
             az=az, az_all=az_all, az_n=int(reach.sum()), az_share=float(reach.mean()),
             az_excl=(float(np.mean(~wide)), float(np.mean(miss0)), float(np.mean(miss1))),
             ratio=ratio, refit=refit, sc_n=int(keep.sum()), sc_share=float(keep.mean()),
-            sc_clamp=float(clamp.mean()), sc_excl=float(np.mean(misss)), rt_rms=rt_rms, rt_max=rt_max, rt_plain=rt_plain,
+            sc_clamp=float(clamp.mean()), sc_excl=float(np.mean(misss)),
+            rt_rms=rt_rms, rt_max=rt_max, rt_plain=rt_plain,
             held_rot=held_rot, held_scale=held_scale, held_back=held_back, rt_run=rt_run, rt_exact=exact,
             h_ratio=h_ratio, h_clamp=float(hclamp.mean()), h_share=float(hkeep.mean()),
             causes={"rotate": rot_causes, "scale": sc_causes}))
@@ -373,10 +405,10 @@ def print_table(rows: list[ArmResult]) -> None:
           "the axis")
     print("scale 1.5: RMS in-plane distance from the centroid, after/before, on the unclamped frames, their share; "
           "clamp: share scale's reach clamp touched;")
-    print("  refit: the scaled path's own plane and centroid; half: the clip at half size, each path's own plane "
-          "and centroid, and its share")
-    print("round trip: joint RMS / max (deg) over the arm's joints vs IK of the original (= the plain retargeting "
-          "where 'plain' is =); '=': bit for bit")
+    print("  refit: about the scaled targets' own plane and centroid; half: the clip at half size first, and the "
+          "share it is measured on")
+    print("round trip: joint RMS / max (deg) over the arm's joints vs IK of the original; plain: vs the plain "
+          "retargeting ('=': the same number); '=' under rt: bit for bit")
     print("marks: '!' misses the target, '-' fewer than 10 frames to measure on, '~' still arm (not counted)")
     head = (f"{'clip':34s} {'arm':5s} {'n':>5s} | {'daz':>6s}  {'reach':>5s} {'all':>6s} | {'x1.5':>5s}  {'kept':>4s} "
             f"{'clamp':>5s} {'refit':>5s} {'half':>5s}{'kept':>5s} | {'rt':>7s}  {'max':>7s} {'plain':>5s}")
@@ -397,13 +429,13 @@ def print_exclusions(rows: list[ArmResult], run: bool) -> None:
     print()
     print("moving arms: why frames are excluded, shares of all frames: near the axis / original IK misses / "
           "rotated IK misses / scaled IK misses;")
-    print("  of the frames an IK miss excludes (rotate, then scale): at a position limit / against the keep-out "
-          "/ neither (they overlap)")
+    print("  of the frames an IK miss excludes (rotate, then scale): at a position limit / at a speed limit / "
+          "against the keep-out / none (the first three overlap)")
     if run:
         print("  run (apply_edits, as mscript run): share of frames held back: rotate 30deg, scale 1.5, the "
               "rotate -30deg of the round trip; its joint RMS (deg)")
-    head = (f"{'clip':34s} {'arm':5s} | {'axis':>4s} {'ik0':>4s} {'ik r':>4s} {'ik s':>4s} | {'lim':>4s} {'ko':>4s} "
-            f"{'oth':>4s} | {'lim':>4s} {'ko':>4s} {'oth':>4s}")
+    kinds = f"{'lim':>4s} {'vel':>4s} {'ko':>4s} {'none':>4s}"
+    head = f"{'clip':34s} {'arm':5s} | {'axis':>4s} {'ik0':>4s} {'ik r':>4s} {'ik s':>4s} | {kinds} | {kinds}"
     if run:
         head += f" | {'rot':>4s} {'sc':>4s} {'back':>4s} {'rt':>6s}"
     print(head)
@@ -413,9 +445,9 @@ def print_exclusions(rows: list[ArmResult], run: bool) -> None:
             continue
         r, s = x.causes["rotate"], x.causes["scale"]
         line = (f"{short(x.clip):34s} {x.side:5s} | {_pct(x.az_excl[0])} {_pct(x.az_excl[1])} {_pct(x.az_excl[2])} "
-                f"{_pct(x.sc_excl)} | {_pct(r[0])} {_pct(r[1])} {_pct(r[2])} | {_pct(s[0])} {_pct(s[1])} {_pct(s[2])}")
+                f"{_pct(x.sc_excl)} | {' '.join(map(_pct, r))} | {' '.join(map(_pct, s))}")
         if run:
-            line += f" | {_pct(x.held_rot)} {_pct(x.held_scale)} {_pct(x.held_back)} {_num(x.rt_run, '6.2f')}"
+            line += f" | {_pct(x.held_rot)} {_pct(x.held_scale)} {_pct(x.held_back)} {_num(x.rt_run, '6.2g')}"
         print(line)
 
 

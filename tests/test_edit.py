@@ -522,6 +522,33 @@ def test_no_edits_and_robots_without_keepout_change_nothing():
     assert keep_clear(t, r, talos, ("left_arm",)) == (r, ())
 
 
+def test_turns_that_cancel_are_the_clip_as_it_was_even_where_one_is_held_back():
+    """rotate -30deg alone is held back on g1 infinity (it would take the hand into the body); with
+    rotate 30deg after it the clip is exactly as it was (the run is checked as its net turn), and
+    rotate -20deg then rotate -10deg is rotate -30deg, held back the same way."""
+    from mscript.edit import apply_edits
+
+    robot, t = g1(), targets_of("bundled:infinity")
+    one = apply_edits(t, (_edit("rotate", np.radians(-30), 9),), robot, ("left_arm",))
+    assert one.warnings and one.targets is not rotate(t, np.radians(-30)).targets
+    back = apply_edits(t, (_edit("rotate", np.radians(-30), 9), _edit("rotate", np.radians(30), 10)), robot,
+                       ("left_arm",))
+    assert back.targets is t and back.warnings == ()
+    two = apply_edits(t, (_edit("rotate", np.radians(-20), 9), _edit("rotate", np.radians(-10), 10)), robot,
+                      ("left_arm",))
+    np.testing.assert_allclose(two.targets.arms["left"].wrist, one.targets.arms["left"].wrist, atol=1e-12)
+    assert [w.span.line for w in two.warnings] == [9] * len(two.warnings) and len(two.warnings) == len(one.warnings)
+    # a mirror between them, or another axis, keeps them apart
+    from mscript.edit.clearance import _merge_rotations
+
+    apart = (_edit("rotate", 0.1, 1), _edit("mirror", None, 2), _edit("rotate", -0.1, 3))
+    assert len(_merge_rotations(apart)) == 3
+    from mscript.semantics.lower import Edit
+
+    assert len(_merge_rotations((Edit("rotate", 0.1, "x"), Edit("rotate", -0.1, "z")))) == 2
+    assert _merge_rotations((Edit("rotate", 0.1, "x"), Edit("rotate", -0.1, "x"))) == ()
+
+
 def test_blend_goes_from_the_reference_to_the_edit():
     from mscript.edit.clearance import blend
 

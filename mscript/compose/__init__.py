@@ -34,7 +34,7 @@ from mscript.semantics import lower as L
 
 __all__ = ["Piece", "BuildContext", "flatten", "fill", "demonstrated_duration", "learn_stochastic"]
 
-COMPOSE_VERSION = "compose-2"
+COMPOSE_VERSION = "compose-3"
 
 
 @dataclass(frozen=True, eq=False)

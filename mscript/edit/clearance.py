@@ -267,19 +267,48 @@ def edit_name(kind: str, value: float | None) -> str:
     return kind
 
 
+def _merge_rotations(edits: tuple) -> tuple:
+    """``edits`` with every run of consecutive rotations about the same axis made one rotation by the
+    sum of their angles (``rotate a`` then ``rotate b`` is ``rotate a+b``: a law of the edit, tested),
+    at the first one's span; a run that sums to no turn at all is dropped. So the body-clearance check
+    judges the run's net turn: ``rotate 30deg rotate -30deg`` is the clip as it was, even where the
+    first turn alone would have been held back (checked turn by turn, the second would then turn the
+    held-back part the other way)."""
+    import dataclasses
+
+    out: list = []
+    for e in edits:
+        prev = out[-1] if out else None
+        if e.kind == "rotate" and prev is not None and prev.kind == "rotate" \
+                and _same_axis(prev.axis, e.axis):
+            out[-1] = dataclasses.replace(prev, value=prev.value + e.value)
+        else:
+            out.append(e)
+    return tuple(e for e in out if not (e.kind == "rotate" and abs(e.value) <= 1e-12))
+
+
+def _same_axis(a, b) -> bool:
+    a, b = a or "z", b or "z"
+    if isinstance(a, str) or isinstance(b, str):
+        return isinstance(a, str) and isinstance(b, str) and a == b
+    return bool(np.allclose(np.asarray(a, float) / np.linalg.norm(a), np.asarray(b, float) / np.linalg.norm(b),
+                            atol=1e-12))
+
+
 def apply_edits(targets: LimbTargets, edits: Sequence, robot=None, limbs: Sequence[str] = (), *,
                 retarget_options=None, options: ClearanceOptions | None = None) -> Edited:
     """Apply a script's edits in order (each with ``kind`` = ``rotate``/``scale``/``mirror``,
     ``value`` (radians, factor), ``axis`` and ``span``), each ``rotate`` and ``scale`` then
-    kept clear of the body (:func:`keep_clear`) when ``robot`` is given. ``limbs``: the limbs
-    the result is retargeted with (after any mirror). Returns the targets and every warning,
-    in edit order. No edits: ``targets`` itself."""
+    kept clear of the body (:func:`keep_clear`) when ``robot`` is given. Consecutive rotations
+    about the same axis are applied and checked as one (:func:`_merge_rotations`). ``limbs``: the
+    limbs the result is retargeted with (after any mirror). Returns the targets and every warning,
+    in edit order. No edits (or turns that cancel): ``targets`` itself."""
     from mscript.edit.direction import rotate
     from mscript.edit.magnitude import scale
     from mscript.edit.mirror import mirror, mirror_limbs
 
     warns: list[Diagnostic] = []
-    edits = tuple(edits)
+    edits = _merge_rotations(tuple(edits))
     for i, e in enumerate(edits):
         before = targets
         # the limbs this edit's targets are performed with: mirrors after it swap the arms
