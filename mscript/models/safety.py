@@ -153,6 +153,10 @@ SLAB_ROUNDING = 1e-9
 #: ``(1, 3)`` offsets of a slab frame's three axis points from its origin point (:meth:`Clearance._slab_bounds`).
 _AXIS_POINTS = np.arange(1, 4)[None, :]
 
+#: Batches of at least this many postures place the slab frames' points without products
+#: (:meth:`Kinematics.columns`; below it the indexing costs more than the products).
+FRAME_POINTS_FROM = 16
+
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
 
 
@@ -218,6 +222,10 @@ class Kinematics:
         self.total_mass = float(self.mass.sum())
         self.gjoint = np.asarray(geom_joints, dtype=np.int64)
         self.centres = np.asarray(centres, float)
+        # Per point: 3 at its joint's origin, 0-2 a unit step along that joint-frame axis, -1 elsewhere.
+        unit = np.all(self.centres[:, None, :] == np.eye(3)[None], axis=2)           # (G, 3)
+        self._kind = np.where(unit.any(axis=1), unit.argmax(axis=1), -1)
+        self._kind[np.all(self.centres == 0.0, axis=1)] = 3
         moving = np.asarray(moving, bool)
         # dynamic[j]: joint j or one of its ancestors moves.
         dyn = np.zeros(nj, bool)
@@ -310,10 +318,12 @@ class Kinematics:
         centres, com = self.columns(Q)
         return centres.transpose(2, 0, 1), com
 
-    def columns(self, Q: np.ndarray, with_com: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    def columns(self, Q: np.ndarray, with_com: bool = True,
+                points: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """``(centres (G, 3, N) m, com (N, 3) m)``: :meth:`__call__` with the postures on the last axis of
         the centres (the layout the pair distances are computed in); ``with_com=False``: com None
-        (not computed)."""
+        (not computed). ``points``: ``(G,)`` bool, the centres wanted (the others' values are left
+        unspecified; the wanted ones are the same, bit for bit)."""
         Q = np.asarray(Q, dtype=float).reshape(-1, self.model.nq)
         N = len(Q)
         if not self.vectorized:
@@ -351,8 +361,24 @@ class Kinematics:
                 t[sj] = Rp @ t0 + tp
         centres = np.empty(cg_fixed.shape + (N,))                    # (G, 3, N)
         centres[...] = cg_fixed[..., None]
-        if len(gd):
-            centres[gd] = (R[sg] @ cgd + t[sg])[..., 0].transpose(0, 2, 1)   # (g, 3, N)
+        if points is not None and len(gd):
+            use = np.flatnonzero(points[gd])
+            if len(use) < len(gd):
+                gd, sg, cgd = gd[use], sg[use], cgd[use]
+        kind = self._kind[gd]
+        if N < FRAME_POINTS_FROM or np.all(kind < 0):
+            if len(gd):
+                centres[gd] = (R[sg] @ cgd + t[sg])[..., 0].transpose(0, 2, 1)   # (g, 3, N)
+        else:
+            # Points at their joint's origin or a unit step along one of its axes (the slab frames) are
+            # that origin, or that column of the rotation plus it: what the product gives (a product
+            # with 0 and 1 entries rounds nothing), without it.
+            gen, at, ax = np.flatnonzero(kind < 0), np.flatnonzero(kind == 3), np.flatnonzero(kind < 3)
+            ax = ax[kind[ax] >= 0]
+            if len(gen):
+                centres[gd[gen]] = (R[sg[gen]] @ cgd[gen] + t[sg[gen]])[..., 0].transpose(0, 2, 1)
+            centres[gd[at]] = t[sg[at], ..., 0].transpose(0, 2, 1)
+            centres[gd[ax]] = (R[sg[ax], :, :, kind[ax]] + t[sg[ax], ..., 0]).transpose(0, 2, 1)
         if not with_com:
             return centres, None
         com_dyn = (R @ lev + t)[..., 0] * m                            # (n_need, N, 3)
@@ -421,14 +447,18 @@ class KeyCheck:
 class _Table:
     """Postures and their column values, refined lazily: rows are added in batches (one forward
     kinematics each), a pair's value starts as its sphere bound and becomes the hull distance
-    when a test asks for it."""
+    when a test asks for it.
 
-    def __init__(self, cl: "Clearance", Q: np.ndarray | None = None) -> None:
+    ``capacity``: rows to reserve (the arrays grow by doubling past it; rows not added yet are never
+    read, so the arrays are not initialised: memory a table does not reach costs nothing)."""
+
+    def __init__(self, cl: "Clearance", Q: np.ndarray | None = None, capacity: int = 0) -> None:
         self.cl = cl
         self.n = 0
-        self._Q = np.zeros((0, cl.robot_nq))
-        self._V = np.zeros((0, cl.n_columns))
-        self._E = np.zeros((0, cl.n_columns), bool)
+        cap = max(int(capacity), 0)
+        self._Q = np.empty((cap, cl.robot_nq))
+        self._V = np.empty((cap, cl.n_columns))
+        self._E = np.empty((cap, cl.n_columns), bool)
         if Q is not None:
             self.add(Q)
 
@@ -443,19 +473,40 @@ class _Table:
         or per posture ``(N, n_columns)`` bool, when given; the other pairs are measured on hulls if a
         test ever asks); their row indices."""
         Q = np.asarray(Q, float).reshape(-1, self.cl.robot_nq)
-        if V is None:
-            V, E = self.cl._bounds(Q, cols)
         first, last = self.n, self.n + len(Q)
         if last > len(self._Q):
             cap = max(2 * len(self._Q), last, 16)
             for name in ("_Q", "_V", "_E"):
                 old = getattr(self, name)
-                new = np.zeros((cap,) + old.shape[1:], dtype=old.dtype)
+                new = np.empty((cap,) + old.shape[1:], dtype=old.dtype)
                 new[:first] = old[:first]
                 setattr(self, name, new)
-        self._Q[first:last], self._V[first:last], self._E[first:last] = Q, V, E
+        self._Q[first:last] = Q
+        if V is None:  # measured straight into the table's rows
+            self.cl._bounds(Q, cols, out=(self._V[first:last], self._E[first:last]))
+        else:
+            self._V[first:last], self._E[first:last] = V, E
         self.n = last
         return np.arange(first, last)
+
+    def refine_entries(self, rows: np.ndarray, cols: np.ndarray) -> bool:
+        """Measure on hulls the entries ``(rows[i], cols[i])`` not yet exact, in that order (as
+        :meth:`refine` measures a mask's entries: row by row, columns increasing); whether any was."""
+        todo = ~self._E[rows, cols]
+        if not todo.any():
+            return False
+        rr, cc = rows[todo], cols[todo]
+        V, E = self._V, self._E
+        if self.cl.md is None:  # hulls only: every entry in one pass
+            V[rr, cc] = self.cl._hull_distances(self._Q, rr, cc)
+            E[rr, cc] = True
+            return True
+        cuts = np.flatnonzero(np.diff(rr)) + 1
+        for r_run, c_run in zip(np.split(rr, cuts), np.split(cc, cuts)):
+            row = int(r_run[0])
+            V[row, c_run] = self.cl._exact(self._Q[row], c_run)
+            E[row, c_run] = True
+        return True
 
     def refine(self, rows: np.ndarray, want: np.ndarray, cidx: np.ndarray | None = None) -> bool:
         """Measure on hulls the entries ``want`` ``(len(rows), n_columns)`` of ``rows`` not yet exact
@@ -547,6 +598,7 @@ class Clearance:
         self.n_queries = 0  # postures measured
         self.n_exact = 0    # hull (or mesh) distances computed
         self._placed, self._mesh_placed = b"", False  # the posture the geometry data is placed at
+        self._last_spline = None  # (key, QuinticPath): the last path_clear's spline (:meth:`_spline`)
         # The standing posture is clear by construction (pairs touching there are not candidates).
         self.reference = np.full(self.n_columns, np.inf)
         self.reference = np.maximum(self.values(np.asarray(robot.standing_q, float)), 0.0)
@@ -594,6 +646,15 @@ class Clearance:
         self._slab_sides = tuple((has, self._frame_of[own], other, self._slab_b[own], radii[other])
                                  for has, own, other in ((self._slab_a, self.ga, self.gb),
                                                          (self._slab_b_side, self.gb, self.ga)))
+        # Per checked pair, the forward kinematics' points its bounds read ((P, G + frame points) bool):
+        # its two shapes' centres and, per side with slabs, that side's frame points.
+        uses = np.zeros((len(self.ga), G + len(self._frame_joints)), bool)
+        p = np.arange(len(self.ga))
+        uses[p, self.ga] = uses[p, self.gb] = True
+        for has, frame, *_ in self._slab_sides:
+            for off in range(4):
+                uses[p[has], frame[has] + off] = True
+        self._pair_points = uses
 
     def _slab_bounds(self, centres: np.ndarray, n_idx: np.ndarray, p_idx: np.ndarray) -> np.ndarray:
         """``(len(n_idx),)`` metres, a lower bound of pair column ``p_idx[i]``'s distance at posture
@@ -738,18 +799,29 @@ class Clearance:
 
     # --- measuring ---------------------------------------------------------
 
-    def _bounds(self, Q: np.ndarray, cols: np.ndarray | tuple | None = None) -> tuple:
+    def _bounds(self, Q: np.ndarray, cols: np.ndarray | tuple | None = None,
+                out: tuple[np.ndarray, np.ndarray] | None = None) -> tuple:
         """``(values (N, n_columns), exact (N, n_columns))`` of ``(N, n)`` postures: sphere bounds of the
         pairs (exact where the spheres are :data:`EXACT_BELOW` apart or more) and the balance margin.
         ``cols``: ``(n_columns,)`` bool, the columns wanted for every posture, or ``(N, n_columns)``,
-        per posture, or ``(mask (N, c), cidx (c,) increasing)``: per posture, of the columns ``cidx``.
+        per posture, or ``(mask (N, c), cidx (c,) increasing)``: per posture, of the columns ``cidx``,
+        or ``(posture (E,), k (E,), cidx)``: the entries ``(posture[i], cidx[k[i]])`` (row-major).
         The others: ``-inf``, pairs not exact (a test that asks for one measures it on hulls); the
         balance column, when no posture wants it, ``-inf`` (it would fail, never pass). The wanted
-        entries' values are the same, bit for bit, whichever others are computed with them."""
+        entries' values are the same, bit for bit, whichever others are computed with them. ``out``:
+        ``(values, exact)`` arrays of those shapes to write them into (and returned)."""
         Q = np.asarray(Q, float).reshape(-1, self.robot_nq)
         self.n_queries += len(Q)
         P = self.n_pairs
-        if isinstance(cols, tuple):
+        if isinstance(cols, tuple) and len(cols) == 3:
+            # entries (posture (E,), index into cidx (E,), cidx (c,) increasing), in row-major order
+            es, ej, cidx = cols
+            ce = cidx[ej]
+            pair = ce < P
+            entries = (es[pair], ce[pair])
+            want_bal = not pair.all()
+            cols = "entries"
+        elif isinstance(cols, tuple):
             # (mask (N, c), cidx (c,) increasing, or None: every column): per posture, columns cidx only
             mask, cidx = cols
             if cidx is None:
@@ -771,12 +843,16 @@ class Clearance:
             cols = np.asarray(cols, bool)
             want_com = self.balance and bool(cols[..., -1].any())
         N = len(Q)
-        centres, com = self.kin.columns(Q, with_com=want_com)           # (G, 3, N)
-        V = np.empty((N, P + 1))
+        r = None
         if isinstance(cols, str) or (cols is not None and cols.ndim == 2):
+            r, c = entries if isinstance(cols, str) else np.nonzero(cols[:, :P])
+        # Entries: only the points their pairs' bounds read.
+        points = None if r is None else self._pair_points[np.unique(c)].any(axis=0)
+        centres, com = self.kin.columns(Q, with_com=want_com, points=points)  # (G, 3, N)
+        V, E = (np.empty((N, P + 1)), np.empty((N, P + 1), bool)) if out is None else out
+        if r is not None:
             # Per posture: only its entries (the bisection asks each new posture for its own segment's
             # open columns; a batch's union is ~6 times as many on the path check).
-            r, c = entries if isinstance(cols, str) else np.nonzero(cols[:, :P])
             V[:, :P] = -np.inf
             if len(r):
                 diff = centres[self.ga[c], :, r] - centres[self.gb[c], :, r]   # (M, 3)
@@ -798,13 +874,18 @@ class Clearance:
             V[:, P] = self._balance(com[:, :2])
         else:
             V[:, P] = -np.inf
-        E = V >= EXACT_BELOW                                             # -inf: not exact
+        np.greater_equal(V, EXACT_BELOW, out=E)                          # -inf: not exact
         E[:, P] = True
         if P and self.slabs:
             # Slab bounds where the spheres are close (what is refined on hulls stays as the spheres say:
             # E above, so a test refines exactly the entries it did; it needs fewer of them).
-            near = (V[:, :P] < EXACT_BELOW) & (V[:, :P] > -np.inf) & self._slab_pair[None, :]
-            n_idx, p_idx = np.nonzero(near)
+            if r is None:
+                near = (V[:, :P] < EXACT_BELOW) & (V[:, :P] > -np.inf) & self._slab_pair[None, :]
+                n_idx, p_idx = np.nonzero(near)
+            else:  # the same entries, in the same (row-major) order: the others are -inf
+                v = V[r, c]
+                near = (v < EXACT_BELOW) & (v > -np.inf) & self._slab_pair[c]
+                n_idx, p_idx = r[near], c[near]
             if len(n_idx):
                 V[n_idx, p_idx] = np.maximum(V[n_idx, p_idx],
                                              self._slab_bounds(centres, n_idx, p_idx))
@@ -838,19 +919,20 @@ class Clearance:
         pin = self._pin
         dist, fk, place = pin.computeDistance, pin.forwardKinematics, pin.updateGeometryPlacements
         model, data, hull, hd = self.model, self.data, self.cm.hull, self.hd
+        if not len(rows):
+            return np.zeros(0)
         out = []
-        append = out.append
-        cur = -1
-        for r, k in zip(rows.tolist(), self.pairs[cols].tolist()):
-            if r != cur:
-                cur = r
-                q = Q[r]
-                key = q.tobytes()
-                if key != self._placed:
-                    fk(model, data, q)
-                    place(model, data, hull, hd)
-                    self._placed, self._mesh_placed = key, False
-            append(dist(hull, hd, k).min_distance)
+        extend = out.extend
+        ks = self.pairs[cols].tolist()
+        cuts = [0] + (np.flatnonzero(np.diff(rows)) + 1).tolist() + [len(rows)]
+        for i0, i1 in zip(cuts[:-1], cuts[1:]):
+            q = Q[rows[i0]]
+            key = q.tobytes()
+            if key != self._placed:
+                fk(model, data, q)
+                place(model, data, hull, hd)
+                self._placed, self._mesh_placed = key, False
+            extend([dist(hull, hd, k).min_distance for k in ks[i0:i1]])
         self.n_exact += len(out)
         return np.array(out)
 
@@ -945,14 +1027,18 @@ class Clearance:
 
     # --- checks ------------------------------------------------------------
 
-    def _above(self, t: _Table, rows: np.ndarray, level: str, mask: np.ndarray | None = None,
+    def _above(self, t: _Table, rows: np.ndarray, level: str, mask: np.ndarray | tuple | None = None,
                fail_fast: bool = False, cidx: np.ndarray | None = None) -> np.ndarray:
         """``(len(rows),)`` bool: every (masked) column of each row above its ``level`` margin
         (entries that fail on their sphere bound are measured on hulls first). ``cidx``: ``mask``
         holds only these columns. ``fail_fast``: only whether all rows are is asked: rows are
         measured in order and the first that fails ends the check (it is False; rows after it are
-        not measured and reported True)."""
+        not measured and reported True). ``mask`` may also be entries ``(seg (E,), col (E,))``: the
+        columns ``col[i]`` of row ``rows[seg[i]]``, row-major (:meth:`_above_entries`)."""
         m = self.margins[level]
+        if isinstance(mask, tuple):
+            seg, col = mask
+            return self._above_entries(t, rows, seg, col, m[col], fail_fast)
         if cidx is None:
             mask = np.ones((len(rows), self.n_columns), bool) if mask is None else mask
             values = lambda: t.V[rows]                                       # noqa: E731
@@ -975,14 +1061,39 @@ class Clearance:
                 break
         return out
 
+    def _above_entries(self, t: _Table, rows: np.ndarray, seg: np.ndarray, col: np.ndarray, m: np.ndarray,
+                       fail_fast: bool = False) -> np.ndarray:
+        """``(len(rows),)`` bool: :meth:`_above` for the entries ``(rows[seg[i]], col[i])`` (row-major:
+        ``seg`` increasing, columns increasing within a row) against the margins ``m`` ``(E,)``."""
+        out = np.ones(len(rows), bool)
+        r = rows[seg]
+        low = t._V[r, col] <= m
+        if not low.any():
+            return out
+        li = np.flatnonzero(low)
+        if not fail_fast:
+            if t.refine_entries(r[li], col[li]):
+                low[li] = t._V[r[li], col[li]] <= m[li]
+            out[seg[low]] = False
+            return out
+        # Row by row, in order, until one fails.
+        cuts = np.flatnonzero(np.diff(seg[li])) + 1
+        for part in np.split(li, cuts):
+            t.refine_entries(r[part], col[part])
+            if np.any(t._V[r[part], col[part]] <= m[part]):
+                out[seg[part[0]]] = False
+                break
+        return out
+
     def _segments(self, t: _Table, items: np.ndarray, a: np.ndarray, b: np.ndarray, pa: np.ndarray,
                   pb: np.ndarray, level: str, point, n_items: int, travel_of=None, proof_from: int = 0,
                   fail_at_end: bool = False, fail_fast: bool = False,
                   mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Bisect moves level by level: segment ``s`` of item ``items[s]`` runs from table row ``a[s]``
         (position ``pa[s]``) to ``b[s]`` (``pb[s]``, integer positions, ``pb - pa`` a power of 2);
-        ``point(items, positions, (open (M, c), cidx (c,) or None: all columns)) -> (M,)`` table rows of
-        the postures at positions in between (only the open columns need measuring). A segment is clear
+        ``point(items, positions, (seg (E,), k (E,), cidx (c,))) -> (M,)`` table rows of the postures at
+        positions in between (only the open columns need measuring: the entries ``(seg[i], cidx[k[i]])``,
+        row-major, as :meth:`_bounds` takes them). A segment is clear
         where the travel bound proves every column; the others are split at their middle, each half
         checked for the columns left open; a segment of length 1 left open is accepted when its ends
         are clear. ``travel_of(items, pa, pb) -> (S, n)``: each joint's travel along a segment (default:
@@ -998,55 +1109,75 @@ class Clearance:
         (not only accepted at its ends). Sound: at a point of a segment a column is at least ``v_a - T_a``
         and at least ``v_b - T_b`` (``T_a``, ``T_b``: the travel bounds from either end, ``T_a + T_b <=
         travel``; ``v``: lower bounds at the ends, hull distances or sphere/slab bounds), so at least
-        ``(v_a + v_b - travel) / 2``."""
+        ``(v_a + v_b - travel) / 2``.
+
+        The open columns are kept as entries (segment, column), not as a ``(segments, columns)`` mask:
+        below the first levels a few percent of the mask is set. The arithmetic (the travel bounds as
+        one ``(S, n) @ (n, c)`` product per level), the postures measured and the hull queries (and
+        their order) are those of the mask form."""
         m_all = self.margins[level]
         clear = np.ones(n_items, bool)
         proven = np.ones(n_items, bool)
-        mask = np.ones((len(items), self.n_columns), bool) if mask is None else np.asarray(mask, bool)
+        C = self.n_columns
+        if mask is None:
+            seg = np.repeat(np.arange(len(items)), C)
+            col = np.tile(np.arange(C), len(items))
+        else:
+            seg, col = np.nonzero(np.asarray(mask, bool))
         # The ends keep the margin (each row is checked once: the ends here, then each new middle for
         # the columns its segment left open).
-        ends_ok = self._above(t, a, level, mask, fail_fast)
+        ends_ok = self._above(t, a, level, (seg, col), fail_fast)
         if not fail_fast or ends_ok.all():
-            ends_ok &= self._above(t, b, level, mask, fail_fast)
+            ends_ok &= self._above(t, b, level, (seg, col), fail_fast)
         clear[items[~ends_ok]] = False
         if fail_fast and not clear.all():
             return clear, proven & clear
-        # Columns still open somewhere: ``cidx``; ``mask`` and every array below hold only those (a column
-        # closed for every segment never opens again: each level's mask is a subset of the last).
-        def narrow(cidx: np.ndarray, mask: np.ndarray, full: bool, m, lev, m2) -> tuple:
-            """Drop the columns no segment has open any more."""
-            alive = mask.any(axis=0)
-            if alive.all():
-                return cidx, mask, full, m, lev, m2
-            cidx, mask = cidx[alive], mask[:, alive]
-            m = m_all[cidx]
-            return cidx, mask, False, m, self.levers[cidx], 2 * m
 
-        cidx, mask, full, m, lev, m2 = narrow(np.arange(self.n_columns), mask, True, m_all, self.levers,
-                                              2 * m_all)
+        # Open entries: segment ``seg`` (increasing), column ``cidx[k]``; ``cidx``, the columns still open
+        # somewhere (a column closed for every segment never opens again: each level's entries are a
+        # subset of the last's).
+        def narrow(cidx: np.ndarray, k: np.ndarray, lev: np.ndarray) -> tuple:
+            """Drop the columns no segment has open any more (``lev``: their levers)."""
+            alive = np.bincount(k, minlength=len(cidx)) > 0
+            if alive.all():
+                return cidx, k, lev
+            cidx = cidx[alive]
+            return cidx, (np.cumsum(alive) - 1)[k], self.levers[cidx]
+
+        def any_of(flags: np.ndarray, n: int) -> np.ndarray:
+            """Per segment, whether any of its entries is flagged."""
+            out = np.zeros(n, bool)
+            out[seg[flags]] = True
+            return out
+
+        cidx, k, lev = narrow(np.arange(C), col, self.levers)
         cat = np.concatenate
         while len(items):
+            S = len(items)
             TQ, TV = t._Q, t._V                              # the table's arrays (rows a, b < t.n)
             dq = np.abs(TQ[b] - TQ[a]) if travel_of is None else travel_of(items, pa, pb)
-            travel = dq @ lev.T                                                           # (S, c)
-            Va, Vb = (TV[a], TV[b]) if full else (TV[a[:, None], cidx], TV[b[:, None], cidx])
-            open_ = mask & (Va + Vb - travel <= m2)
+            travel = (dq @ lev.T)[seg, k]                                                 # (E,)
+            ce = cidx[k]
+            ra, rb = a[seg], b[seg]
+            m2 = 2 * m_all[ce]
+            Va, Vb = TV[ra, ce], TV[rb, ce]
+            open_ = Va + Vb - travel <= m2
             if open_.any():
                 # Sphere bounds at the ends leave these open: measure them on hulls, then decide again.
-                cc = None if full else cidx
-                changed = t.refine(a, open_ & (Va < EXACT_BELOW), cc)
-                changed |= t.refine(b, open_ & (Vb < EXACT_BELOW), cc)
+                wa, wb = open_ & (Va < EXACT_BELOW), open_ & (Vb < EXACT_BELOW)
+                changed = t.refine_entries(ra[wa], ce[wa])
+                changed |= t.refine_entries(rb[wb], ce[wb])
                 if changed:
-                    Va, Vb = (TV[a], TV[b]) if full else (TV[a[:, None], cidx], TV[b[:, None], cidx])
-                    open_ = mask & (Va + Vb - travel <= m2)
+                    Va, Vb = TV[ra, ce], TV[rb, ce]
+                    open_ = Va + Vb - travel <= m2
             short = (pb - pa) <= proof_from
             if short.any():
                 # Short segments: the margin holds at their (measured) ends; between them, no contact.
                 at_zero = open_ & (Va + Vb - travel <= 0.0)
-                loose = short & open_.any(axis=1) & ~at_zero.any(axis=1)
+                loose = short & any_of(open_, S) & ~any_of(at_zero, S)
                 proven[items[loose]] = False
-                open_ = np.where(short[:, None], at_zero, open_)
-            keep = open_.any(axis=1) & clear[items]
+                open_ = np.where(short[seg], at_zero, open_)
+            keep = any_of(open_, S) & clear[items]
             last = keep & (pb - pa <= 1)
             if not keep.any():
                 break
@@ -1058,18 +1189,20 @@ class Clearance:
             keep &= ~last & clear[items]
             if not keep.any():
                 break
-            items, a, b, pa, pb, mask = items[keep], a[keep], b[keep], pa[keep], pb[keep], open_[keep]
-            cidx, mask, full, m, lev, m2 = narrow(cidx, mask, full, m, lev, m2)
+            stay = open_ & keep[seg]
+            seg, k = (np.cumsum(keep) - 1)[seg[stay]], k[stay]
+            items, a, b, pa, pb = items[keep], a[keep], b[keep], pa[keep], pb[keep]
+            cidx, k, lev = narrow(cidx, k, lev)
             pm = (pa + pb) // 2
-            cc = None if full else cidx
-            mid = point(items, pm, (mask, cc))
-            clear[items[~self._above(t, mid, level, mask, fail_fast, cc)]] = False
+            mid = point(items, pm, (seg, k, cidx))
+            clear[items[~self._above(t, mid, level, (seg, cidx[k]), fail_fast)]] = False
             if fail_fast and not clear.all():
                 return clear, proven & clear
+            S = len(items)
             items = cat((items, items))
             a, b = cat((a, mid)), cat((mid, b))
             pa, pb = cat((pa, pm)), cat((pm, pb))
-            mask = cat((mask, mask))
+            seg, k = cat((seg, seg + S)), cat((k, k))
         return clear, proven & clear
 
     def check_chords(self, t: _Table, a: np.ndarray, b: np.ndarray, level: str = "chord",
@@ -1102,13 +1235,16 @@ class Clearance:
                                              cols=np.repeat(open0[needs], len(pos), axis=0)
                                              ).reshape(len(needs), len(pos))
 
-        def point(items, pos, mask):
+        def point(items, pos, entries):
             rows = grid[items, pos]
             if np.any(rows < 0):  # not sampled in advance (below the margin levels): now, the open columns
                 miss = rows < 0
                 u = (pos[miss] / full)[:, None]
                 it = items[miss]
-                rows[miss] = t.add(q0[it] + u * (q1[it] - q0[it]), cols=(mask[0][miss], mask[1]))
+                seg, k, cidx = entries
+                sel = miss[seg]
+                rows[miss] = t.add(q0[it] + u * (q1[it] - q0[it]),
+                                   cols=((np.cumsum(miss) - 1)[seg[sel]], k[sel], cidx))
                 grid[it, pos[miss]] = rows[miss]
             return rows
 
@@ -1165,6 +1301,22 @@ class Clearance:
 
     # --- the played curve ----------------------------------------------------
 
+    def _spline(self, s: np.ndarray, qc: np.ndarray, mv: np.ndarray):
+        """The :class:`~mscript.timing.pathtime.QuinticPath` of the moving joints ``mv`` through ``qc``
+        ``(m, n)`` rad (inside the limits) at ``s`` ``(m,)`` s from 0, within the limits, as
+        :meth:`path_clear` checks it. The last one is kept: generation's insertion rounds first check
+        again, on the same key frames, the intervals the redraw rounds left them (the same path)."""
+        from mscript.timing.pathtime import QuinticPath
+
+        y = qc[:, mv]
+        key = (s.tobytes(), y.tobytes(), mv.tobytes(), y.shape)
+        last = self._last_spline
+        if last is not None and last[0] == key:
+            return last[1]
+        path = QuinticPath(s, y, self.q_min[mv], self.q_max[mv])
+        self._last_spline = (key, path)
+        return path
+
     def path_clear(self, times: np.ndarray, postures: np.ndarray, keys: KeyCheck | None = None,
                    only: np.ndarray | None = None) -> np.ndarray:
         """``(m,)`` int, the key intervals ``i`` (from key frame ``i`` to ``i + 1``) along which the spline
@@ -1184,8 +1336,6 @@ class Clearance:
         distance at any point of the curve is above the bound). On the 60 s dance this proves ~70% of
         the columns but rarely a whole interval (~1%): for the near pairs (the torso against the arm
         links) ``lever . dev`` is ~7 cm, against chord bounds of ~2 cm."""
-        from mscript.timing.pathtime import QuinticPath
-
         times = np.asarray(times, float)
         q = np.asarray(postures, float)
         if len(times) < 2:
@@ -1193,11 +1343,9 @@ class Clearance:
         qc = np.clip(q, self.q_min, self.q_max)
         # The spline of a joint that holds still is that constant (exactly): only the others are splined.
         mv = np.flatnonzero(np.ptp(qc, axis=0) > 0)
-        path = QuinticPath(times - times[0], qc[:, mv], self.q_min[mv], self.q_max[mv])
+        path = self._spline(times - times[0], qc, mv)
         h = np.diff(times)
         idx = np.arange(len(h)) if only is None else np.unique(np.clip(np.asarray(only, np.int64), 0, len(h) - 1))
-        t = _Table(self)
-        rows = t.add(qc) if keys is None else t.add(qc, keys.values, keys.exact)
         if keys is not None and len(idx):
             # Along the straight move between the (unclipped) key postures every column is at least
             # (v_i + v_i+1 - travel) / 2 (the travel bound from either end); the clipped keys' chord is
@@ -1214,6 +1362,10 @@ class Clearance:
         hard = idx[~easy]
         if not len(hard):
             return np.zeros(0, dtype=np.int64)
+        # Room for the key postures and, per interval checked, its samples (the bisection rarely needs
+        # more: ~9 per interval on the 60 s dance).
+        t = _Table(self, capacity=len(qc) + PATH_SAMPLES * len(hard))
+        rows = t.add(qc) if keys is None else t.add(qc, keys.values, keys.exact)
         u = np.linspace(0.0, 1.0, PATH_SAMPLES + 1)
         s = times[hard, None] - times[0] + h[hard, None] * u[None, :]               # (H, S+1)
         hv = np.broadcast_to(qc[0], (len(hard), len(u), qc.shape[1])).copy()         # (H, S+1, n)
@@ -1221,11 +1373,11 @@ class Clearance:
         sub = 2 ** PATH_SUBDEPTH
         full = PATH_SAMPLES * sub
 
-        def point(items, pos, mask):
+        def point(items, pos, entries):
             k, r = pos // sub, (pos % sub) / sub
             lo = hv[items, k]
             hi = hv[items, np.minimum(k + 1, PATH_SAMPLES)]
-            return t.add(lo + r[:, None] * (hi - lo), cols=mask)
+            return t.add(lo + r[:, None] * (hi - lo), cols=entries)
 
         # Each joint's travel along the sampled curve (the polyline through the samples), per position.
         step = np.abs(np.diff(hv, axis=1))                                           # (H, S, n)
