@@ -232,3 +232,20 @@ def test_cli_registration(tmp_path):
     out = tmp_path / "wave.png"
     assert cli.main(["plot", str(WAVE), "--robot", "g1", "--using", "left arm", "-o", str(out), "--no-cache"]) == 0
     assert out.read_bytes()[:8] == PNG_MAGIC
+
+
+def test_key_tangent_strokes_follow_the_playback_within_each_piece():
+    from mscript.plot.data import Segment
+    from mscript.plot.draw import _handles, _key_slopes
+
+    # two pieces back to back (the boundary time occurs twice), slopes 2 and -1 deg/s, and a 1-frame piece
+    t = np.r_[np.linspace(0, 1, 11), np.linspace(1, 3, 11), [3.0]]
+    rec = np.r_[2 * np.linspace(0, 1, 11), 2 - (np.linspace(1, 3, 11) - 1), [0.0]][:, None]
+    segs = (Segment("a", 0, 11, 0.0, 1.0, False), Segment("b", 11, 22, 1.0, 3.0, False),
+            Segment("c", 22, 23, 3.0, 3.0, True))
+    keys = np.array([0, 5, 10, 11, 16, 21, 22])
+    s = _key_slopes(t, rec, keys, segs)[:, 0]
+    np.testing.assert_allclose(s, [2, 2, 2, -1, -1, -1, 0], atol=1e-12)
+    x, y = _handles(t[keys], rec[keys, 0], s, np.full(len(keys), 0.1))
+    assert len(x) == 3 * len(keys) and np.isnan(x[2::3]).all()
+    np.testing.assert_allclose((y[1::3] - y[0::3]) / (x[1::3] - x[0::3]), s, atol=1e-12)

@@ -133,6 +133,8 @@ def joint_figure(data: MotionData, fmt: str = "png", *, title: str | None = None
     deg = np.degrees(data.q)
     rec = np.degrees(data.reconstruction)
     keys = data.key_index
+    slopes = _key_slopes(data.times, rec, keys, data.segments)
+    handles = np.full(len(keys), 0.012 * (data.times[-1] - data.times[0])) if len(keys) else np.zeros(0)
     cmap = plt.get_cmap("tab10")
     for r, (limb, joints) in enumerate(groups.items()):
         ax = axes[r, 0]
@@ -142,8 +144,11 @@ def joint_figure(data: MotionData, fmt: str = "png", *, title: str | None = None
             _, yr = _broken(data.times, rec[:, j], data.segments)
             ax.plot(t, y, color=colour, lw=1.4, label=_short(data.joint_names[j]))
             ax.plot(t, yr, color=colour, lw=0.8, ls=(0, (3, 2)), alpha=0.9)
+            if len(handles):
+                ax.plot(*_handles(data.times[keys], rec[keys, j], slopes[:, j], handles), color="black",
+                        lw=0.7, alpha=0.8, zorder=3)
             ax.plot(data.times[keys], rec[keys, j], ls="none", marker="^", ms=5, mfc=colour, mec="black",
-                    mew=0.5, zorder=3)
+                    mew=0.5, zorder=4)
         _boundaries(ax, data.segments, label=(r == 0), width_in=width * 0.8)
         ax.set_ylabel(f"{_LIMB_TITLES.get(limb, limb)}\nangle (deg)", fontsize=9)
         ax.grid(True, alpha=0.3)
@@ -156,7 +161,8 @@ def joint_figure(data: MotionData, fmt: str = "png", *, title: str | None = None
 
     styles = [Line2D([], [], color="0.2", lw=1.4, label="retargeted (dense)"),
               Line2D([], [], color="0.2", lw=0.8, ls=(0, (3, 2)), label="played back from key frames"),
-              Line2D([], [], color="0.6", marker="^", ls="none", mec="black", mew=0.5, label="key frame")]
+              Line2D([], [], color="black", lw=0.7, marker="^", mfc="0.6", mec="black", mew=0.5,
+                     label="key frame, with the tangent it carries")]
     fig.legend(handles=styles, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=3, fontsize=8, frameon=False)
     name = Path(data.source).name if ":" not in data.source else data.source
     top = title or (f"{name} on {data.robot.name}: {len(keys)} key frames of {data.n_frames} frames "
@@ -165,6 +171,31 @@ def joint_figure(data: MotionData, fmt: str = "png", *, title: str | None = None
     fig.suptitle(top, fontsize=10, y=1.0 + (0.03 if len(data.segments) > 1 else 0.0))
     fig.tight_layout()
     return _render(fig, fmt, dpi)
+
+
+def _key_slopes(times: np.ndarray, rec: np.ndarray, keys: np.ndarray, segments) -> np.ndarray:
+    """``(k, n_joints)`` deg/s: the playback's slope at each key frame (the velocity a key carries, or
+    the spline's there), by the central difference of the played frames on each side within the key's
+    piece (one-sided at a piece's ends; 0 where the piece has a single frame)."""
+    t = np.asarray(times, float)
+    lo = np.zeros(len(t), dtype=np.int64)
+    hi = np.zeros(len(t), dtype=np.int64)
+    for seg in segments:
+        lo[seg.start:seg.end], hi[seg.start:seg.end] = seg.start, seg.end - 1
+    keys = np.asarray(keys, dtype=np.int64)
+    a, b = np.maximum(keys - 1, lo[keys]), np.minimum(keys + 1, hi[keys])
+    dt = t[b] - t[a]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = (rec[b] - rec[a]) / dt[:, None]
+    out[~(dt > 0)] = 0.0
+    return out
+
+
+def _handles(t: np.ndarray, y: np.ndarray, slope: np.ndarray, half: np.ndarray):
+    """x and y of short segments (``half`` s either side, NaN-separated) through ``(t, y)`` with ``slope``."""
+    x = np.stack([t - half, t + half, np.full_like(t, np.nan)], axis=1).ravel()
+    yy = np.stack([y - slope * half, y + slope * half, np.full_like(y, np.nan)], axis=1).ravel()
+    return x, yy
 
 
 def _moving_sides(path: WristPath, threshold: float = 0.03) -> list[str]:
