@@ -51,6 +51,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mscript.timing.pathtime import _quintic_coefficients
+
 __all__ = ["SG_WINDOW", "SG_ORDER", "frame_derivatives", "limit_key_data", "quintic_playback",
            "refine_quintic_keys"]
 
@@ -140,13 +142,6 @@ def limit_key_data(q: np.ndarray, v: np.ndarray, a: np.ndarray, lower: np.ndarra
     a[bottom] = np.maximum(a[bottom], 0.0)
 
 
-def _coefficients(h, y0, v0, a0, y1, v1, a1):
-    """``(m, 6, j)`` ascending power coefficients of the quintic Hermite pieces (the timing stage's)."""
-    from mscript.timing.pathtime import _quintic_coefficients
-
-    return _quintic_coefficients(h, y0, v0, a0, y1, v1, a1)
-
-
 def _horner(C: np.ndarray, rows: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``(m, j)``: the quintics ``C[rows]`` at local parameters ``x`` ``(m,)``, one gather per power."""
     xc = x[:, None]
@@ -166,7 +161,7 @@ def quintic_playback(t: np.ndarray, Y: np.ndarray, V: np.ndarray, A: np.ndarray,
     if len(keys) < 2:
         return np.repeat(Y[keys[:1]], len(t), axis=0)
     a, c = keys[:-1], keys[1:]
-    C = _coefficients(t[c] - t[a], Y[a], V[a], A[a], Y[c], V[c], A[c])
+    C = _quintic_coefficients(t[c] - t[a], Y[a], V[a], A[a], Y[c], V[c], A[c])
     seg = np.clip(np.searchsorted(t[keys], t, side="right") - 1, 0, len(keys) - 2)
     return _horner(C, seg, t - t[keys][seg])
 
@@ -191,35 +186,20 @@ HULL = np.degrees(1e-13)
 def _flattened(t, Y, V, A, a: np.ndarray, c: np.ndarray, limits) -> np.ndarray:
     """``(m,)``: whether the timing stage would flatten the intervals from frame ``a`` to frame ``c``
     (``(m,)`` each) at the limits ``(lo, hi, cols)`` (degrees, the joints ``cols`` only): its own rule
-    (:meth:`mscript.timing.pathtime.QuinticPath._keep_inside`) on each interval, exactly, between the
-    frames as well: the Bernstein hull on 24 pieces past a limit, or the curve above (below) both its
-    keys and within 1e-5 rad of the limit at one of the 24 piece ends."""
-    from mscript.timing.pathtime import _BERNSTEIN_PIECES, _BERNSTEIN_WHOLE, _bernstein
+    (:func:`mscript.timing.pathtime._overshoots`) on each interval, between the frames as well, with
+    its margins in degrees."""
+    from mscript.timing.pathtime import _overshoots
 
     lo, hi, cols = limits[:3]
     m, k = len(a), len(cols)
-    out = np.zeros(m, dtype=bool)
     if m == 0 or k == 0:
-        return out
-    h = t[c] - t[a]
+        return np.zeros(m, dtype=bool)
     y0, y1 = Y[a][:, cols], Y[c][:, cols]
-    C = _coefficients(h, y0, V[a][:, cols], A[a][:, cols], y1, V[c][:, cols], A[c][:, cols])
-    flat = np.moveaxis(C, 2, 1).reshape(m * k, 6)
-    hh = np.repeat(h, k)
-    top, bottom = np.tile(hi, m), np.tile(lo, m)
-    whole = _bernstein(flat, hh, _BERNSTEIN_WHOLE)[:, 0, :]
-    near = np.flatnonzero((whole.max(axis=1) > top - NEAR) | (whole.min(axis=1) < bottom + NEAR))
-    if len(near):
-        b = _bernstein(flat[near], hh[near], _BERNSTEIN_PIECES)
-        ends = b[:, :, 0]
-        kmax = np.maximum(y0, y1).reshape(-1)[near]
-        kmin = np.minimum(y0, y1).reshape(-1)[near]
-        vmax, vmin = ends.max(axis=1), ends.min(axis=1)
-        up, down = top[near], bottom[near]
-        bad = ((vmax > kmax) & (vmax > up - NEAR)) | ((vmin < kmin) & (vmin < down + NEAR))
-        bad |= (b.max(axis=(1, 2)) > up + HULL) | (b.min(axis=(1, 2)) < down - HULL)
-        out[near[bad] // k] = True
-    return out
+    C = _quintic_coefficients(t[c] - t[a], y0, V[a][:, cols], A[a][:, cols], y1, V[c][:, cols], A[c][:, cols])
+    bad, _, _ = _overshoots(np.moveaxis(C, 2, 1).reshape(m * k, 6), np.repeat(t[c] - t[a], k),
+                            np.maximum(y0, y1).reshape(-1), np.minimum(y0, y1).reshape(-1),
+                            np.tile(lo, m), np.tile(hi, m), margin=NEAR, tol=HULL)
+    return bad.reshape(m, k).any(axis=1)
 
 
 def _edge_errors(t, Y, V, A, a: np.ndarray, c: np.ndarray, limits=None,
@@ -238,7 +218,7 @@ def _edge_errors(t, Y, V, A, a: np.ndarray, c: np.ndarray, limits=None,
     if len(has) == 0:
         return worst, sse
     a, c, inner = a[has], c[has], inner[has]
-    C = _coefficients(t[c] - t[a], Y[a], V[a], A[a], Y[c], V[c], A[c])
+    C = _quintic_coefficients(t[c] - t[a], Y[a], V[a], A[a], Y[c], V[c], A[c])
     rows = np.repeat(np.arange(len(has)), inner)
     first = np.cumsum(inner) - inner
     frames = np.arange(len(rows)) - np.repeat(first, inner) + np.repeat(a + 1, inner)
@@ -405,7 +385,7 @@ def _merge(t, Y, V, A, keys: np.ndarray, bound: float, limits=None) -> np.ndarra
 def refine_quintic_keys(times: np.ndarray, q_deg: np.ndarray, v_deg: np.ndarray, a_deg: np.ndarray,
                         keys: np.ndarray, rms_tolerance: float, max_tolerance: float,
                         playback=None, limits_deg=None) -> np.ndarray:
-    """Key frames ``(k,)`` whose quintic playback keeps both bounds on every column (stages 1-4 above).
+    """Key frames ``(k,)`` whose quintic playback keeps both bounds on every column (stages 1-5 above).
 
     Args:
         times: ``(n,)`` s. q_deg, v_deg, a_deg: ``(n, j)`` the dense angles (degrees) and the key data

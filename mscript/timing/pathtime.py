@@ -141,6 +141,36 @@ def _bernstein(c: np.ndarray, h: np.ndarray, T: np.ndarray) -> np.ndarray:
     return np.einsum("pri,mi->mpr", T, c * d)
 
 
+def _overshoots(c: np.ndarray, h: np.ndarray, kmax: np.ndarray, kmin: np.ndarray, lo: np.ndarray,
+                hi: np.ndarray, margin: float = _OVERSHOOT_MARGIN,
+                tol: float = _HULL_TOLERANCE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The flattening rule of :meth:`QuinticPath._keep_inside`, for ``M`` quintic pieces ``c``
+    ``(M, 6)`` (ascending powers) on ``[0, h]`` ``(M,)`` with their end postures' larger and smaller
+    ``kmax``, ``kmin`` and limits ``lo``, ``hi`` (each ``(M,)``, one unit throughout): ``(bad (M,),
+    vmax (M,), vmin (M,))``. A piece is bad where its largest (smallest) value at the
+    :data:`_OVERSHOOT_SAMPLES` piece ends is above (below) both end postures and within ``margin``
+    of the upper (lower) limit, or where its Bernstein hull on as many pieces is more than ``tol``
+    past a limit. Only pieces whose hull on the whole interval comes within ``margin`` of a limit
+    are looked at closely; the others are not bad and have ``vmax = -inf``, ``vmin = inf``."""
+    M = len(c)
+    whole = _bernstein(c, h, _BERNSTEIN_WHOLE)[:, 0, :]
+    near = np.flatnonzero((whole.max(axis=1) > hi - margin) | (whole.min(axis=1) < lo + margin))
+    vmax = np.full(M, -np.inf)  # largest sample (interior and ends)
+    vmin = np.full(M, np.inf)
+    bmax = np.full(M, -np.inf)  # hull on the pieces
+    bmin = np.full(M, np.inf)
+    if len(near):
+        b = _bernstein(c[near], h[near], _BERNSTEIN_PIECES)  # (m, P, 6)
+        ends = b[:, :, 0]
+        vmax[near] = ends.max(axis=1)
+        vmin[near] = ends.min(axis=1)
+        bmax[near] = b.max(axis=(1, 2))
+        bmin[near] = b.min(axis=(1, 2))
+    bad = ((vmax > kmax) & (vmax > hi - margin)) | ((vmin < kmin) & (vmin < lo + margin))
+    bad |= (bmax > hi + tol) | (bmin < lo - tol)
+    return bad, vmax, vmin
+
+
 class QuinticPath:
     """``q(s)`` through postures ``q`` ``(N+1, n)`` at parameters ``s`` (seconds
     of demonstrated time), inside ``[lo, hi]`` when given.
@@ -211,33 +241,22 @@ class QuinticPath:
         # a joint that does not move is a constant (inside: the postures are)
         moving = np.flatnonzero((np.ptp(q, axis=0) > 0) | np.any(v0 != 0, axis=0) | np.any(a0 != 0, axis=0)) \
             if N else np.zeros(0, dtype=np.int64)
-        h_all = np.repeat(self._h, len(moving))
+        J = len(moving)
+        h_all = np.repeat(self._h, J)
+        # per (interval, moving joint), interval-major: the end postures' range and the limits
+        kmax_all, kmin_all = kmax[:, moving].reshape(-1), kmin[:, moving].reshape(-1)
+        hi_all, lo_all = np.tile(hi[moving], N), np.tile(lo[moving], N)
         for _ in range(2 * len(q) + 2):
-            # coarse: the hull of each interval as a whole, every moving joint
-            c_all = np.moveaxis(self._c[:, :, moving], 2, 1).reshape(N * len(moving), 6)
-            whole = _bernstein(c_all, h_all, _BERNSTEIN_WHOLE)[:, 0, :]
-            wmax = whole.max(axis=1).reshape(N, len(moving))
-            wmin = whole.min(axis=1).reshape(N, len(moving))
-            cand = np.zeros((N, self.dof), dtype=bool)
-            cand[:, moving] = (wmax > hi[moving] - _OVERSHOOT_MARGIN) | (wmin < lo[moving] + _OVERSHOOT_MARGIN)
-            vmax = np.full((N, self.dof), -np.inf)  # largest sample (interior and ends)
-            vmin = np.full((N, self.dof), np.inf)
-            bmax = np.full((N, self.dof), -np.inf)  # hull on the pieces
-            bmin = np.full((N, self.dof), np.inf)
-            ii, jj = np.nonzero(cand)
-            if len(ii):
-                b = _bernstein(self._c[ii, :, jj], self._h[ii], _BERNSTEIN_PIECES)  # (M, P, 6)
-                ends = b[:, :, 0]
-                vmax[ii, jj] = ends.max(axis=1)
-                vmin[ii, jj] = ends.min(axis=1)
-                bmax[ii, jj] = b.max(axis=(1, 2))
-                bmin[ii, jj] = b.min(axis=(1, 2))
+            c_all = np.moveaxis(self._c[:, :, moving], 2, 1).reshape(N * J, 6)
+            bad_m, vmax_m, vmin_m = _overshoots(c_all, h_all, kmax_all, kmin_all, lo_all, hi_all)
+            bad = np.zeros((N, self.dof), dtype=bool)
+            bad[:, moving] = bad_m.reshape(N, J)
             if first:
+                vmax = np.full((N, self.dof), -np.inf)
+                vmin = np.full((N, self.dof), np.inf)
+                vmax[:, moving], vmin[:, moving] = vmax_m.reshape(N, J), vmin_m.reshape(N, J)
                 self.spline_overshoot = np.maximum(np.maximum(vmax - hi, lo - vmin).max(axis=0), 0.0)
                 first = False
-            bad = ((vmax > kmax) & (vmax > hi - _OVERSHOOT_MARGIN)) | \
-                  ((vmin < kmin) & (vmin < lo + _OVERSHOOT_MARGIN))
-            bad |= (bmax > hi + _HULL_TOLERANCE) | (bmin < lo - _HULL_TOLERANCE)
             bad &= ~((level[:-1] == 2) & (level[1:] == 2))
             # a knot at a limit with a slope crosses it on one side
             at = ((q > hi - _OVERSHOOT_MARGIN) | (q < lo + _OVERSHOOT_MARGIN)) & (level == 0)
